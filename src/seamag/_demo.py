@@ -25,7 +25,7 @@ from ._igrf import igrf_reference
 from ._simulate import PAPER_DATE, PAPER_SITE, simulate
 from .estimators import METHODS
 from .estimators._base import _rms
-from .io import append_columns, atomic_write, check_writable, read_table, write_table
+from .io import append_columns, atomic_write, plan_outputs, read_table, write_table
 
 __all__ = ["run_demo", "DEMO_METHODS"]
 
@@ -65,8 +65,7 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
         "summary": out_dir / "summary.txt",
         "report": out_dir / "report.html",
     }
-    for p in names.values():
-        check_writable(p, overwrite=overwrite)
+    plan_outputs(inputs=[], outputs=names.values(), overwrite=overwrite)  # distinct files, none replaced unasked
 
     spin = simulate("paper-spin", seed=seed)
     write_table(names["spin"], spin.columns, overwrite=overwrite)

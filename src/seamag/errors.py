@@ -14,6 +14,7 @@ __all__ = [
     "CalibrationFileError",
     "OutputExistsError",
     "NotTrustworthyError",
+    "Interrupted",
     "SeamagWarning",
     "IdentifiabilityWarning",
     "ConvergenceWarning",
@@ -53,6 +54,36 @@ class NotTrustworthyError(SeamagError):
     """Under ``strict``: the calibration cannot be trusted for the requested use (exit code 4)."""
 
     exit_code = 4
+
+
+class Interrupted(KeyboardInterrupt):
+    """A termination signal (SIGTERM, SIGHUP) arrived; raised so that cleanup code runs.
+
+    A ``KeyboardInterrupt`` (what SIGINT raises), so code that stops on Ctrl-C stops on
+    it too, and ``except Exception`` does not swallow it. The command line exits with
+    ``128 + signum`` (143 for SIGTERM, 129 for SIGHUP; 130 for Ctrl-C).
+
+    Parameters
+    ----------
+    signum : int
+        The signal's number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        try:
+            name = signal.Signals(signum).name
+        except ValueError:
+            name = f"signal {signum}"
+        super().__init__(name)
+        self.signum = int(signum)
+        self.signal_name = name
+
+    @property
+    def exit_code(self) -> int:
+        """``128 + signum``, the shell's convention for a process ended by a signal."""
+        return 128 + self.signum
 
 
 class SeamagWarning(UserWarning):

@@ -4,15 +4,22 @@ Results go to stdout, logs and progress to stderr. Library errors become one
 line on stderr and the exit code their class names (``seamag.errors``):
 0 ok, 2 usage, 3 bad input data, 4 not trustworthy under ``--strict``, 1 unexpected.
 A traceback is shown only with ``-v``.
+
+Signals: Ctrl-C (SIGINT) exits 130, SIGTERM 143 and SIGHUP 129 (``128 + signal
+number``, what a shell reports for a process a signal ended), after the writers
+have removed their temporary files. A closed stdout (``seamag igrf ... | head -c1``)
+ends the run quietly with 141 (``128 + SIGPIPE``, what ``cat`` or ``yes`` give).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 
 import click
 
-from ._app import cli
+from ._app import StdoutClosed, cli
 
 __all__ = ["main", "cli"]
 
@@ -20,15 +27,20 @@ __all__ = ["main", "cli"]
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI and return its exit code (the ``seamag`` console script)."""
     from ..errors import SeamagError
+    from ..io._atomic import signals_as_interrupts
 
     verbose = "-v" in (argv if argv is not None else sys.argv[1:]) or "--verbose" in (
         argv if argv is not None else sys.argv[1:]
     )
     try:
-        cli.main(args=argv, prog_name="seamag", standalone_mode=False)
+        with signals_as_interrupts():  # SIGTERM/SIGHUP unwind through the writers' cleanup
+            cli.main(args=argv, prog_name="seamag", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return int(exc.exit_code)
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, KeyboardInterrupt):  # click turns Ctrl-C (and SIGTERM, below) into Abort
+            return _interrupted(cause)
         click.echo("seamag: aborted", err=True)
         return 1
     except click.ClickException as exc:  # usage errors from click itself: one line too
@@ -45,11 +57,10 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         click.echo(f"seamag: error: {exc}", err=True)
         return exc.exit_code
-    except KeyboardInterrupt:
-        click.echo("seamag: interrupted", err=True)
-        return 130
-    except BrokenPipeError:
-        return 0
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
+    except (StdoutClosed, BrokenPipeError):
+        return _stdout_closed()
     except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback without -v
         if verbose:
             import traceback
@@ -61,6 +72,26 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
     return 0
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    """Exit code of a run that a signal stopped: 130 for Ctrl-C, ``128 + signum`` for the others."""
+    from ..errors import Interrupted
+
+    code = exc.exit_code if isinstance(exc, Interrupted) else 130
+    name = exc.signal_name if isinstance(exc, Interrupted) else "Ctrl-C"
+    with contextlib.suppress(OSError, ValueError):
+        click.echo(f"seamag: interrupted ({name}); no partial output left", err=True)
+    return code
+
+
+def _stdout_closed() -> int:
+    """A reader closed stdout (``| head``): no message, no traceback at exit; 141 like ``cat``."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's final flush would raise again
+        os.close(devnull)
+    return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

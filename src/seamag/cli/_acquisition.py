@@ -30,9 +30,9 @@ def convert(ctx, frames, output, config_path, overwrite):
     Example: seamag convert dive3.bin -o dive3.csv --config sensor.json
     """
     from ..acquisition import load_sensor_config, read_frames
-    from ..io import check_writable, write_table
+    from ..io import plan_outputs, write_table
 
-    check_writable(output, overwrite=overwrite)
+    plan_outputs(inputs=[frames, config_path], outputs=[output], overwrite=overwrite)
     cfg = load_sensor_config(config_path)
     cols, stats = read_frames(frames, cfg)
     write_table(output, cols, overwrite=overwrite)
@@ -141,16 +141,14 @@ def live(
     from ..acquisition import load_sensor_config
     from ..acquisition._live import LiveCalibration, StopRule, format_status, run_live
     from ..errors import InputDataError, UsageError
-    from ..io import check_writable
+    from ..io import plan_outputs
     from ._commands import _reference_from_options
 
     try:
         import serial
     except ImportError:
         raise UsageError("seamag live needs pyserial: pip install 'seamag[serial]'") from None
-    for path in (record, output):
-        if path is not None:
-            check_writable(path, overwrite=overwrite)
+    plan_outputs(inputs=[config_path, port], outputs=[record, output], overwrite=overwrite)
     ref_value, ref_info = _reference_from_options(reference, site, date)
     cfg = load_sensor_config(config_path)
     rule = StopRule(coverage=coverage_target, stable_nt=stable_nt)

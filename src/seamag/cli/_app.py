@@ -11,7 +11,31 @@ from .._version import __version__
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 
-@click.group(context_settings=CONTEXT)
+class StdoutClosed(Exception):
+    """The reader of stdout went away (``seamag ... | head``): the run ends quietly (exit 141).
+
+    Raised from the ``BrokenPipeError`` so that click, which would turn it into exit 1,
+    lets it through to :func:`seamag.cli.main`.
+    """
+
+
+class _Group(click.Group):
+    """seamag's group: a closed stdout (EPIPE) while parsing or running becomes :class:`StdoutClosed`."""
+
+    def make_context(self, *args, **kwargs) -> click.Context:  # noqa: D102 - click's own method
+        try:
+            return super().make_context(*args, **kwargs)
+        except BrokenPipeError as exc:  # --help into a closed pipe
+            raise StdoutClosed(str(exc)) from exc
+
+    def invoke(self, ctx: click.Context):  # noqa: D102 - click's own method
+        try:
+            return super().invoke(ctx)
+        except BrokenPipeError as exc:
+            raise StdoutClosed(str(exc)) from exc
+
+
+@click.group(cls=_Group, context_settings=CONTEXT)
 @click.version_option(__version__, prog_name="seamag")
 @click.option("-v", "--verbose", count=True, help="More detail on stderr (and tracebacks on errors).")
 @click.option("-q", "--quiet", is_flag=True, help="Only errors on stderr; no progress.")

@@ -323,7 +323,7 @@ def calibrate(
     from .._calibrate import calibrate as run_calibration
     from ..errors import CalibrationFileError, InputDataError, NotTrustworthyError, UsageError
     from ..estimators import METHODS
-    from ..io import check_writable, read_table
+    from ..io import plan_outputs, read_table
 
     methods = list(METHODS) if method == "all" else [method]
     if method == "all":
@@ -333,8 +333,12 @@ def calibrate(
     outputs = []
     if output is not None:
         outputs = [output] if len(methods) == 1 else [_method_path(output, m) for m in methods]
-    for path in outputs + ([report_path] if report_path else []):
-        check_writable(path, overwrite=overwrite)
+    matrix_file = fix_matrix if fix_matrix is not None and not fix_matrix.strip().startswith("[") else None
+    plan_outputs(
+        inputs=[*inputs, windows, prior, matrix_file],
+        outputs=[*(outputs if len(inputs) == 1 else [output]), report_path],
+        overwrite=overwrite,
+    )
     if igrf_track:
         if reference is not None or site is not None:
             raise UsageError("--igrf-track takes the reference from the file: give no --reference or --site")
@@ -709,9 +713,9 @@ def apply(calibration, input, output, columns, drop_missing, overwrite):
     import numpy as np
 
     from .._calibration import load_calibration
-    from ..io import append_columns, check_writable
+    from ..io import append_columns, plan_outputs
 
-    check_writable(output, overwrite=overwrite)
+    plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
     cal = load_calibration(calibration)
 
     def compute(chunk):
@@ -793,14 +797,10 @@ def simulate(scenario, output, seed, duration, rate, truth, frames_path, corrupt
     """Simulate a calibration manoeuvre with known truth (paper-spin, tumble, survey)."""
     from .._simulate import simulate as run_simulation
     from ..errors import UsageError
-    from ..io import atomic_write, check_writable, write_table
+    from ..io import atomic_write, plan_outputs, write_table
 
-    check_writable(output, overwrite=overwrite)
-    if truth is not None:
-        check_writable(truth, overwrite=overwrite)
-    if frames_path is not None:
-        check_writable(frames_path, overwrite=overwrite)
-    elif corrupt:
+    plan_outputs(inputs=[], outputs=[output, truth, frames_path], overwrite=overwrite)
+    if frames_path is None and corrupt:
         raise UsageError("--corrupt goes with --frames FILE")
     sim = run_simulation(scenario, seed=0 if seed is None else seed, duration_s=duration, rate_hz=rate)
     write_table(output, sim.columns, overwrite=overwrite)

@@ -89,10 +89,10 @@ def report(
     """
     from .._calibration import load_calibration
     from ..errors import UsageError
-    from ..io import check_writable, read_table
+    from ..io import plan_outputs, read_table
     from ..report import write_report
 
-    check_writable(output, overwrite=overwrite)
+    plan_outputs(inputs=[*calibrations, input], outputs=[output], overwrite=overwrite)
     cals = [load_calibration(p) for p in calibrations]
     units = {c.units for c in cals}
     if len(units) > 1:

@@ -10,10 +10,12 @@ from ._delimited import (
     read_table,
     write_table,
 )
+from ._outputs import plan_outputs
 
 __all__ = [
     "atomic_write",
     "check_writable",
+    "plan_outputs",
     "AppendResult",
     "Survey",
     "append_columns",

@@ -2,43 +2,203 @@
 
 A failed or interrupted run leaves no partial file, and an existing file is
 never replaced unless the caller says so.
+
+- The temporary file is ``.NAME.XXXX.part`` in the target's folder. It is removed
+  when the writer fails, when an exception unwinds through it (a ``KeyboardInterrupt``
+  from Ctrl-C, or :class:`~seamag.errors.Interrupted` raised by the handlers that
+  :func:`signals_as_interrupts` installs for SIGTERM and SIGHUP), and, as a second
+  line, by an ``atexit`` hook and by :func:`remove_live_temps`, which delete every
+  temporary file still open (the registry of live temporary files).
+- A symbolic link is written *through*: the file it points to is replaced and the
+  link stays a link. Replacing an existing file keeps its permission bits.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-from ..errors import OutputExistsError, UsageError
+from ..errors import Interrupted, OutputExistsError, UsageError
 
-__all__ = ["atomic_write", "check_writable"]
+__all__ = [
+    "atomic_write",
+    "check_writable",
+    "remove_live_temps",
+    "signals_as_interrupts",
+    "worker_signals",
+    "write_target",
+]
+
+#: Temporary files being written now (absolute paths); what :func:`remove_live_temps` deletes.
+_LIVE_TEMPS: set[str] = set()
+_LIVE_LOCK = threading.Lock()
+#: Signals that end a run (SIGHUP only where it exists).
+_TERMINATING = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
+
+
+def write_target(path: str | os.PathLike) -> Path:
+    """The file that writing ``path`` replaces: the end of its symbolic links, else ``path``.
+
+    Parameters
+    ----------
+    path : path-like
+        An output path, which may be a symbolic link (also a dangling one).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path`` itself when it is not a link.
+    """
+    p = Path(path)
+    return Path(os.path.realpath(p)) if p.is_symlink() else p
 
 
 def check_writable(path: str | os.PathLike, *, overwrite: bool) -> Path:
     """Fail early (before any work) when ``path`` cannot be written.
+
+    A symbolic link is judged by the file it points to (which is what gets written).
+
+    Parameters
+    ----------
+    path : path-like
+        The output file.
+    overwrite : bool
+        Whether an existing file may be replaced.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
 
     Raises
     ------
     OutputExistsError
         ``path`` exists and ``overwrite`` is false.
     UsageError
-        The folder does not exist or is not writable.
+        ``path`` is a folder; its folder does not exist or is not writable.
     """
     p = Path(path)
     if p.is_dir():
         raise UsageError(f"{p}: is a folder, not a file; name an output file")
     if p.exists() and not overwrite:
         raise OutputExistsError(f"{p}: output exists; pass --overwrite (overwrite=True) to replace it")
-    parent = p.parent if str(p.parent) else Path(".")
+    target = write_target(p)
+    parent = target.parent if str(target.parent) else Path(".")
+    shown = f"{p} (a link to {target})" if target != p else str(p)
     if not parent.is_dir():
-        raise UsageError(f"{p}: folder {parent} does not exist; create it or choose another output path")
+        raise UsageError(f"{shown}: folder {parent} does not exist; create it or choose another output path")
     if not os.access(parent, os.W_OK):
-        raise UsageError(f"{p}: folder {parent} is not writable; choose another output path")
+        raise UsageError(f"{shown}: folder {parent} is not writable; choose another output path")
     return p
+
+
+def _register(tmp: str) -> None:
+    with _LIVE_LOCK:
+        _LIVE_TEMPS.add(tmp)
+
+
+def _forget(tmp: str) -> None:
+    with _LIVE_LOCK:
+        _LIVE_TEMPS.discard(tmp)
+
+
+def remove_live_temps() -> int:
+    """Delete every temporary file an :func:`atomic_write` still has open; how many were there.
+
+    The second line of defence after the writers' own cleanup: called at interpreter
+    exit (``atexit``) and by a batch worker that a signal ends.
+
+    Returns
+    -------
+    int
+        Number of temporary files deleted.
+    """
+    with _LIVE_LOCK:
+        temps = list(_LIVE_TEMPS)
+        _LIVE_TEMPS.clear()
+    removed = 0
+    for tmp in temps:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+            removed += 1
+    return removed
+
+
+atexit.register(remove_live_temps)
+
+
+def _raise_interrupted(signum: int, frame: object) -> None:
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def signals_as_interrupts() -> Iterator[None]:
+    """Turn SIGTERM and SIGHUP into :class:`~seamag.errors.Interrupted` while the block runs.
+
+    By default these signals end Python at once, leaving temporary ``.part`` files;
+    raised as an exception instead, they unwind through every writer's cleanup (SIGINT
+    already raises ``KeyboardInterrupt``). The previous handlers come back on exit. Does
+    nothing outside the main thread (only it may set handlers).
+
+    Examples
+    --------
+    >>> with signals_as_interrupts():
+    ...     pass
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+    for signum in _TERMINATING:
+        with contextlib.suppress(OSError, ValueError):
+            handler = signal.getsignal(signum)
+            if handler is signal.SIG_IGN:  # nohup and friends: keep ignoring
+                continue
+            previous[signum] = handler
+            signal.signal(signum, _raise_interrupted)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            with contextlib.suppress(OSError, ValueError, TypeError):
+                signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+
+
+def _end_worker(signum: int, frame: object) -> None:
+    remove_live_temps()
+    os._exit(128 + signum)
+
+
+def worker_signals() -> None:
+    """Signal set-up for a batch worker process (a process pool's ``initializer``).
+
+    SIGINT is ignored (Ctrl-C reaches the whole process group; the parent decides and
+    stops the workers); SIGTERM and SIGHUP delete the worker's temporary files and end
+    it at once with ``128 + signum`` (an exception would only end the current task, and
+    the pool would hand the worker the next one).
+    """
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for signum in _TERMINATING:
+        with contextlib.suppress(OSError, ValueError):
+            signal.signal(signum, _end_worker)
+
+
+def _file_mode(existing: Path | None) -> int:
+    if existing is not None:
+        with contextlib.suppress(OSError):
+            return os.stat(existing).st_mode & 0o7777
+    # mkstemp makes the file 0600; give a new file the usual permissions for a data product.
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 @contextlib.contextmanager
@@ -50,13 +210,21 @@ def atomic_write(
     Parameters
     ----------
     path : path-like
-        Final destination.
+        Final destination. A symbolic link is written through: its target is
+        replaced, the link stays.
     overwrite : bool
         Allow replacing an existing file.
     mode : {"w", "wb"}
         Text or binary.
     newline : str or None
         Passed to :func:`open` in text mode (``""``: write line ends as given).
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists (or appeared while writing) and ``overwrite`` is false.
+    UsageError
+        As :func:`check_writable`.
 
     Examples
     --------
@@ -68,21 +236,24 @@ def atomic_write(
     'hello'
     """
     p = check_writable(path, overwrite=overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=p.parent if str(p.parent) else ".")
+    target = write_target(p)
+    folder = target.parent if str(target.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
+    _register(tmp)
     try:
         kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": newline}
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        if p.exists() and not overwrite:  # appeared while we worked
+        existed = target.exists()
+        if existed and not overwrite:  # appeared while we worked
             raise OutputExistsError(f"{p}: output appeared while writing; pass --overwrite to replace it")
-        os.replace(tmp, p)
-        # mkstemp makes the file 0600; give it the usual permissions for a data product.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(p, 0o666 & ~umask)
+        os.chmod(tmp, _file_mode(target if existed else None))
+        os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        _forget(tmp)

@@ -37,7 +37,8 @@ from typing import IO
 import numpy as np
 
 from ..errors import InputDataError, UsageError
-from ._atomic import atomic_write, check_writable
+from ._atomic import atomic_write
+from ._outputs import plan_outputs
 
 __all__ = [
     "Survey",
@@ -1564,9 +1565,7 @@ def append_columns(
     units = _check_units(units)
     chunk_rows = _check_chunk_rows(chunk_rows)
     float_format = _check_float_format(float_format)
-    check_writable(dst, overwrite=overwrite)
-    if Path(dst).exists() and Path(src).exists() and os.path.samefile(src, dst):
-        raise UsageError(f"{dst}: output is the input file; choose another output path")
+    plan_outputs(inputs=[src], outputs=[dst], overwrite=overwrite)  # also refuses dst that is (a link to) src
     with (
         _Source(src, columns, delimiter, _engine) as source,
         atomic_write(dst, overwrite=overwrite, mode="wb") as out,
