@@ -26,6 +26,9 @@ _EXPORTS = {
     "FieldValues": "_igrf",
     "igrf_field": "_igrf",
     "igrf_track": "_igrf",
+    "HoldoutBlock": "_holdout",
+    "HoldoutResult": "_holdout",
+    "holdout_check": "_holdout",
     "ErrorTerms": "_model",
     "correction_from_error_model": "_model",
     "decompose_correction": "_model",
@@ -70,6 +73,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
     from ._calibrate import available_methods, calibrate
     from ._calibration import Calibration, load_calibration
     from ._dives import JointCalibration, calibrate_dives
+    from ._holdout import HoldoutBlock, HoldoutResult, holdout_check
     from ._igrf import FieldValues, igrf_field, igrf_track
     from ._model import (
         ErrorTerms,
@@ -96,6 +100,9 @@ __all__ = [
     "attitude_uncertainty",
     "bootstrap_uncertainty",
     "coverage_gap_profile",
+    "holdout_check",
+    "HoldoutResult",
+    "HoldoutBlock",
     "JointCalibration",
     "available_methods",
     "Calibration",

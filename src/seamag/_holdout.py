@@ -1,0 +1,616 @@
+r"""Held-out time blocks: judge a calibration on data it was not fitted to.
+
+The in-sample residual of a calibration (``rmse_after``, or the spread of
+``|B_cal|`` on the manoeuvre it was fitted to) can be *gamed*: a fit that runs
+away along a direction the manoeuvre does not determine (an offset of
+hundreds of µT along the axis a level spin keeps vertical, a scale that
+absorbs it) can make ``|B_cal|`` flatter on those very samples than the true
+correction does, while it corrects any other attitude — and every vector
+component — badly. :func:`holdout_check` scores a method instead on time
+blocks it did not see:
+
+1. the record (rows in recording order) is cut into ``blocks`` contiguous
+   blocks of (nearly) equal length — k-fold *by time*, never by random
+   samples: neighbouring samples are correlated (slow motion, coloured
+   noise), so a random split leaves each held-out sample's neighbours in the
+   training set and measures interpolation, not prediction;
+2. for each block, the method is fitted by :func:`seamag.calibrate` on the
+   other blocks (optionally leaving ``gap`` rows out on each side of the
+   held-out block) and applied to the held-out block;
+3. the held-out block is scored by the total-field error ``|B_cal| − F``
+   and, when the attitude is known, by the vector residual (below).
+
+Total-field score. With a reference ``F`` (per sample or constant), the RMS of
+``|B_cal| − F`` over the held-out samples, in data units, and relative to
+``F`` in %. Without a reference, ``F`` is the mean corrected magnitude over
+the *training* blocks of that fold (the level the calibration itself settled
+on), so the method's free overall scale does not enter and the relative
+error of different methods can be compared. ``spread_pct`` is the relative
+standard deviation ``std(|B_cal|)/mean(|B_cal|)`` in % (population std) of the
+held-out block, the in-sample metric of ``docs/real_data.md`` computed out of
+sample.
+
+Vector score (needs ``attitude``). The corrected vector ``v = W·(B − h)`` is
+compared with the reference field in the body frame, ``C_nbᵀ·m``. A scalar
+(magnitude-only) calibration leaves a constant rotation ``Q`` of the
+corrected frame unobservable (eq. 11 of the paper; ``R`` is triangular), and
+an outside estimator's frame is its own, so the best constant rotation is
+fitted on the *training* blocks by the Kabsch/orthogonal-Procrustes closed
+form,
+
+.. math:: Q = \arg\min_{Q ∈ SO(3)} Σ_{i ∈ train} |Q·v_i − C_{nb,i}^T·m|²,
+
+and applied unchanged to the held-out block: the score is
+``sqrt(mean_i |Q·v_i − C_nb,iᵀ·m|²)`` over the held-out samples (data units;
+``vector_rmse_pct`` relative to ``|m|``). ``field_ned`` gives ``m`` (NED, data
+units); without it the constant field is estimated with ``Q`` on the training
+blocks (:func:`best_rotation`: Procrustes and the mean field alternated, on
+sums taken in one pass), which is what an indoor record or an attitude frame
+of unknown heading (an optical tracker's) needs. Because ``Q`` (and ``m``) come from the
+training blocks only, a held-out block whose attitudes the training blocks did
+not visit is not flattered by them.
+
+A block whose fit raises a seamag error (too few samples, degenerate
+geometry, a refusal) is reported as ``failed`` (or ``refused`` for
+:class:`~seamag.errors.NotTrustworthyError`) with the error, never dropped
+silently; the overall numbers pool the scored blocks only and say how many
+failed. A block is scored even when its training data cover few attitudes:
+``coverage_train`` (fraction of the 72 equal-area direction cells of
+:class:`~seamag.acquisition.DirectionCoverage` that the training blocks'
+corrected field directions visit) and ``test_covered`` (fraction of the
+held-out samples whose direction falls in a visited cell) say how much of the
+held-out score is extrapolation.
+
+The scores are unweighted (a down-weighted spike still counts); ``weights``
+only reach the fits.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._calibration import Calibration, _jsonable
+from .errors import NotTrustworthyError, SeamagError, UsageError
+
+__all__ = ["holdout_check", "HoldoutResult", "HoldoutBlock", "best_rotation"]
+
+#: Estimator callable: ``fit(b_train, reference_train) -> Calibration | (matrix, offset)``.
+Fitter = Callable[[NDArray[np.float64], Any], Any]
+
+
+@dataclass(frozen=True)
+class HoldoutBlock:
+    """One held-out time block and its score.
+
+    Attributes
+    ----------
+    index : int
+        Block number, 0-based, in recording order.
+    start, stop : int
+        Rows of the block, 0-based, ``stop`` exclusive.
+    n_train, n_test : int
+        Samples the fold was fitted on and scored on.
+    status : {"scored", "failed", "refused"}
+        ``failed``: the fit on the other blocks raised a seamag error;
+        ``refused``: it raised :class:`~seamag.errors.NotTrustworthyError`.
+    error : str or None
+        The error (class and message) of a failed or refused fit.
+    rmse : float
+        RMS of ``|B_cal| − F`` over the held-out block (``units``).
+    rmse_pct : float
+        ``rmse`` relative to the mean of ``F`` over the block, %.
+    spread_pct : float
+        ``std(|B_cal|)/mean(|B_cal|)`` over the held-out block, %.
+    train_rmse : float
+        The same error on the fold's own training samples (``units``).
+    vector_rmse, vector_rmse_pct : float
+        Vector residual RMS over the held-out block (``units``; % of ``|m|``);
+        NaN without attitude.
+    coverage_train : float
+        Fraction (0–1) of the 72 direction cells the training blocks visit.
+    test_covered : float
+        Fraction (0–1) of held-out samples whose field direction lies in a
+        cell the training blocks visit.
+    fit_success : bool or None
+        The fold's ``Calibration.success`` (None for an outside estimator).
+    warnings : tuple of str
+        The fold's calibration warnings.
+    """
+
+    index: int
+    start: int
+    stop: int
+    n_train: int
+    n_test: int
+    status: str
+    error: str | None = None
+    rmse: float = math.nan
+    rmse_pct: float = math.nan
+    spread_pct: float = math.nan
+    train_rmse: float = math.nan
+    vector_rmse: float = math.nan
+    vector_rmse_pct: float = math.nan
+    coverage_train: float = math.nan
+    test_covered: float = math.nan
+    fit_success: bool | None = None
+    warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (NaN becomes None)."""
+        return _jsonable({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class HoldoutResult:
+    """Held-out scores of one method on one record (:func:`holdout_check`).
+
+    Attributes
+    ----------
+    method : str
+        The method's name.
+    units : str
+        Unit of the readings and of every score not in %.
+    n_samples : int
+        Rows of the record.
+    reference : {"given", "estimated"}
+        Whether ``F`` was given, or taken as the training blocks' mean
+        corrected magnitude.
+    field : {"given", "estimated"} or None
+        Whether the vector score used the given field ``m`` or one estimated
+        on the training blocks; None without attitude.
+    gap : int
+        Rows left out of the training set on each side of the held-out block.
+    blocks : tuple of HoldoutBlock
+        Per-block results, in recording order.
+    rmse, rmse_pct, spread_pct, vector_rmse, vector_rmse_pct : float
+        Over all held-out samples of the scored blocks pooled (RMS of the
+        pooled errors; the spread of the pooled ``|B_cal|``); NaN if none
+        was scored.
+    in_sample : dict
+        The same scores of the fit on the whole record, on the whole record
+        (``rmse``, ``rmse_pct``, ``spread_pct``, ``vector_rmse``,
+        ``vector_rmse_pct``, ``fit_success``, ``error``): the numbers a
+        run-away can game, kept for comparison.
+    """
+
+    method: str
+    units: str
+    n_samples: int
+    reference: str
+    field: str | None
+    gap: int
+    blocks: tuple[HoldoutBlock, ...]
+    rmse: float
+    rmse_pct: float
+    spread_pct: float
+    vector_rmse: float
+    vector_rmse_pct: float
+    in_sample: dict
+
+    @property
+    def failed(self) -> tuple[int, ...]:
+        """Indices of the blocks whose fit failed or was refused."""
+        return tuple(b.index for b in self.blocks if b.status != "scored")
+
+    @property
+    def n_scored(self) -> int:
+        """Number of scored blocks."""
+        return sum(b.status == "scored" for b in self.blocks)
+
+    @property
+    def optimism(self) -> float:
+        """Held-out over in-sample total-field RMSE: ≈ 1 for a fit that predicts, ≫ 1 for one that overfits."""
+        ins = self.in_sample.get("rmse", math.nan)
+        return self.rmse / ins if ins and math.isfinite(ins) and ins > 0 else math.nan
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict: every attribute, ``failed``, ``n_scored``, ``optimism`` (NaN becomes None)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "blocks"}
+        out.update(failed=list(self.failed), n_scored=self.n_scored, optimism=self.optimism)
+        out["blocks"] = [b.to_dict() for b in self.blocks]
+        return _jsonable(out)
+
+    def describe(self, decimals: int = 2) -> str:
+        """A few plain-text lines: held-out beside in-sample, failures and coverage."""
+        u, ins = self.units, self.in_sample
+        ref = "reference F" if self.reference == "given" else "F = training blocks' mean |B_cal|"
+        lines = [
+            f"held-out ({len(self.blocks)} time blocks, {ref}; in-sample in brackets, it can be gamed)",
+            f"  |B|-F rmse       {self.rmse:.{decimals}f} {u} ({self.rmse_pct:.3f} %)   "
+            f"[{ins.get('rmse', math.nan):.{decimals}f} {u}]",
+        ]
+        if self.field is not None:
+            lines.append(
+                f"  vector rmse      {self.vector_rmse:.{decimals}f} {u} ({self.vector_rmse_pct:.3f} %)   "
+                f"[{ins.get('vector_rmse', math.nan):.{decimals}f} {u}]  (field {self.field}, best rotation "
+                "from the training blocks)"
+            )
+        cov = [b.test_covered for b in self.blocks if b.status == "scored"]
+        if cov:
+            lines.append(f"  held-out samples in directions the training visited: {100 * min(cov):.0f} % (worst block)")
+        for b in self.blocks:
+            if b.status != "scored":
+                lines.append(f"  block {b.index} (rows {b.start}-{b.stop - 1}): {b.status}: {b.error}")
+        return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+def _magnitude_scores(v: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[float, float, float]:
+    """RMS of ``|v| − f`` (units), the same relative to mean ``f`` (%), spread of ``|v|`` (%)."""
+    mag = np.linalg.norm(v, axis=1)
+    rmse = float(np.sqrt(np.mean((mag - f) ** 2)))
+    return rmse, 100.0 * rmse / float(np.mean(f)), 100.0 * float(np.std(mag) / np.mean(mag))
+
+
+class _Attitude:
+    """The attitude matrices and field of a record, and the rotation/field fit per fold."""
+
+    def __init__(self, arr: NDArray[np.float64], attitude: ArrayLike, field_ned: ArrayLike | None) -> None:
+        from .estimators._vector import _field_array, validate_attitude
+
+        n = arr.shape[0]
+        self.c_nb = validate_attitude(attitude, n)
+        self.m = None if field_ned is None else _field_array(field_ned, n, arr)
+
+    def field_rows(self, rows: NDArray[np.intp]) -> NDArray[np.float64] | None:
+        if self.m is None or self.m.ndim == 1:
+            return self.m
+        return self.m[rows]
+
+    def fit(
+        self, v_train: NDArray[np.float64], rows: NDArray[np.intp]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """Rotation ``Q`` (and the field, when not given) on the training rows' corrected vectors."""
+        return best_rotation(v_train, self.c_nb[rows], self.field_rows(rows))
+
+    def residual(
+        self,
+        v: NDArray[np.float64],
+        rows: NDArray[np.intp],
+        q: NDArray[np.float64],
+        m_est: NDArray[np.float64] | None,
+    ) -> tuple[float, float]:
+        """Vector RMS ``sqrt(mean |Q·v − C_nbᵀ·m|²)`` (units) and relative to mean ``|m|`` (%)."""
+        m = m_est if m_est is not None else self.field_rows(rows)
+        y = np.einsum("...ji,...j->...i", self.c_nb[rows], m)
+        rms = float(np.sqrt(np.mean(np.sum((v @ q.T - y) ** 2, axis=1))))
+        return rms, 100.0 * rms / float(np.mean(np.linalg.norm(np.atleast_2d(m), axis=1)))
+
+
+#: The 24 proper rotations of the cube: the starts of the alternating field/rotation fit.
+_CUBE = np.array(
+    [
+        np.eye(3)[list(perm)] * signs
+        for perm in itertools.permutations(range(3))
+        for signs in itertools.product((1.0, -1.0), repeat=3)
+        if np.linalg.det(np.eye(3)[list(perm)] * signs) > 0
+    ]
+)
+
+
+def _procrustes(hmat: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation ``Q`` maximising ``trace(Q·H)`` for ``H = Σ v_i y_iᵀ`` (Kabsch), i.e. minimising ``Σ|Q·v_i − y_i|²``."""
+    u, _, vt = np.linalg.svd(hmat)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T)) or 1.0])
+    return vt.T @ d @ u.T
+
+
+def best_rotation(
+    v: NDArray[np.float64], c_nb: NDArray[np.float64], field_ned: NDArray[np.float64] | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Constant rotation ``Q`` (and field ``m``) minimising ``Σ |Q·v_i − C_nb,iᵀ·m|²``.
+
+    Parameters
+    ----------
+    v : ndarray, shape (n, 3)
+        Corrected readings (data units).
+    c_nb : ndarray, shape (n, 3, 3)
+        Body-to-NED attitude matrices.
+    field_ned : ndarray, shape (3,) or (n, 3), or None
+        The NED field ``m``; ``None``: a constant ``m`` is estimated with ``Q``.
+
+    Returns
+    -------
+    q : ndarray, shape (3, 3)
+    m : ndarray, shape (3,), or None
+        The estimated field (None when it was given).
+
+    Notes
+    -----
+    With ``m`` given this is the Kabsch/orthogonal-Procrustes closed form on
+    ``H = Σ v_i·(C_nb,iᵀ·m_i)ᵀ``. With ``m`` estimated, ``m = mean(C_nb,i·Q·v_i)``
+    for a given ``Q`` and the cost is ``Σ|v_i|² − n·|m|²``; ``Q`` and ``m`` are
+    alternated (each step lowers the cost): three steps from each of the 24
+    rotations of the cube, then the best one to convergence. Everything runs on one (3, 9) sum
+    ``K = Σ v_i ⊗ C_nb,i`` taken in a single pass over the data, so a step costs
+    O(1), not O(n).
+    """
+    n = v.shape[0]
+    cf = c_nb.reshape(n, 9)
+    if field_ned is not None:
+        if field_ned.ndim == 1:
+            hmat = np.einsum("cab,a->cb", (v.T @ cf).reshape(3, 3, 3), field_ned)
+        else:
+            hmat = np.einsum("nc,nab,na->cb", v, c_nb, field_ned)
+        return _procrustes(hmat), None
+    k = (v.T @ cf).reshape(3, 3, 3)  # K[c, a, b] = Σ v_c C_ab
+    total = float(np.sum(v * v))
+
+    def alternate(q, m, cost, steps, tol):
+        for _ in range(steps):
+            q = _procrustes(np.einsum("a,cab->cb", m, k))
+            m = np.einsum("cab,bc->a", k, q) / n
+            new = total - n * float(m @ m)
+            done = cost - new <= tol * total
+            cost = new
+            if done:
+                break
+        return cost, q, m
+
+    starts = []
+    for q in _CUBE:
+        m = np.einsum("cab,bc->a", k, q) / n
+        starts.append(alternate(q, m, total - n * float(m @ m), 3, 0.0))
+    best = min(starts, key=lambda x: x[0])
+    best = alternate(best[1], best[2], best[0], 2000, 1e-12)
+    return best[1], best[2]
+
+
+def _coverage(v_train: NDArray[np.float64], v_test: NDArray[np.float64]) -> tuple[float, float]:
+    from .acquisition._recursive import DirectionCoverage
+
+    cov = DirectionCoverage()
+    cov.add(v_train)
+    visited = cov.counts > 0
+    return cov.fraction, float(np.mean(visited[cov.cell_of(v_test)]))
+
+
+def _correction(result: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], Calibration | None]:
+    """``(W, h, Calibration or None)`` from what a fit returned."""
+    if isinstance(result, Calibration):
+        return result.matrix, result.offset, result
+    try:
+        w, h = result
+        w, h = np.asarray(w, dtype=float), np.asarray(h, dtype=float)
+    except (TypeError, ValueError):
+        raise UsageError("method: a callable must return a Calibration or (matrix 3×3, offset 3)") from None
+    if w.shape != (3, 3) or h.shape != (3,):
+        raise UsageError("method: a callable must return a Calibration or (matrix 3×3, offset 3)")
+    return w, h, None
+
+
+def _split(n: int, blocks: int, gap: int) -> list[tuple[int, int]]:
+    if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 2:
+        raise UsageError(f"blocks: need an integer of at least 2 time blocks, got {blocks!r}")
+    if blocks > n:
+        raise UsageError(f"blocks: {blocks} blocks for {n} samples; give at most one block per sample")
+    if isinstance(gap, bool) or not isinstance(gap, (int, np.integer)) or gap < 0:
+        raise UsageError(f"gap: need a non-negative number of rows, got {gap!r}")
+    edges = np.linspace(0, n, int(blocks) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+# --------------------------------------------------------------------------- the check
+
+
+def holdout_check(
+    b: ArrayLike,
+    reference: float | ArrayLike | None = None,
+    *,
+    method: str | Fitter = "lm",
+    blocks: int = 5,
+    attitude: ArrayLike | None = None,
+    field_ned: ArrayLike | None = None,
+    weights: ArrayLike | None = None,
+    units: str = "nT",
+    gap: int = 0,
+    **settings: Any,
+) -> HoldoutResult:
+    """Score a calibration method on contiguous time blocks it was not fitted to.
+
+    Each of ``blocks`` contiguous blocks of the record is held out in turn;
+    the method is fitted on the others with :func:`seamag.calibrate` and
+    scored on the held-out block (module notes: total-field error, and with
+    ``attitude`` the vector residual after the best constant rotation fitted on
+    the training blocks). The fit on the whole record is scored the same way
+    (``in_sample``) for comparison.
+
+    Parameters
+    ----------
+    b : array_like, shape (n, 3)
+        Raw readings in ``units``, rows in recording (time) order.
+    reference : float or array_like, shape (n,), optional
+        Reference total field ``F`` in ``units``. ``None``: each fold is
+        scored about its training blocks' mean corrected magnitude.
+    method : str or callable, default "lm"
+        A name of :func:`seamag.available_methods`, or an outside estimator
+        ``fit(b_train, reference_train) -> Calibration | (W, h)`` (e.g. a
+        peer in the benchmark); an outside estimator's exceptions count as
+        failed fits.
+    blocks : int, default 5
+        Number of contiguous time blocks (≥ 2).
+    attitude : array_like, shape (n, 3) or (n, 3, 3), optional
+        Roll, pitch, heading in degrees (Z-Y-X, body to NED) or ``C_nb``
+        matrices; enables the vector score. Passed to the fits only for
+        ``method="vector"``.
+    field_ned : array_like, shape (3,) or (n, 3), optional
+        Earth-frame field ``m`` (north, east, down) in ``units`` for the vector
+        score (and the ``vector`` method's ``field_ned``). ``None`` with
+        ``attitude``: a constant field is estimated on each fold's training
+        blocks.
+    weights : array_like, shape (n,), optional
+        Sample weights of the fits (the scores are unweighted).
+    units : str
+        Unit of ``b``, ``reference`` and ``field_ned``; carried into the result.
+    gap : int, default 0
+        Rows left out of the training set on each side of the held-out block
+        (against leakage through correlated neighbours).
+    **settings
+        Settings of the method (``model``, ``fix_matrix``, ``seed``, …), as
+        for :func:`seamag.calibrate`.
+
+    Returns
+    -------
+    HoldoutResult
+        Per-block and pooled held-out scores, the in-sample scores, units,
+        failures and coverage.
+
+    Raises
+    ------
+    seamag.errors.UsageError
+        Bad ``blocks``/``gap``, or settings the method rejects (raised by the
+        fit on the whole record rather than reported per block).
+    seamag.errors.InputDataError
+        Unusable readings, attitude or field.
+
+    Notes
+    -----
+    Cost: ``blocks + 1`` fits of the method. Rows are split as
+    ``round(linspace(0, n, blocks + 1))``.
+
+    Examples
+    --------
+    >>> import seamag
+    >>> sim = seamag.simulate("tumble", seed=3, duration_s=120)
+    >>> res = seamag.holdout_check(sim.b_raw, sim.reference, blocks=4)
+    >>> bool(res.rmse < 2 * sim.truth["noise_nt"]), res.units, res.failed
+    (True, 'nT', ())
+    """
+    from ._calibrate import calibrate
+    from .estimators._base import validate_readings, validate_reference, validate_weights
+
+    arr = validate_readings(b)
+    n = arr.shape[0]
+    ref = validate_reference(reference, n, arr)
+    wts = validate_weights(weights, n)
+    edges = _split(n, blocks, gap)
+    att = None if attitude is None else _Attitude(arr, attitude, field_ned)
+    if callable(method):
+        name = getattr(method, "__name__", "custom")
+        outside = True
+    else:
+        name, outside = str(method), False
+        if method == "vector" and field_ned is not None:
+            if "field_ned" in settings:
+                raise UsageError("give field_ned once (the argument, not a setting)")
+
+    def fit(rows: NDArray[np.intp]):
+        ref_rows = None if ref is None else ref[rows]
+        if outside:
+            return method(arr[rows], ref_rows)
+        kw = dict(settings)
+        if method == "vector":
+            if attitude is None:
+                raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
+            kw["attitude"] = att.c_nb[rows]
+            if att.m is not None:
+                kw["field_ned"] = att.field_rows(rows)
+        return calibrate(
+            arr[rows],
+            ref_rows,
+            method=method,
+            weights=None if wts is None else wts[rows],
+            units=units,
+            **kw,
+        )
+
+    def score(rows_train, rows_test, result) -> dict:
+        w, h, cal = _correction(result)
+        v_train = (arr[rows_train] - h) @ w.T
+        v_test = (arr[rows_test] - h) @ w.T
+        if ref is None:
+            level = float(np.mean(np.linalg.norm(v_train, axis=1)))
+            f_train, f_test = np.full(len(rows_train), level), np.full(len(rows_test), level)
+        else:
+            f_train, f_test = ref[rows_train], ref[rows_test]
+        out: dict[str, Any] = {}
+        out["rmse"], out["rmse_pct"], out["spread_pct"] = _magnitude_scores(v_test, f_test)
+        out["train_rmse"] = _magnitude_scores(v_train, f_train)[0]
+        out["coverage_train"], out["test_covered"] = _coverage(v_train, v_test)
+        if att is not None:
+            try:
+                q, m_est = att.fit(v_train, rows_train)
+                out["vector_rmse"], out["vector_rmse_pct"] = att.residual(v_test, rows_test, q, m_est)
+            except (np.linalg.LinAlgError, FloatingPointError):
+                out["vector_rmse"] = out["vector_rmse_pct"] = math.nan
+        out["fit_success"] = None if cal is None else cal.success
+        out["warnings"] = () if cal is None else tuple(cal.warnings)
+        out["_errors"] = (np.linalg.norm(v_test, axis=1), f_test)
+        return out
+
+    caught: tuple[type[BaseException], ...] = (Exception,) if outside else (SeamagError,)
+    everything = np.arange(n)
+
+    # The whole record first: a usage error (bad setting) is raised here, not reported per block.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            whole = score(everything, everything, fit(everything))
+            whole.pop("_errors")
+            in_sample = {
+                k: whole.get(k, math.nan) for k in ("rmse", "rmse_pct", "spread_pct", "vector_rmse", "vector_rmse_pct")
+            }
+            in_sample.update(fit_success=whole["fit_success"], error=None)
+        except caught as exc:
+            if isinstance(exc, UsageError) and not outside:
+                raise
+            in_sample = {"error": f"{type(exc).__name__}: {exc}", "fit_success": False}
+
+    results: list[HoldoutBlock] = []
+    pooled_mag, pooled_f, pooled_vec = [], [], []
+    for k, (start, stop) in enumerate(edges):
+        test = np.arange(start, stop)
+        keep = np.ones(n, bool)
+        keep[max(0, start - gap) : min(n, stop + gap)] = False
+        train = np.flatnonzero(keep)
+        base = {"index": k, "start": start, "stop": stop, "n_train": int(train.size), "n_test": int(test.size)}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                s = score(train, test, fit(train))
+            except caught as exc:
+                status = "refused" if isinstance(exc, NotTrustworthyError) else "failed"
+                results.append(HoldoutBlock(**base, status=status, error=f"{type(exc).__name__}: {exc}"))
+                continue
+        mag, f_test = s.pop("_errors")
+        pooled_mag.append(mag)
+        pooled_f.append(f_test)
+        if att is not None:
+            pooled_vec.append((s["vector_rmse"], test.size, s["vector_rmse_pct"]))
+        results.append(HoldoutBlock(**base, status="scored", **s))
+
+    rmse = rmse_pct = spread_pct = vec = vec_pct = math.nan
+    if pooled_mag:
+        mag, f = np.concatenate(pooled_mag), np.concatenate(pooled_f)
+        rmse = float(np.sqrt(np.mean((mag - f) ** 2)))
+        rmse_pct = 100.0 * rmse / float(np.mean(f))
+        spread_pct = 100.0 * float(np.std(mag) / np.mean(mag))
+        if pooled_vec:
+            r, cnt, pct = (np.array(x, dtype=float) for x in zip(*pooled_vec))
+            vec = float(np.sqrt(np.sum(cnt * r**2) / np.sum(cnt)))
+            vec_pct = float(np.sqrt(np.sum(cnt * pct**2) / np.sum(cnt)))
+    return HoldoutResult(
+        method=name,
+        units=units,
+        n_samples=n,
+        reference="estimated" if ref is None else "given",
+        field=None if att is None else ("estimated" if att.m is None else "given"),
+        gap=int(gap),
+        blocks=tuple(results),
+        rmse=rmse,
+        rmse_pct=rmse_pct,
+        spread_pct=spread_pct,
+        vector_rmse=vec,
+        vector_rmse_pct=vec_pct,
+        in_sample=in_sample,
+    )
