@@ -28,6 +28,7 @@ def calibrate(
     weights: ArrayLike | None = None,
     units: str = "nT",
     provenance: dict | None = None,
+    field_ned: ArrayLike | None = None,
     **settings: Any,
 ) -> Calibration:
     """Estimate a magnetometer correction from a calibration manoeuvre.
@@ -45,13 +46,20 @@ def calibrate(
         Levenberg–Marquardt; ``"vector"``: attitude-aided, needs ``attitude``
         and ``field_ned=`` or ``estimate_field=True``).
     attitude : array_like, shape (n, 3), optional
-        Roll, pitch, heading in degrees (``method="vector"`` only).
+        Roll, pitch, heading in degrees: the vector method's input; for the
+        scalar methods used only with ``field_ned`` to decide between the two
+        offset roots of a single-axis rotation.
     weights : array_like, shape (n,), optional
         Sample weights.
     units : str
         Unit of ``b`` and ``reference``.
     provenance : dict, optional
         Recorded in the result (input file name, hash, ...).
+    field_ned : array_like, shape (3,) or (n, 3), optional
+        Reference field vector (north, east, down; ``units``), e.g. the IGRF at
+        the site. The vector method's reference; the scalar methods use it
+        only to choose between the two offset roots of a single-axis rotation
+        (the sign and size of the down component).
     **settings
         Keyword settings of the method's estimator class (``fix_matrix``,
         ``max_iterations``, ``population``, ``iterations``, ``seed``, …).
@@ -83,13 +91,22 @@ def calibrate(
             f"method {method!r} takes no setting(s) {', '.join(sorted(unknown))}; "
             f"it takes {', '.join(sorted(accepted)) or 'none'}"
         )
-    estimator = cls(**settings)
     if method == "vector":
+        if field_ned is not None:
+            settings = {**settings, "field_ned": field_ned}
+        estimator = cls(**settings)
         if attitude is None:
             raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
         estimator.fit(b, attitude, reference=reference, weights=weights, units=units, provenance=provenance)
     else:
-        if attitude is not None:
-            raise UsageError(f"attitude: only method 'vector' uses the attitude, not {method!r}")
-        estimator.fit(b, reference, weights=weights, units=units, provenance=provenance)
+        estimator = cls(**settings)
+        estimator.fit(
+            b,
+            reference,
+            weights=weights,
+            units=units,
+            provenance=provenance,
+            field_ned=field_ned,
+            attitude=attitude,
+        )
     return estimator.calibration_

@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._model import ErrorTerms, decompose_correction
+from ._units import canonical_unit, check_same_units
 from ._version import __version__
-from .errors import CalibrationFileError
+from .errors import CalibrationFileError, NotTrustworthyError
 from .io._atomic import atomic_write
 
 __all__ = ["Calibration", "load_calibration", "FORMAT", "FORMAT_VERSION"]
@@ -63,7 +64,8 @@ class Calibration:
         What was estimated: ``R`` and ``h`` from magnitudes; full ``W`` and ``h``
         from vectors; or ``h`` only with ``W`` fixed.
     units : str
-        Unit of the readings, the offset and the reference (default nT).
+        Unit of the readings, the offset and the reference (default nT), stored canonical
+        (``"µT"`` becomes ``"uT"``; see ``seamag._units``).
     method : str
         Estimator name (``lm``, ``pso``, …).
     reference : dict
@@ -113,21 +115,48 @@ class Calibration:
         object.__setattr__(self, "matrix", w)
         object.__setattr__(self, "offset", h)
         object.__setattr__(self, "warnings", tuple(self.warnings))
+        object.__setattr__(self, "units", canonical_unit(self.units))
 
     # --- the correction ------------------------------------------------------------
-    def apply(self, b: ArrayLike) -> NDArray[np.float64]:
+    def apply(self, b: ArrayLike, *, units: str | None = None) -> NDArray[np.float64]:
         """Corrected readings ``W·(B − h)``.
 
         Parameters
         ----------
         b : array_like, shape (n, 3) or (3,)
             Raw readings in ``units``.
+        units : str, optional
+            The readings' unit, when known (e.g. ``survey.units``): refused unless it is the
+            calibration's (``"µT"`` and ``"uT"`` are the same). None: not checked.
 
         Returns
         -------
         ndarray, same shape as ``b``
+
+        Raises
+        ------
+        InputDataError
+            ``units`` differs from :attr:`units`.
         """
+        if units is not None:
+            check_same_units(self.units, units, declared_by="units=")
+        refused = self.region_problems()
+        if refused:
+            raise NotTrustworthyError(
+                f"{self.method} calibration is outside the physical region and cannot be applied: " + "; ".join(refused)
+            )
         return (np.asarray(b, dtype=float) - self.offset) @ self.matrix.T
+
+    def region_problems(self) -> list[str]:
+        """Why this correction is outside the physical region (``seamag._region``); empty when inside."""
+        from ._region import region_problems
+
+        total = self.reference.get("total") if isinstance(self.reference, dict) else None
+        try:
+            total = float(total) if total is not None else None
+        except (TypeError, ValueError):
+            total = None
+        return region_problems(self.matrix, self.offset, total, self.units)
 
     def inverse(self, b_cal: ArrayLike) -> NDArray[np.float64]:
         """Raw readings that the correction maps to ``b_cal``: ``W⁻¹·B_cal + h``."""
@@ -238,7 +267,19 @@ class Calibration:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
     def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
-        """Write the calibration file atomically (never a partial file)."""
+        """Write the calibration file atomically (never a partial file).
+
+        Raises
+        ------
+        NotTrustworthyError
+            The estimate is outside the physical region (``fit["refused"]``): it is never written.
+        """
+        refused = self.fit.get("refused") or self.region_problems()
+        if refused:
+            raise NotTrustworthyError(
+                f"{path}: not written — the {self.method} estimate is outside the physical region: "
+                + "; ".join(refused)
+            )
         text = self.to_json()
         with atomic_write(path, overwrite=overwrite) as fh:
             fh.write(text + "\n")
@@ -304,4 +345,11 @@ def load_calibration(path: str | os.PathLike) -> Calibration:
         raise CalibrationFileError(
             f"{path}: calibration file is not valid JSON (line {exc.lineno}, column {exc.colno}); re-create it"
         ) from None
-    return Calibration.from_dict(doc, source=str(path))
+    cal = Calibration.from_dict(doc, source=str(path))
+    refused = cal.region_problems()
+    if refused:
+        raise CalibrationFileError(
+            f"{path}: the correction in this file is outside the physical region ({'; '.join(refused)}); "
+            "it cannot be applied — re-run the calibration"
+        )
+    return cal

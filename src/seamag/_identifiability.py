@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["InformationAnalysis", "analyse_gram", "analyse_information", "describe_direction"]
+__all__ = ["InformationAnalysis", "analyse_gram", "analyse_information", "describe_direction", "describe_parameter"]
 
 #: Relative singular value below which a direction counts as numerically undetermined.
 RANK_RTOL = 1e-6
@@ -98,6 +98,11 @@ _KNOWN_PAIRS = {
         "one more y offset, so only their combination is determined"
     ),
 }
+
+
+def describe_parameter(name: str) -> str:
+    """Plain words for one parameter name (``R_zz`` → ``z scale``)."""
+    return _PLAIN.get(name, name)
 
 
 def describe_direction(vector: NDArray[np.float64], names: tuple[str, ...], threshold: float = 0.25) -> str:

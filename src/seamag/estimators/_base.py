@@ -23,10 +23,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._calibration import Calibration
-from .._identifiability import InformationAnalysis, analyse_gram
+from .._identifiability import InformationAnalysis, analyse_gram, describe_parameter
+from .._region import region_problems
 from .._model import scalar_reduction
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
-from ._objective import N_PARAMS, PARAM_NAMES, ScalarProblem, pack
+from ._objective import COSTS, N_PARAMS, PARAM_NAMES, ScalarProblem, pack, unpack
+from ._quadric import closed_form_start, fit_sphere
+from ._roots import Plane, choose_root, circle_offset, mirror_roots, null_spread, planar_start, plane_of
 
 __all__ = [
     "EstimateOutcome",
@@ -243,12 +246,26 @@ class ScalarEstimator:
     """
 
     method: str = "base"
+    #: Default scalar cost of the method (``cost=None``); the paper's methods keep its eq. (22).
+    default_cost: str = "magnitude"
+    #: Whether ``_estimate`` refines its start locally (a second start finds the other root).
+    refines_start: bool = False
+    #: Whether ``_estimate`` honours ``self.anchor_`` (a Gaussian penalty anchoring weak parameters).
+    supports_anchor: bool = False
+    #: Whether the method stops on a budget rather than a convergence test (stochastic searches).
+    budget_only: bool = False
 
     def __init__(
-        self, *, fix_matrix: ArrayLike | None = None, model: str = "full", callback: Callable | None = None
+        self,
+        *,
+        fix_matrix: ArrayLike | None = None,
+        model: str = "full",
+        cost: str | None = None,
+        callback: Callable | None = None,
     ) -> None:
         self.fix_matrix = fix_matrix
         self.model = model
+        self.cost = cost
         self.callback = callback
 
     # --- to be implemented -------------------------------------------------------------
@@ -261,7 +278,11 @@ class ScalarEstimator:
         """Settings recorded in the provenance (JSON-ready)."""
         return {k: v for k, v in vars(self).items() if not k.endswith("_") and k != "callback" and _plain(v)}
 
-    # --- the common path ---------------------------------------------------------------------
+    def _user_prior(self) -> bool:
+        """Whether the user gave a prior (then nothing is anchored by default)."""
+        return getattr(self, "prior", None) is not None or getattr(self, "tolerances", None) is not None
+
+    # --- the one pipeline: validate → start → solve → finish ----------------------------
     def fit(
         self,
         b: ArrayLike,
@@ -270,6 +291,8 @@ class ScalarEstimator:
         weights: ArrayLike | None = None,
         units: str = "nT",
         provenance: dict | None = None,
+        field_ned: ArrayLike | None = None,
+        attitude: ArrayLike | None = None,
     ) -> ScalarEstimator:
         """Estimate the correction from raw readings and a reference magnitude.
 
@@ -287,12 +310,76 @@ class ScalarEstimator:
             Unit of ``b`` and ``reference``, recorded in the calibration.
         provenance : dict, optional
             Extra provenance (input file, sha256, ...) stored in the result.
+        field_ned : array_like, shape (3,) or (n, 3), optional
+            The reference field *vector* (north, east, down; ``units``), e.g.
+            the IGRF at the site. A magnitude fit does not use it, but it
+            decides between the two offset roots of a single-axis rotation
+            (``docs/uncertainty.md``, "Mirror offset").
+        attitude : array_like, shape (n, 3), optional
+            Roll, pitch, heading (degrees), used with ``field_ned`` for the same
+            decision; without it the vehicle is taken to be upright.
 
         Returns
         -------
         self
         """
         start_time = time.perf_counter()
+        arr, ref, w, notes = self._validate(b, reference, weights)
+        n = arr.shape[0]
+        ref_info: dict[str, Any]
+        if ref is None:
+            ref_info = {"kind": "estimated"}
+        else:
+            ref_info = {"kind": "constant" if np.ptp(ref) == 0 else "per-sample", "total": float(ref.mean())}
+        cost_kind = self.default_cost if getattr(self, "cost", None) is None else self.cost
+        if cost_kind not in COSTS:
+            raise UsageError(f"cost: unknown cost {cost_kind!r}; choose one of {', '.join(COSTS)}")
+        problem = ScalarProblem(arr, ref if ref is not None else _unit_reference(arr), w, cost_kind)
+        free, fixed_w = self._free_parameters()
+        geometry = plane_of(arr)
+        theta0 = self._start(problem, fixed_w, geometry)
+        if getattr(self, "model", "full") == "diagonal" and fixed_w is None:
+            theta0[[1, 2, 4]] = 0.0
+
+        anchor_wanted = self.supports_anchor and fixed_w is None and not self._user_prior() and free[:6].any()
+        # Single-axis data are anchored from the start (their valley has no end); otherwise the
+        # residual variance the decision needs is known only after a first fit.
+        single_axis = geometry.ratio < SINGLE_AXIS_RATIO
+        self.anchor_ = _anchor(problem, theta0, free) if anchor_wanted and single_axis else None
+        outcome = self._run(problem, theta0, free, units)
+        if anchor_wanted and self.anchor_ is None:
+            self.anchor_ = _anchor(problem, outcome.theta, free)
+        if self.anchor_ is not None and outcome.extra.get("prior") != "anchor":
+            again = self._run(problem, outcome.theta, free, units)
+            again.nit += outcome.nit
+            again.nfev += outcome.nfev
+            outcome = again
+        if fixed_w is not None:
+            outcome.theta[:6] = theta0[:6]
+        ambiguity = None
+        if geometry.planar or plane_of(problem.corrected(outcome.theta)).planar:
+            outcome, ambiguity = self._resolve_mirror(problem, outcome, free, units, field_ned, attitude, n)
+        self.result_ = outcome
+        self.calibration_ = self._finish(
+            problem,
+            arr,
+            ref,
+            ref_info,
+            outcome,
+            free,
+            fixed_w,
+            units,
+            provenance,
+            notes,
+            time.perf_counter() - start_time,
+            ambiguity,
+        )
+        self.matrix_ = self.calibration_.matrix
+        self.offset_ = self.calibration_.offset
+        return self
+
+    def _validate(self, b, reference, weights):
+        """Readings, reference, weights and the notes the checks leave (one place for input rules)."""
         arr = validate_readings(b)
         n = arr.shape[0]
         ref = validate_reference(reference, n, arr)
@@ -307,16 +394,10 @@ class ScalarEstimator:
                 f"only {n} samples for up to 9 parameters: the fit is nearly saturated, its residual is "
                 "optimistic and its uncertainties are rough; record more orientations if you can"
             )
-        ref_info: dict[str, Any]
-        if ref is None:
-            work_ref = np.ones(n)
-            ref_info = {"kind": "estimated"}
-        else:
-            work_ref = ref
-            ref_info = {"kind": "constant" if np.ptp(ref) == 0 else "per-sample", "total": float(ref.mean())}
-        w = validate_weights(weights, n)
-        problem = ScalarProblem(arr, work_ref if ref is not None else _unit_reference(arr), w)
+        return arr, ref, validate_weights(weights, n), notes
 
+    def _free_parameters(self) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None]:
+        """Which of the 9 parameters are estimated, and the fixed matrix if any."""
         free = np.ones(N_PARAMS, bool)
         fixed_w = None
         model = getattr(self, "model", "full")
@@ -330,13 +411,12 @@ class ScalarEstimator:
         if self.fix_matrix is not None:
             fixed_w = validate_matrix(self.fix_matrix)
             free[:6] = False
+        return free, fixed_w
 
-        theta0 = self._start(problem, fixed_w)
-        if model == "diagonal" and fixed_w is None:
-            theta0[[1, 2, 4]] = 0.0
+    def _run(self, problem, theta0, free, units) -> EstimateOutcome:
+        """``_estimate`` with the progress callback converted to data units."""
         user_callback = self.callback
         if user_callback is not None:
-            # Progress in data units: the estimators report the normalised cost.
             n_eff = problem.n if problem.weights is None else float(problem.weights.sum())
 
             def callback(iteration, info, _user=user_callback, _s=problem.scale, _n=n_eff):
@@ -346,44 +426,102 @@ class ScalarEstimator:
 
             self.callback = callback
         try:
-            outcome = self._estimate(problem, theta0, free)
+            return self._estimate(problem, np.array(theta0, dtype=float), free)
         finally:
             self.callback = user_callback
+
+    def _start(
+        self, problem: ScalarProblem, fixed_w: NDArray[np.float64] | None, geometry: Plane
+    ) -> NDArray[np.float64]:
+        """Closed-form start: ellipsoid/sphere fit; on single-axis data one of the circle's two roots."""
+        if fixed_w is None and not geometry.planar:
+            theta0, how = closed_form_start(problem)
+            self.start_ = how
+            return theta0
         if fixed_w is not None:
-            outcome.theta[:6] = theta0[:6]
-        self.result_ = outcome
-        self.calibration_ = self._finish(
-            problem,
-            arr,
-            ref,
-            ref_info,
-            outcome,
-            free,
-            fixed_w,
-            units,
-            provenance,
-            notes,
-            time.perf_counter() - start_time,
+            _, r0 = scalar_reduction(fixed_w)
+        else:
+            w0, h0 = planar_start(problem.b, problem.reference)
+            self.start_ = "in-plane ellipse, anchor defaults along the axis (single-axis rotation)"
+            return pack(scalar_reduction(w0)[1], h0)
+        corrected = problem.b @ r0.T
+        if plane_of(corrected).planar:
+            centre = circle_offset(corrected, problem.reference)
+            self.start_ = "circle (single-axis rotation: one of two offset roots)"
+        else:
+            centre, _ = fit_sphere(corrected)
+            self.start_ = "sphere of the corrected readings"
+        return pack(r0, np.linalg.solve(r0, centre))
+
+    def _resolve_mirror(self, problem, outcome, free, units, field_ned, attitude, n):
+        """Examine both offset roots of a (nearly) single-axis rotation and keep one (``_roots``)."""
+        s = problem.scale
+        r, h = unpack(outcome.theta)
+        h_plus, h_minus, t, normal = mirror_roots(r, h, problem.b, problem.reference)
+        if t * s <= 1e-9 * s:
+            return outcome, None
+        candidates = []
+        for h_root in (h_plus, h_minus):
+            theta = pack(r, h_root)
+            if self.refines_start and free[6:].any():
+                cand = self._run(problem, theta, free, units)
+                if not free[:6].any():
+                    cand.theta[:6] = outcome.theta[:6]
+            else:
+                cand = EstimateOutcome(
+                    theta,
+                    outcome.status,
+                    outcome.message,
+                    outcome.nit,
+                    outcome.nfev,
+                    outcome.history,
+                    outcome.extra,
+                    outcome.penalty,
+                    outcome.weights,
+                )
+            candidates.append(cand)
+        # Compared on the magnitude residual: it is the same at both roots of an exact single-axis
+        # rotation, so any difference is information from the tilt (the geometric residual's
+        # weights differ between the roots and would decide by the noise model alone).
+        magnitude = problem.with_cost("magnitude")
+        costs = []
+        comps = []
+        for cand in candidates:
+            wts = cand.weights if cand.weights is not None else problem.weights
+            res = magnitude.residual(cand.theta)
+            costs.append(float(res @ res if wts is None else res @ (wts * res)))
+            comps.append(float(np.mean(problem.corrected(cand.theta) @ normal)) * s)
+        k = int(free.sum())
+        sigma2 = min(costs) / max(n - k, 1)
+        expected = _expected_component(normal, field_ned, attitude, n)
+        offsets = tuple(unpack(c.theta)[1] * s for c in candidates)
+        p = problem.corrected(candidates[0].theta)
+        rho = float(np.sqrt(max(np.mean(np.sum(p * p, axis=1) - (p @ normal) ** 2), 0.0)))
+        n_eff = float(n if problem.weights is None else problem.weights.sum() ** 2 / np.sum(problem.weights**2))
+        null_std = null_spread(rho, t, float(np.sqrt(np.mean(problem.reference**2))), n_eff)
+        choice = choose_root(
+            (costs[0], costs[1]), sigma2, (comps[0], comps[1]), offsets, expected, units, null_std=null_std
         )
-        self.matrix_ = self.calibration_.matrix
-        self.offset_ = self.calibration_.offset
-        return self
+        chosen = candidates[choice.index]
+        chosen.nit = max(chosen.nit, outcome.nit)
+        chosen.nfev += outcome.nfev if chosen is not outcome else 0
+        other = offsets[1 - choice.index]
+        ambiguity = {
+            "kind": "mirror-offset",
+            "resolved_by": choice.resolved_by,
+            "axis": normal.tolist(),
+            "chosen_offset": offsets[choice.index].tolist(),
+            "other_offset": other.tolist(),
+            "axis_component": comps[choice.index],
+            "expected_axis_component": expected,
+            "delta_chi2": float(abs(costs[1] - costs[0]) / sigma2) if sigma2 > 0 else None,
+            "note": choice.note,
+        }
+        return chosen, ambiguity
 
-    def _start(self, problem: ScalarProblem, fixed_w: NDArray[np.float64] | None) -> NDArray[np.float64]:
-        from ._lm import closed_form_start
-
-        theta0, how = closed_form_start(problem)
-        self.start_ = how
-        if fixed_w is not None:
-            _, r_fixed = scalar_reduction(fixed_w)
-            # Offset start from the fixed matrix: sphere fit of the corrected data.
-            from ._quadric import fit_sphere
-
-            centre, _ = fit_sphere(problem.b @ r_fixed.T)
-            theta0 = pack(r_fixed, np.linalg.solve(r_fixed, centre))
-        return theta0
-
-    def _finish(self, problem, arr, ref, ref_info, outcome, free, fixed_w, units, provenance, notes, elapsed):
+    def _finish(
+        self, problem, arr, ref, ref_info, outcome, free, fixed_w, units, provenance, notes, elapsed, ambiguity
+    ):
         s = problem.scale
         theta = outcome.theta
         r_mat, h = problem.to_data_units(theta)
@@ -408,12 +546,12 @@ class ScalarEstimator:
             mode = "scalar"
         after_vec = (arr - h) @ matrix.T
         after = np.linalg.norm(after_vec, axis=1) - ref_used
-        spikes = _spikes(after, float(np.mean(ref_used)))
+        spikes = spike_rows(after, float(np.mean(ref_used)))
         if spikes.size and getattr(self, "loss", "linear") == "linear":
             warn_list.append(
-                f"{spikes.size} samples (first: sample {spikes[0] + 1}) are off the fit by more than 8× the robust "
-                "spread of the others: spikes? use a robust loss (loss='huber', --loss huber with method lm) "
-                "or remove them"
+                f"{spikes.size} samples (first: sample {spikes[0] + 1}) are off the fit by more than "
+                f"{SPIKE_SIGMAS:g}× the robust spread of the others: spikes? use a robust loss (loss='huber', "
+                "--loss huber with method lm) or remove them"
             )
         metrics = total_field_metrics(arr, after_vec, ref_used)
         # Information analysis on the estimated parameters, in data units (h in units, R dimensionless).
@@ -460,9 +598,42 @@ class ScalarEstimator:
             msg = "weakly determined by this manoeuvre: " + "; ".join(info.weak_directions)
             warn_list.append(msg)
             warnings.warn(msg, IdentifiabilityWarning, stacklevel=3)
+        anchor = getattr(self, "anchor_", None)
+        anchored_names: list[str] = []
+        if anchor is not None and outcome.penalty is not None:
+            weak_load = np.zeros(len(names))
+            for vec in np.atleast_2d(info.weak_vectors):
+                if vec.size == len(names):
+                    weak_load = np.maximum(weak_load, np.abs(vec) / max(np.max(np.abs(vec)), 1e-300))
+            anchored_names = [nm for nm, ld in zip(names, weak_load) if not nm.startswith("h_") and ld >= 0.25]
+            if not anchored_names and info.weak_directions:
+                anchored_names = [nm for nm in names if not nm.startswith("h_")]
+            if anchored_names:
+                warn_list.append(
+                    "the manoeuvre does not determine "
+                    + ", ".join(f"{nm} ({describe_parameter(nm)})" for nm in anchored_names)
+                    + f": anchored at seamag's defaults (scale 1 ± {ANCHOR_SCALE:g}, shear 0 ± "
+                    f"{ANCHOR_SHEAR_DEG:g}°; docs/uncertainty.md); the uncertainties include that anchor — check "
+                    "the predicted error at your survey attitudes (--survey-attitudes) or tilt the vehicle"
+                )
+        if ambiguity is not None:
+            words = ambiguity["note"]
+            chosen = ", ".join(f"{v:.6g}" for v in ambiguity["chosen_offset"])
+            other = ", ".join(f"{v:.6g}" for v in ambiguity["other_offset"])
+            if ambiguity["resolved_by"] != "data":
+                msg = (
+                    f"single-axis rotation: two offsets fit every sample equally, h = [{chosen}] {units} (kept) and "
+                    f"h' = [{other}] {units}; {words}"
+                )
+                if ambiguity["resolved_by"] == "plausibility":
+                    msg += (
+                        " — give the reference vector (--site/--date or --field-ned) to decide by the field's "
+                        "down component, or tilt the vehicle during the calibration"
+                    )
+                warn_list.append(msg)
         if outcome.status <= 0:
             msg = f"{self.method}: {outcome.message}"
-            iterative_stop = outcome.status == 0 or (self.method == "lm" and outcome.status == -2)
+            iterative_stop = outcome.status in (0, -2)
             if iterative_stop and info.weak_directions:
                 msg += (
                     " — the cost keeps falling along a direction this manoeuvre does not determine, so "
@@ -479,17 +650,34 @@ class ScalarEstimator:
             wsum = problem.n if problem.weights is None else float(problem.weights.sum())
             hist["rmse"] = (np.sqrt(c / wsum) * s).tolist()
             hist["relative_error"] = (np.sqrt(c / wsum) * s / float(np.mean(ref_used))).tolist()
+        refused = region_problems(matrix, h, float(np.mean(ref_used)), units)
+        state = fit_state(outcome.status, self.budget_only, bool(refused))
+        if refused:
+            warn_list.insert(
+                0,
+                f"{self.method}: refused — the estimate is outside the physical region ("
+                + "; ".join(refused)
+                + "); no calibration is written or applied",
+            )
         fit = {
             "status": int(outcome.status),
-            "success": bool(outcome.status > 0),
+            "state": state,
+            "success": bool(outcome.status > 0) and not refused,
+            "refused": refused or None,
             "message": outcome.message,
             "nit": int(outcome.nit),
             "nfev": int(outcome.nfev),
             "start": getattr(self, "start_", None),
+            "cost": problem.cost_kind,
+            "anchored": anchored_names or None,
             "elapsed_s": float(elapsed),
             "history": hist,
             **outcome.extra,
         }
+        if ambiguity is not None:
+            identifiability = {**info.to_dict(), "ambiguity": ambiguity}
+        else:
+            identifiability = info.to_dict()
         prov = {"settings": self._settings(), **(provenance or {})}
         cal = Calibration(
             matrix=matrix,
@@ -500,7 +688,7 @@ class ScalarEstimator:
             reference=ref_info,
             metrics=metrics,
             uncertainty=uncertainty,
-            identifiability=info.to_dict(),
+            identifiability=identifiability,
             warnings=tuple(warn_list),
             provenance=prov,
             fit=fit,
@@ -560,18 +748,148 @@ def _unit_reference(arr: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.full(arr.shape[0], float(np.sqrt(np.mean(np.sum(centred**2, axis=1)))))
 
 
-def _spikes(after: NDArray[np.float64], field: float) -> NDArray[np.intp]:
-    """Indices of isolated outliers of the residual ``after`` (data units): beyond 8 robust σ.
+#: Residuals beyond this many robust standard deviations (1.4826·MAD) are spikes — the one rule.
+SPIKE_SIGMAS = 8.0
 
-    Only a few (at most 5 %) of at least 50 samples count as spikes; more is a misfit, not spikes.
-    ``field`` (the mean reference) sets a floor of 1e-6 of the field for exact, noise-free data.
+
+def spike_rows(
+    after: NDArray[np.float64], field: float, *, scale: float | None = None, limit: bool = True
+) -> NDArray[np.intp]:
+    """Indices of isolated outliers of a residual (data units): the one spike rule of every method.
+
+    Beyond :data:`SPIKE_SIGMAS` robust standard deviations (``1.4826·MAD``, or
+    ``scale`` when given, e.g. a robust loss's ``f_scale``) of the median.
+    Only a few (at most 5 %) of at least 50 samples count as spikes; more is
+    a misfit, not spikes (``limit=False``: a robust fit's flagged rows, however
+    many). ``field`` (the mean reference, in the residual's unit) sets a floor
+    of 1e-6 of the field for exact, noise-free data.
     """
-    if after.size < 50:
+    if after.size < 50 and limit:
         return np.array([], dtype=np.intp)
     centre = np.median(after)
-    sigma = 1.4826 * np.median(np.abs(after - centre))
-    hits = np.flatnonzero(np.abs(after - centre) > max(8.0 * sigma, 1e-6 * field))
-    return hits if hits.size <= 0.05 * after.size else np.array([], dtype=np.intp)
+    sigma = 1.4826 * np.median(np.abs(after - centre)) if scale is None else float(scale)
+    hits = np.flatnonzero(np.abs(after - centre) > max(SPIKE_SIGMAS * sigma, 1e-6 * field))
+    return hits if hits.size <= 0.05 * after.size or not limit else np.array([], dtype=np.intp)
+
+
+#: The status vocabulary of every fit (``Calibration.fit["state"]``), documented in docs/methods.md.
+STATES = {
+    "converged": "the method's convergence test passed (or its closed form was solved)",
+    "budget-spent": "a stochastic search used its whole budget; it may still be above the optimum",
+    "iteration-limit": "the iteration limit was reached before the convergence test passed",
+    "stopped": "the search stopped at the edge of the physical region along an undetermined direction",
+    "failed": "the method could not produce an estimate from these data",
+    "refused": "the estimate is outside the physical region: no calibration is written or applied",
+}
+
+
+def fit_state(status: int, budget_only: bool, refused: bool) -> str:
+    """The word of :data:`STATES` for an optimiser status (scipy's convention: > 0 success)."""
+    if refused:
+        return "refused"
+    if status > 0:
+        return "budget-spent" if budget_only else "converged"
+    return {0: "iteration-limit", -2: "stopped"}.get(status, "failed")
+
+
+#: The defaults that anchor parameters a manoeuvre does not determine (1σ of a Gaussian penalty
+#: centred on a sensor at its nominal scale): scale 1 ± 5 %, shears 0 ± 2°.
+ANCHOR_SCALE = 0.05
+ANCHOR_SHEAR_DEG = 2.0
+#: Spread across the readings' plane (over their in-plane radius) below which the record is treated as
+#: a single-axis rotation from the start (tilt changes of about half a degree or less).
+SINGLE_AXIS_RATIO = 0.01
+#: Curvature, in units of n·σ², below which a direction's "information" is the noise's own.
+NOISE_CURVATURE = 100.0
+
+
+def _anchor(
+    problem: ScalarProblem, theta: NDArray[np.float64], free: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """Anchor for the parameters the data leave undetermined at ``theta``, or None if there are none.
+
+    Returns ``(μ, P_fit, P_prior)`` in normalised θ: the centre (``R = I``), a
+    strong penalty on the matrix part of the weak subspace that pins the fit
+    there (the data's cost along such a valley changes only through the noise,
+    which would otherwise pull the estimate to an arbitrary end of it), and
+    the prior precision per unit residual variance that the covariance uses
+    (1σ :data:`ANCHOR_SCALE` on scales and :data:`ANCHOR_SHEAR_DEG` on shears,
+    restricted to the same subspace). Directions the data determine carry no
+    penalty, so nothing they determine is biased.
+    """
+    basis, gram = _weak_basis(problem, theta, free)
+    if basis is None:
+        return None
+    tau = _anchor_tau()
+    k = basis.shape[1]
+    u_full = np.zeros((N_PARAMS, k))
+    u_full[:6] = basis
+    p_fit = u_full @ u_full.T * (1e-3 * float(np.trace(gram)) / max(int(free.sum()), 1))
+    sigma_u = basis.T @ np.diag(tau**2) @ basis  # prior covariance along the anchored directions
+    p_prior = u_full @ np.linalg.inv(sigma_u) @ u_full.T
+    mask = np.outer(free, free)
+    return pack(np.eye(3), np.zeros(3)), p_fit * mask, p_prior * mask
+
+
+def _anchor_tau() -> NDArray[np.float64]:
+    """1σ of the anchor's defaults for the six matrix parameters (normalised θ)."""
+    shear = np.deg2rad(ANCHOR_SHEAR_DEG)
+    return np.array([ANCHOR_SCALE, shear, shear, ANCHOR_SCALE, shear, ANCHOR_SCALE])
+
+
+def _weak_basis(problem, theta, free):
+    """Orthonormal basis (6, m) of the matrix directions the data know less well than the defaults.
+
+    The data's information on the matrix, the offset marginalised out (Schur
+    complement of the Gram matrix, over the residual variance at ``theta``),
+    is compared with the anchor prior's: directions where the whitened
+    information is below 1 — the data determine them worse than "scale 1 ± 5 %,
+    shear 0 ± 2°" — are returned. Also returns the Gram matrix.
+    """
+    if not np.all(np.isfinite(theta)):
+        return None, None
+    gram, _ = _gram(problem, theta, free, problem.weights)
+    # A robust residual variance: spikes must not make the data look uninformative.
+    res = problem.residual(theta)
+    sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
+    free_idx = np.flatnonzero(free)
+    r_sel = np.flatnonzero(free_idx < 6)
+    h_sel = np.flatnonzero(free_idx >= 6)
+    if r_sel.size == 0:
+        return None, gram
+    g_rr = gram[np.ix_(r_sel, r_sel)]
+    if h_sel.size:
+        g_rh = gram[np.ix_(r_sel, h_sel)]
+        g_rr = g_rr - g_rh @ np.linalg.pinv(gram[np.ix_(h_sel, h_sel)]) @ g_rh.T
+    tau = _anchor_tau()[free_idx[r_sel]]
+    whitened = (tau[:, None] * g_rr * tau[None, :]) / sigma2
+    evals, evecs = np.linalg.eigh((whitened + whitened.T) / 2)
+    # Noise alone gives an undetermined direction a curvature of about n·σ² (the Jacobian at noisy
+    # samples): NOISE_CURVATURE times that, in whitened units n·τ², is not information either.
+    floor = NOISE_CURVATURE * problem.n * float(np.mean(tau**2))
+    weak = evals < max(1.0, floor)
+    if not weak.any():
+        return None, gram
+    dirs = np.zeros((6, int(weak.sum())))
+    dirs[free_idx[r_sel]] = tau[:, None] * evecs[:, weak]
+    q, _ = np.linalg.qr(dirs)
+    return q, gram
+
+
+def _expected_component(normal, field_ned, attitude, n) -> float | None:
+    """The reference field's mean component along the rotation axis (data units), or None."""
+    if field_ned is None:
+        return None
+    m = np.broadcast_to(np.asarray(field_ned, dtype=float), (n, 3))
+    if attitude is not None:
+        from .._attitude import ned_to_body
+
+        att = np.asarray(attitude, dtype=float)
+        body = ned_to_body(m, att[:, 0], att[:, 1], att[:, 2])
+        return float(np.mean(body @ normal))
+    if normal[2] < 0.5:
+        return None  # the axis is far from the body's vertical: upright or not cannot be assumed
+    return float(np.mean(m[:, 2]))
 
 
 def _rms(x: NDArray[np.float64]) -> float:

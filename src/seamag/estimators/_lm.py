@@ -16,12 +16,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import UsageError
-from ._base import EstimateOutcome, ScalarEstimator
+from ._base import SPIKE_SIGMAS, EstimateOutcome, ScalarEstimator, spike_rows
 from ._objective import N_PARAMS, JointProblem, ScalarProblem, pack
-from ._quadric import fit_quadric, fit_sphere, quadric_to_correction
+from ._quadric import SUBSET_SIZE, closed_form_start
 
-#: Samples in the strided subset on which lm does its first iterations (large records only).
-SUBSET_SIZE = 4000
 #: Records longer than this are evaluated in chunks of this many samples (bounded memory).
 CHUNK = 262_144
 
@@ -35,8 +33,8 @@ STATUS_MESSAGES = {
     -1: "the damped step could not reduce the cost (numerically singular problem)",
     0: "the maximum number of iterations was reached before convergence",
     1: "converged: gradient norm below gtol",
-    2: "converged: relative cost reduction below ftol",
-    3: "converged: relative step size below xtol",
+    2: "converged: a full Gauss–Newton step would lower the cost by less than ftol (relative)",
+    3: "converged: relative step size below xtol at a Gauss–Newton step",
 }
 
 
@@ -79,26 +77,6 @@ class LMResult:
         return STATUS_MESSAGES[self.status]
 
 
-def closed_form_start(problem: ScalarProblem) -> tuple[NDArray[np.float64], str]:
-    """A start θ from the algebraic ellipsoid fit, falling back to a sphere fit.
-
-    Returns
-    -------
-    theta : ndarray, shape (9,)
-    how : str
-        ``"ellipsoid"`` or ``"sphere (…reason…)"``.
-    """
-    magnitude = float(np.sqrt(np.mean(problem.reference**2)))
-    # A start need not see every sample: an evenly strided subset of large records.
-    b = problem.b if problem.n < 4 * SUBSET_SIZE else problem.b[:: problem.n // SUBSET_SIZE]
-    fit = fit_quadric(b)
-    if fit.is_ellipsoid:
-        r, h = quadric_to_correction(fit, magnitude)
-        return pack(r, h), "ellipsoid"
-    centre, radius = fit_sphere(b)
-    return pack(np.eye(3) * (magnitude / radius), centre), f"sphere ({fit.message})"
-
-
 def levenberg_marquardt(
     problem: ScalarProblem | JointProblem,
     theta0: NDArray[np.float64],
@@ -127,11 +105,16 @@ def levenberg_marquardt(
         Iteration limit (status 0 when reached).
     ftol, xtol, gtol : float
         Stopping criteria, checked in this order each iteration:
-        ``|Jᵀr|∞ ≤ gtol·max(cost, tiny)`` (status 1); an accepted step with
-        ``Δcost ≤ ftol·cost`` (status 2); ``|δ| ≤ xtol·(|θ| + xtol)`` (status 3),
-        or an accepted step with gain ratio above 0.75 and ``|δ| ≤ √xtol·(|θ| + √xtol)``:
-        Gauss–Newton then converges quadratically and the next step would be
-        below ``xtol`` (status 3, without computing the Jacobian again).
+        ``|Jᵀr|∞ ≤ gtol·max(cost, tiny)`` (status 1); the decrease a full
+        (undamped) Gauss–Newton step predicts, ``gᵀ(JᵀJ)⁻¹g``, below
+        ``ftol·cost`` (status 2); ``|δ| ≤ xtol·(|θ| + xtol)`` while that
+        predicted decrease is below ``√ftol·cost`` (status 3), or an accepted
+        step with gain ratio above 0.75, ``|δ| ≤ √xtol·(|θ| + √xtol)`` and a
+        predicted decrease below ``√ftol·cost`` before it: Gauss–Newton then
+        converges quadratically and the next step would be below ``xtol``
+        (status 3, without computing the Jacobian again). A small damped step
+        or a small cost reduction alone never counts as convergence: in a flat
+        valley both are small one step in, far from the minimum.
     penalty : (ndarray (9,), ndarray (9, 9)), optional
         ``(μ, P)``: a Gaussian prior as a quadratic penalty in normalised θ
         (MAP estimation; ``P = σ²·Σ⁻¹`` for a prior covariance ``Σ`` and
@@ -230,11 +213,18 @@ def levenberg_marquardt(
     status = 0
     nit = 0
     quad_tol = np.sqrt(xtol)
+    dec_tol = np.sqrt(ftol)
+    decrement = np.inf  # predicted decrease of a full Gauss–Newton step at the current θ
     while nit < max_iterations:
         if np.max(np.abs(g)) <= gtol * max(cost, 1e-300) ** 0.5:
             status = 1
             break
         dg = np.maximum(np.diag(a), diag_floor)
+        if not np.isfinite(decrement):
+            decrement = _gauss_newton_decrement(a, g, dg)
+            if decrement <= ftol * max(cost, 1e-300):
+                status = 2
+                break
         try:
             step = np.linalg.solve(a + mu * np.diag(dg), -g)
         except np.linalg.LinAlgError:
@@ -243,7 +233,7 @@ def levenberg_marquardt(
             continue
         step_norm = float(np.linalg.norm(step))
         theta_norm = float(np.linalg.norm(theta[free]))
-        if step_norm <= xtol * (theta_norm + xtol):
+        if step_norm <= xtol * (theta_norm + xtol) and decrement <= dec_tol * max(cost, 1e-300):
             status = 3
             break
         trial = theta.copy()
@@ -266,15 +256,17 @@ def levenberg_marquardt(
             nu = 2.0
             if callback is not None:
                 callback(nit, theta.copy(), cost)
-            if old - cost <= ftol * old:
-                status = 2
-                break
-            if rho > 0.75 and step_norm <= quad_tol * (theta_norm + quad_tol):
+            if (
+                rho > 0.75
+                and step_norm <= quad_tol * (theta_norm + quad_tol)
+                and decrement <= dec_tol * max(old, 1e-300)
+            ):
                 # Gauss–Newton converges quadratically here: the next step would be below xtol.
                 status = 3
                 break
             r, jac, cost, a, g = evaluate(theta, current)
             fresh = True
+            decrement = np.inf
         else:
             mu *= nu
             nu *= 2.0
@@ -287,6 +279,16 @@ def levenberg_marquardt(
         else:
             r, jac = problem.residual(theta), None
     return LMResult(theta, cost, status, nit, nfev, jac, r, history)
+
+
+def _gauss_newton_decrement(a: NDArray[np.float64], g: NDArray[np.float64], dg: NDArray[np.float64]) -> float:
+    """``gᵀA⁻¹g``: the cost decrease an undamped Gauss–Newton step predicts (diagonal floored)."""
+    try:
+        step = np.linalg.solve(a + np.diag(dg - np.diag(a)) * (dg > np.diag(a)), g)
+    except np.linalg.LinAlgError:
+        return np.inf
+    value = float(g @ step)
+    return value if np.isfinite(value) and value >= 0 else np.inf
 
 
 class LMCalibrator(ScalarEstimator):
@@ -335,6 +337,9 @@ class LMCalibrator(ScalarEstimator):
     """
 
     method = "lm"
+    default_cost = "geometric"
+    refines_start = True
+    supports_anchor = True
 
     def __init__(
         self,
@@ -349,9 +354,10 @@ class LMCalibrator(ScalarEstimator):
         loss: str = "linear",
         f_scale: float | None = None,
         fix_matrix: ArrayLike | None = None,
+        cost: str | None = None,
         callback: Callable | None = None,
     ) -> None:
-        super().__init__(fix_matrix=fix_matrix, model=model, callback=callback)
+        super().__init__(fix_matrix=fix_matrix, model=model, cost=cost, callback=callback)
         self.max_iterations = max_iterations
         self.ftol = ftol
         self.xtol = xtol
@@ -413,11 +419,22 @@ class LMCalibrator(ScalarEstimator):
             penalty = (mu, sigma2 * _safe_inverse(cov))
             extra["prior"] = "calibration" if self.prior is not None else "tolerances"
             extra["ml_offset"] = (ml.x[6:] * problem.scale).tolist()
-        res = self._lm(problem, theta0, free, penalty, cb)
+        elif getattr(self, "anchor_", None) is not None:
+            # The base found directions the manoeuvre does not determine: pin their matrix part at
+            # the anchor (strong penalty), then hand the covariance the prior of the documented
+            # defaults along them (σ̂²·P_prior: MAP posterior, honest along the anchored directions).
+            mu, p_fit, p_prior = self.anchor_
+            res = self._lm(problem, theta0, free, (mu, p_fit), cb)
+            r_w = res.residual if problem.weights is None else res.residual * np.sqrt(problem.weights)
+            sigma2 = float(r_w @ r_w) / max(problem.n - int(free.sum()), 1)
+            penalty = (mu, sigma2 * p_prior)
+            extra["prior"] = "anchor"
+        if extra.get("prior") != "anchor":
+            res = self._lm(problem, theta0, free, penalty, cb)
         weights = None
         if self.loss != "linear":
             res, weights, scale, n_irls = self._irls(problem, res, free, penalty, cb)
-            flagged = np.flatnonzero(np.abs(res.residual) > SPIKE_SIGMAS * scale)
+            flagged = spike_rows(res.residual, 1.0, scale=scale, limit=False)
             extra.update(
                 {
                     "loss": self.loss,
@@ -446,12 +463,24 @@ class LMCalibrator(ScalarEstimator):
                 raise UsageError("f_scale: the robust loss scale must be positive (data units)")
             scale = float(self.f_scale) / problem.scale
         else:
+            # Gross spikes distort the ordinary fit enough to hide behind its MAD: refit once without
+            # the rows the spike rule flags, then take the scale from that fit.
+            hits = spike_rows(res.residual, 1.0)
+            if hits.size:
+                trim = np.ones(problem.n) if problem.weights is None else problem.weights.copy()
+                trim[hits] = 0.0
+                res = self._lm(problem.with_weights(trim), res.x, free, penalty, cb)
             mad = float(np.median(np.abs(res.residual - np.median(res.residual))))
             scale = max(1.4826 * mad, 1e-12)
         base_w = problem.weights
         weights = None
         n_irls = 0
         for n_irls in range(1, 31):  # noqa: B007 - the count is reported
+            if self.f_scale is None and n_irls > 1:
+                # The scale follows the fit: spikes inflate the first fit's MAD, which would leave
+                # them half their weight (an M-estimate with a re-estimated MAD scale).
+                mad = float(np.median(np.abs(res.residual - np.median(res.residual))))
+                scale = max(1.4826 * mad, 1e-12)
             w = _robust_weights(self.loss, res.residual / scale)
             if base_w is not None:
                 w = w * base_w
@@ -495,8 +524,6 @@ class LMCalibrator(ScalarEstimator):
 
 #: Robust losses (IRLS weights as functions of z = r / f_scale).
 LOSSES = ("linear", "huber", "soft_l1")
-#: Residuals beyond this many robust scales are flagged as spikes.
-SPIKE_SIGMAS = 5.0
 
 
 def _robust_weights(loss: str, z: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,4 +1,4 @@
-"""The scalar calibration cost: one residual, one Jacobian, used by every estimator.
+r"""The scalar calibration cost: one residual, one Jacobian, used by every estimator.
 
 Parameters (the paper's 9 unknowns of eq. 12) are packed as::
 
@@ -9,7 +9,18 @@ with ``R`` upper triangular and ``h`` the offset. The residual of sample *i* is
 .. math:: r_i(θ) = |R·(B_i − h)| − F_i
 
 and the cost is the paper's eq. (22), ``f(θ) = Σ r_i²`` (note: *not* halved as
-scipy's ``least_squares.cost``). Everything here works on a :class:`ScalarProblem`,
+scipy's ``least_squares.cost``). That *magnitude* cost is maximum likelihood for
+noise on ``|B|``; for noise on each sensor axis (what a fluxgate has) it is
+biased: shrinking a scale shrinks that axis' noise too, so a weakly excited
+axis is pulled towards a small scale and a large offset. seamag's default is
+the *geometric* residual, the magnitude residual divided by its sensitivity to
+the raw readings (the Sampson, first-order orthogonal distance to the
+ellipsoid ``|R(x − h)| = F`` in the raw readings' space):
+
+.. math:: r_i(θ) = (|R·(B_i − h)| − F_i) / |Rᵀ·u_i|,\qquad u_i = R(B_i − h)/|R(B_i − h)|
+
+Both are here (``ScalarProblem(cost=...)``), with their analytic Jacobians;
+``docs/methods.md`` has the Monte Carlo that chose the default. Everything here works on a :class:`ScalarProblem`,
 in which the data and the reference are divided by one scale ``s`` (the mean
 reference magnitude), so ``R`` is dimensionless and the offset is a fraction of
 the field: the 9 parameters then have comparable size whatever the data's unit,
@@ -25,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "COSTS",
     "JointProblem",
     "N_PARAMS",
     "PARAM_NAMES",
@@ -38,6 +50,8 @@ N_PARAMS = 9
 #: Row/column indices of the six free entries of the upper-triangular ``R``.
 UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 PARAM_NAMES = ("R_xx", "R_xy", "R_xz", "R_yy", "R_yz", "R_zz", "h_x", "h_y", "h_z")
+#: Scalar costs: ``geometric`` (default; per-axis sensor noise) and ``magnitude`` (the paper's eq. 22).
+COSTS = ("geometric", "magnitude")
 
 
 def pack(r: ArrayLike, h: ArrayLike) -> NDArray[np.float64]:
@@ -66,6 +80,9 @@ class ScalarProblem:
         Reference field magnitude per sample, in the unit of ``b``.
     weights : array_like, shape (n,), optional
         Non-negative sample weights (robust fitting, excluded windows).
+    cost : {"magnitude", "geometric"}
+        The residual: ``|R(B − h)| − F`` (the paper's eq. 22), or that divided
+        by ``|Rᵀu|`` (geometric, unbiased under per-axis noise; module notes).
 
     Attributes
     ----------
@@ -77,6 +94,7 @@ class ScalarProblem:
     b: NDArray[np.float64]
     reference: NDArray[np.float64]
     weights: NDArray[np.float64] | None = None
+    cost_kind: str = "magnitude"
     scale: float = field(init=False)
     _design: NDArray[np.float64] | None = field(init=False, default=None, repr=False)
     _bt: NDArray[np.float64] = field(init=False, repr=False)
@@ -90,6 +108,8 @@ class ScalarProblem:
         self.reference = np.ascontiguousarray(f / self.scale)
         if self.weights is not None:
             self.weights = np.ascontiguousarray(self.weights, dtype=float)
+        if self.cost_kind not in COSTS:
+            raise ValueError(f"cost: unknown cost {self.cost_kind!r}; choose one of {', '.join(COSTS)}")
 
     def subset(self, idx: NDArray[np.intp]) -> ScalarProblem:
         """The same problem on the samples ``idx``, with the same normalisation scale.
@@ -102,6 +122,7 @@ class ScalarProblem:
         sub.reference = np.ascontiguousarray(self.reference[idx])
         sub.weights = None if self.weights is None else np.ascontiguousarray(self.weights[idx])
         sub.scale = self.scale
+        sub.cost_kind = self.cost_kind
         sub._design = None
         return sub
 
@@ -110,6 +131,14 @@ class ScalarProblem:
         new = object.__new__(ScalarProblem)
         new.__dict__.update({k: v for k, v in self.__dict__.items() if k != "_ws"})
         new.weights = None if weights is None else np.ascontiguousarray(weights, dtype=float)
+        return new
+
+    def with_cost(self, cost_kind: str) -> ScalarProblem:
+        """The same problem (shared arrays) with another residual (:data:`COSTS`)."""
+        if cost_kind not in COSTS:
+            raise ValueError(f"cost: unknown cost {cost_kind!r}; choose one of {', '.join(COSTS)}")
+        new = self.with_weights(self.weights)
+        new.cost_kind = cost_kind
         return new
 
     @property
@@ -143,7 +172,10 @@ class ScalarProblem:
         return (self.b[idx] - h) @ r.T
 
     def residual(self, theta: ArrayLike, idx: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
-        """``r_i = |R·(B_i − h)| − F_i`` (normalised units), shape (n,)."""
+        """``r_i`` of the problem's cost (normalised units), shape (n,).
+
+        ``|R·(B_i − h)| − F_i`` (magnitude) or that over ``|Rᵀu_i|`` (geometric).
+        """
         return self._evaluate(np.asarray(theta, dtype=float), idx, with_jacobian=False)[0]
 
     def residual_jacobian(
@@ -171,6 +203,11 @@ class ScalarProblem:
         ``∂r/∂R_jk = u_j·d_k`` (upper-triangular ``j ≤ k``) and ``∂r/∂h = −Rᵀ·u``.
         The Jacobian is returned as the transpose of a C-ordered (9, n) array,
         the layout in which ``JᵀJ`` is one BLAS call.
+
+        Geometric cost, ``r = e/g`` with ``e = |v| − F``, ``q = Rᵀu``, ``g = |q|``,
+        ``p = R·q``, ``s = Rᵀ·p`` and ``a = e/g³``:
+        ``∂r/∂R_jk = u_j·d_k/g − a·q_k·u_j − a·(p_j − g²·u_j)·d_k/|v|`` and
+        ``∂r/∂h_k = −q_k/g + a·(s_k − g²·q_k)/|v|``.
         """
         return self._evaluate(np.asarray(theta, dtype=float), idx, with_jacobian=True, out=out)
 
@@ -204,6 +241,8 @@ class ScalarProblem:
         np.sqrt(norm, out=norm)
         res = np.empty(m) if out is None else out[0]
         np.subtract(norm, self.reference[idx], out=res)
+        if self.cost_kind == "geometric":
+            return _geometric(th, (d0, d1, d2), (v0, v1, v2), norm, res, with_jacobian, out)
         if not with_jacobian:
             return res, None
         jt = np.empty((N_PARAMS, m)) if out is None else out[1]
@@ -260,7 +299,7 @@ class ScalarProblem:
         return c
 
     def population_cost(self, thetas: ArrayLike, idx: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
-        """``f(θ_p)`` for a population of candidates, shape (P,), in one matrix product.
+        """The *magnitude* cost ``f(θ_p)`` for a population of candidates, shape (P,), in one matrix product.
 
         Evaluates ``|R(B−h)|²`` through the quadric form (one ``(n,10)·(10,P)``
         product) instead of a loop over candidates; ``idx`` restricts the sum to
@@ -271,6 +310,43 @@ class ScalarProblem:
         if self.weights is not None:
             return self.weights[idx] @ (res * res)
         return np.einsum("ip,ip->p", res, res)
+
+
+def _geometric(th, d, v, norm, e, with_jacobian, out):
+    """Geometric residual ``e/|Rᵀu|`` and its Jacobian (transposed, (9, m)), from the magnitude terms.
+
+    ``d``, ``v`` are the rows of ``B − h`` and ``R·(B − h)``, ``norm = |v|`` and
+    ``e`` the magnitude residual (overwritten with the geometric one).
+    """
+    d0, d1, d2 = d
+    inv = 1.0 / np.maximum(norm, 1e-300)
+    u0, u1, u2 = v[0] * inv, v[1] * inv, v[2] * inv
+    q0 = th[0] * u0
+    q1 = th[1] * u0 + th[3] * u1
+    q2 = th[2] * u0 + th[4] * u1 + th[5] * u2
+    g2 = q0 * q0 + q1 * q1 + q2 * q2
+    g = np.sqrt(g2)
+    ginv = 1.0 / np.maximum(g, 1e-300)
+    if not with_jacobian:
+        np.multiply(e, ginv, out=e)
+        return e, None
+    a = e * ginv * ginv * ginv
+    np.multiply(e, ginv, out=e)
+    p0 = th[0] * q0 + th[1] * q1 + th[2] * q2
+    p1 = th[3] * q1 + th[4] * q2
+    p2 = th[5] * q2
+    s0 = th[0] * p0
+    s1 = th[1] * p0 + th[3] * p1
+    s2 = th[2] * p0 + th[4] * p1 + th[5] * p2
+    m = norm.shape[0]
+    jt = np.empty((N_PARAMS, m)) if out is None else out[1]
+    an = a * inv
+    u, q, p, dd = (u0, u1, u2), (q0, q1, q2), (p0, p1, p2), (d0, d1, d2)
+    for col, (j, k) in enumerate(zip(*UPPER)):
+        jt[col] = u[j] * dd[k] * ginv - a * q[k] * u[j] - an * (p[j] - g2 * u[j]) * dd[k]
+    for k, s_k in enumerate((s0, s1, s2)):
+        jt[6 + k] = -q[k] * ginv + an * (s_k - g2 * q[k])
+    return e, jt.T
 
 
 class JointProblem:

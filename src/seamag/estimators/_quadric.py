@@ -27,7 +27,12 @@ __all__ = [
     "quadric_to_correction",
     "quadric_diagnostics",
     "ellipsoid_constraint",
+    "closed_form_start",
+    "SUBSET_SIZE",
 ]
+
+#: Samples in the strided subset a start (and lm's first iterations) use on large records.
+SUBSET_SIZE = 4000
 
 
 @dataclass(frozen=True)
@@ -314,3 +319,28 @@ def quadric_to_correction(fit: QuadricFit, magnitude: float) -> tuple[NDArray[np
     """``(R, h)`` from an ellipsoid: ``RᵀR = F²·E`` (Cholesky, upper, positive diagonal), ``h = c``."""
     l_factor = np.linalg.cholesky(fit.shape * magnitude**2)
     return l_factor.T, fit.centre.copy()
+
+
+def closed_form_start(problem) -> tuple[NDArray[np.float64], str]:
+    """A start θ from the algebraic ellipsoid fit, falling back to a sphere fit.
+
+    Returns
+    -------
+    theta : ndarray, shape (9,)
+    how : str
+        ``"ellipsoid"`` or ``"sphere (…reason…)"``.
+    """
+    magnitude = float(np.sqrt(np.mean(problem.reference**2)))
+    # A start need not see every sample: an evenly strided subset of large records.
+    b = problem.b if problem.n < 4 * SUBSET_SIZE else problem.b[:: problem.n // SUBSET_SIZE]
+    fit = fit_quadric(b)
+    if fit.is_ellipsoid:
+        r, h = quadric_to_correction(fit, magnitude)
+        return _pack(r, h), "ellipsoid"
+    centre, radius = fit_sphere(b)
+    return _pack(np.eye(3) * (magnitude / radius), centre), f"sphere ({fit.message})"
+
+
+def _pack(r: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64]:
+    """θ = [R00, R01, R02, R11, R12, R22, h0, h1, h2] (the objective module's layout)."""
+    return np.concatenate([np.asarray(r)[np.triu_indices(3)], np.asarray(h, dtype=float)])

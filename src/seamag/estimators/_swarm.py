@@ -6,8 +6,9 @@ population), in the normalised units of :class:`ScalarProblem` (data and
 reference divided by the mean reference), and share the pieces defined here:
 
 * the search space (:class:`SearchSpace`): a box around a cheap sphere fit of
-  the data, filled by "random linear interpolation" (uniform draws between the
-  bounds); positions that leave it are clipped;
+  the data, sized by relative ranges or by datasheet tolerances (``bounds``),
+  filled by "random linear interpolation" (uniform draws between the bounds);
+  positions that leave it are clipped;
 * the evaluator (:class:`_Evaluator`): during the search every candidate is
   scored on a fixed, evenly strided subset of the samples, scaled to the full
   sample count; the best candidate is re-scored on all samples whenever it
@@ -17,26 +18,40 @@ reference divided by the mean reference), and share the pieces defined here:
 * GA: fitness eq. (23) (:func:`fitness`), stochastic universal sampling
   (:func:`sus_pointers`, :func:`sus_select`), arithmetic (extended-line)
   crossover (:func:`arithmetic_crossover`), ±Δ non-uniform mutation (:func:`mutate`),
-  the improved adaptive Pc/Pm (:func:`adaptive_probability`).
+  the improved adaptive Pc/Pm (:func:`adaptive_probability`);
+* the constants the paper does not state come from a *preset* (:data:`PRESETS`:
+  ``"seamag"``, tuned, and ``"paper"``, a reconstruction of what a MATLAB
+  implementation of the time would likely have used); every one of them can be
+  set on its own;
+* the hybrid's readings of §3.4 (:data:`VARIANTS`), selected by ``variant=``:
+  every variant runs through the same PSO move, GA operators and evaluator.
 
 ``docs/methods_stochastic.md`` says which constants are the paper's and which
-are seamag's choices.
+are seamag's choices; ``docs/paper_reproduction.md`` how each preset and variant
+compares with Table 1.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import UsageError
 from ._base import EstimateOutcome, ScalarEstimator
 from ._lm import levenberg_marquardt
 from ._objective import N_PARAMS, ScalarProblem, pack
 from ._quadric import fit_sphere
 
 __all__ = [
+    "PRESETS",
+    "VARIANTS",
+    "DEFAULT_VARIANT",
+    "BOUND_KEYS",
+    "seed_histories",
     "PSOCalibrator",
     "GACalibrator",
     "PSOGACalibrator",
@@ -53,6 +68,71 @@ __all__ = [
 
 _DIAG = np.array([True, False, False, True, False, True, False, False, False])
 _OFFDIAG = np.array([False, True, True, False, True, False, False, False, False])
+
+#: The constants the paper does not state, per preset. ``"seamag"`` (default): tuned on simulated
+#: spins and tumbles (``docs/methods_stochastic.md``). ``"paper"``: a *reconstruction* of what a
+#: MATLAB implementation of 2019 would likely have used with the text's literal operators — no
+#: velocity limit, c1 = c2 = 2, classic arithmetic crossover λ ∈ [0, 1], the literature's
+#: improved-AGA probabilities, SUS step 2/SwarmSize, no elitism, the best individual of the last
+#: generation as the answer (``docs/paper_reproduction.md``). A setting given explicitly wins.
+PRESETS: dict[str, dict] = {
+    "seamag": {
+        "c1": 1.49445,
+        "c2": 1.49445,
+        "velocity_limit": 0.1,
+        "pc_max": 0.9,
+        "pc_min": 0.6,
+        "pm_max": 0.3,
+        "pm_min": 0.01,
+        "crossover_extension": 1.0,
+        "pointer_step": 1.0,
+        "elitism": True,
+        "answer": "best",
+    },
+    "paper": {
+        "c1": 2.0,
+        "c2": 2.0,
+        "velocity_limit": math.inf,
+        "pc_max": 0.9,
+        "pc_min": 0.6,
+        "pm_max": 0.1,
+        "pm_min": 0.001,
+        "crossover_extension": 0.0,
+        "pointer_step": 2.0,
+        "elitism": False,
+        "answer": "last",
+    },
+}
+
+
+@dataclass(frozen=True)
+class _Variant:
+    """One reading of §3.4's GA step (the three choices the text leaves open)."""
+
+    parents: str  # "worse": the worse half mates among itself; "better": children of better-half parents
+    accept: str  # "greedy": an offspring replaces its particle only when it is better; "always"
+    velocity: str  # of a replaced particle: "displacement" (X_new − X_old), "zero", "keep"
+
+
+#: The hybrid's readings of §3.4 (``PSOGACalibrator(variant=...)``); each keeps the better half.
+VARIANTS: dict[str, _Variant] = {
+    # seamag 0.1's reading: the worse half mates among itself, an offspring replaces its particle
+    # only when it is better, and the particle's velocity becomes the step that took it there.
+    "worse-half": _Variant("worse", "greedy", "displacement"),
+    # The worse half is replaced by children of better-half parents ("keep the better half's good
+    # genes ... to produce better genes"), greedily; a replaced particle starts again at rest.
+    "better-half": _Variant("better", "greedy", "zero"),
+    # The same, every child replaces its particle (the whole worse half is renewed each iteration).
+    "better-half-always": _Variant("better", "always", "zero"),
+    # The literal "catastrophe" (灾变): the worse half is replaced by its own offspring whatever
+    # their cost, and keeps its velocities.
+    "catastrophe": _Variant("worse", "always", "keep"),
+}
+#: The default reading (under either preset), chosen by the experiment in ``docs/paper_reproduction.md``.
+DEFAULT_VARIANT = "better-half"
+
+#: Keys of ``bounds=`` (the same as lm's ``tolerances=``): datasheet tolerances → the search box.
+BOUND_KEYS = ("scale", "nonorthogonality_deg", "offset")
 
 
 # --- search space ------------------------------------------------------------------------------
@@ -83,12 +163,17 @@ class SearchSpace:
         diag_range: float = 0.3,
         offdiag_range: float = 0.2,
         offset_range: float = 0.3,
+        tolerances: Mapping[str, float] | None = None,
     ) -> SearchSpace:
         """The box around a least-squares sphere fit ``|B − c| = ρ`` of the readings.
 
         With ``R₀ = F_rms/ρ`` (``F_rms`` the RMS reference): diagonal entries of
         ``R`` in ``R₀·(1 ± diag_range)``, off-diagonal entries in
         ``± offdiag_range·R₀``, each offset component in ``c ± offset_range·ρ``.
+        ``tolerances`` (the keys of :data:`BOUND_KEYS`, e.g. a datasheet's
+        worst cases) replace these: ``scale`` S gives ``R₀·(1 ± S)``,
+        ``nonorthogonality_deg`` A gives ``± tan(A)·R₀``, ``offset`` H (data
+        units) gives ``c ± H``; a key left out keeps its range.
         Fixed parameters (``free`` False) stay at ``theta0``; when the matrix is
         fixed the offset box is centred on ``theta0``'s offset (the base class's
         sphere fit of the corrected readings). ``theta0`` is otherwise unused:
@@ -102,7 +187,11 @@ class SearchSpace:
         centre = pack(np.eye(3) * r0, c)
         if not free[:6].any():
             centre[6:] = theta0[6:]
-        half = np.where(_DIAG, diag_range * r0, np.where(_OFFDIAG, offdiag_range * r0, offset_range * rho))
+        tol = dict(tolerances or {})
+        d = float(tol.get("scale", diag_range)) * r0
+        o = float(np.tan(np.deg2rad(tol["nonorthogonality_deg"])) if "nonorthogonality_deg" in tol else offdiag_range)
+        h = float(tol["offset"]) / problem.scale if "offset" in tol else offset_range * rho
+        half = np.where(_DIAG, d, np.where(_OFFDIAG, o * r0, h))
         theta0 = np.asarray(theta0, dtype=float)
         centre = np.where(free, centre, theta0)
         half = np.where(free, half, 0.0)
@@ -278,31 +367,141 @@ class _Evaluator:
 
 
 class _Best:
-    """The best candidate so far (by search cost) and its full-data cost, for the history."""
+    """The reported candidate (by search cost) and its full-data cost, for the history.
 
-    def __init__(self, ev: _Evaluator):
+    ``keep`` True: the best so far (an offer is taken only when it is better);
+    False: the best of the latest offer (a GA without elitism whose answer is
+    the best of its last generation: its curve may rise, as the paper's GA in Fig. 10).
+    ``evaluations`` holds ``nfev`` when each history entry was recorded.
+    """
+
+    def __init__(self, ev: _Evaluator, keep: bool = True):
         self.ev = ev
+        self.keep = keep
         self.theta = np.full(N_PARAMS, np.nan)
         self.search_cost = np.inf
         self.full_cost = np.inf
         self.history: list[float] = []
+        self.evaluations: list[int] = []
 
     def offer(self, thetas: NDArray[np.float64], costs: NDArray[np.float64]) -> None:
         i = int(np.argmin(costs))
-        if costs[i] < self.search_cost:
+        if costs[i] < self.search_cost or (not self.keep and not np.array_equal(thetas[i], self.theta)):
             self.theta = thetas[i].copy()
             self.search_cost = float(costs[i])
             self.full_cost = self.search_cost if self.ev.exact else float(self.ev.full(self.theta[None])[0])
 
     def record(self, iteration: int, callback: Callable | None) -> None:
         self.history.append(self.full_cost)
+        self.evaluations.append(int(self.ev.nfev))
         if callback is not None:
             callback(iteration, {"cost": self.full_cost})
+
+
+def seed_histories(calibrations) -> dict:
+    """Per-iteration histories of runs that differ only in their seed (Fig. 10/11 over seeds).
+
+    Parameters
+    ----------
+    calibrations : sequence of Calibration
+        Results of one stochastic method on one record, one per seed.
+
+    Returns
+    -------
+    dict
+        ``seeds`` (list), and ``rmse``, ``relative_error``, ``evaluations``:
+        one list per run (data units, fraction, cumulative candidate
+        evaluations). The report draws their median and interquartile range;
+        the CLI stores it as ``fit["history"]["over_seeds"]`` (``--seeds N``).
+    """
+    out: dict = {"seeds": [], "rmse": [], "relative_error": [], "evaluations": []}
+    for cal in calibrations:
+        hist = cal.fit.get("history") or {}
+        out["seeds"].append((cal.provenance.get("settings") or {}).get("seed"))
+        for key in ("rmse", "relative_error", "evaluations"):
+            out[key].append([float(v) for v in hist.get(key) or ()])
+    return out
+
+
+# --- settings: presets, validation ------------------------------------------------------------------
+def _real(name: str, value, lo: float = -math.inf, hi: float = math.inf, *, open_lo: bool = False, inf: bool = False):
+    """``value`` as a float in ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``), else a UsageError."""
+    bad = isinstance(value, (bool, np.bool_))
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        bad = True
+    if bad:
+        raise UsageError(f"{name}: {value!r} is not a number")
+    if math.isnan(v) or (math.isinf(v) and not inf) or v < lo or v > hi or (open_lo and v == lo):
+        left = "(" if open_lo else "["
+        raise UsageError(f"{name}: {value!r} is outside {left}{lo:g}, {hi:g}]")
+    return v
+
+
+def _count(name: str, value, lo: int) -> int:
+    """``value`` as an integer ≥ ``lo``, else a UsageError."""
+    if isinstance(value, (bool, np.bool_)):
+        raise UsageError(f"{name}: {value!r} is not an integer")
+    try:
+        v = int(np.asarray(value).item()) if isinstance(value, np.generic) else value.__index__()
+    except (AttributeError, TypeError, ValueError):
+        raise UsageError(f"{name}: {value!r} is not an integer") from None
+    if v < lo:
+        raise UsageError(f"{name}: {v} is too small (at least {lo})")
+    return v
+
+
+def _choice(name: str, value, options) -> str:
+    if not isinstance(value, str) or value not in options:
+        raise UsageError(f"{name}: unknown {name} {value!r}; choose one of {', '.join(options)}")
+    return value
+
+
+def _check_bounds(bounds) -> dict | None:
+    """``bounds``: None or a mapping of datasheet tolerances (:data:`BOUND_KEYS`)."""
+    if bounds is None:
+        return None
+    if not isinstance(bounds, Mapping):
+        raise UsageError(
+            f"bounds: {bounds!r} is not a mapping; give e.g. {{'scale': 0.1, 'nonorthogonality_deg': 2, "
+            "'offset': 5000}} (offset in data units)"
+        )
+    unknown = set(bounds) - set(BOUND_KEYS)
+    if unknown:
+        raise UsageError(f"bounds: unknown key(s) {', '.join(sorted(map(str, unknown)))}; use {', '.join(BOUND_KEYS)}")
+    out = {}
+    if "scale" in bounds:
+        out["scale"] = _real("bounds: scale", bounds["scale"], 0.0, 0.95, open_lo=True)
+    if "nonorthogonality_deg" in bounds:
+        out["nonorthogonality_deg"] = _real(
+            "bounds: nonorthogonality_deg", bounds["nonorthogonality_deg"], 0.0, 45.0, open_lo=True
+        )
+    if "offset" in bounds:
+        out["offset"] = _real("bounds: offset", bounds["offset"], 0.0, open_lo=True)
+    return out
+
+
+class _Config:
+    """The settings of one run, resolved against the preset and validated (attributes)."""
+
+    def __init__(self, **values):
+        self.__dict__.update(values)
+
+    def as_dict(self) -> dict:
+        return {k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in vars(self).items()}
 
 
 # --- the estimators ----------------------------------------------------------------------------------
 class _PopulationCalibrator(ScalarEstimator):
     """Common path of the three population searches (settings documented on each class)."""
+
+    #: The paper's algorithms run for their fixed budget (no convergence test).
+    budget_only = True
+    #: Settings whose ``None`` means "the preset's value".
+    _preset_keys: tuple[str, ...] = ()
+    #: Smallest population the algorithm works with.
+    _min_population = 2
 
     def _store(self, settings: dict) -> None:
         super().__init__(
@@ -312,38 +511,77 @@ class _PopulationCalibrator(ScalarEstimator):
         for key, value in settings.items():
             setattr(self, key, value)
 
-    def _search(self, rng, space, ev, best) -> NDArray[np.float64]:
+    def _config(self) -> _Config:
+        """Resolve the preset and validate every setting (a UsageError names the first bad one)."""
+        preset = _choice("preset", self.preset, tuple(PRESETS))
+        cfg = {k: PRESETS[preset][k] if getattr(self, k) is None else getattr(self, k) for k in self._preset_keys}
+        cfg["preset"] = preset
+        cfg["population"] = _count("population", self.population, self._min_population)
+        cfg["iterations"] = _count("iterations", self.iterations, 1)
+        cfg["subset"] = None if self.subset is None else _count("subset", self.subset, 1)
+        cfg["diag_range"] = _real("diag_range", self.diag_range, 0.0, 0.95, open_lo=True)
+        cfg["offdiag_range"] = _real("offdiag_range", self.offdiag_range, 0.0, open_lo=True)
+        cfg["offset_range"] = _real("offset_range", self.offset_range, 0.0, open_lo=True)
+        cfg["bounds"] = _check_bounds(self.bounds)
+        cfg["answer"] = _choice("answer", cfg.get("answer", "best"), ("best", "last"))
+        for key in ("w_max", "w_min", "c1", "c2", "mutation_shape", "crossover_extension"):
+            if hasattr(self, key):
+                cfg[key] = _real(key, cfg.get(key, getattr(self, key)), 0.0)
+        if "velocity_limit" in cfg:
+            cfg["velocity_limit"] = _real("velocity_limit", cfg["velocity_limit"], 0.0, open_lo=True, inf=True)
+        for lo_key, hi_key in (("pc_min", "pc_max"), ("pm_min", "pm_max")):
+            if lo_key in cfg:
+                cfg[lo_key] = _real(lo_key, cfg[lo_key], 0.0, 1.0)
+                cfg[hi_key] = _real(hi_key, cfg[hi_key], 0.0, 1.0)
+                if cfg[lo_key] > cfg[hi_key]:
+                    raise UsageError(f"{lo_key} ({cfg[lo_key]:g}) is above {hi_key} ({cfg[hi_key]:g})")
+        if "pointer_step" in cfg:
+            cfg["pointer_step"] = _real("pointer_step", cfg["pointer_step"], 0.0, open_lo=True)
+        if "elitism" in cfg:
+            if not isinstance(cfg["elitism"], (bool, np.bool_)):
+                raise UsageError(f"elitism: {cfg['elitism']!r} is not True or False")
+            cfg["elitism"] = bool(cfg["elitism"])
+        if hasattr(self, "variant"):
+            cfg["variant"] = _choice("variant", self.variant, tuple(VARIANTS))
+        return _Config(**cfg)
+
+    def _search(self, rng, space, ev, best, cfg) -> NDArray[np.float64]:
         """Run the algorithm; return the final candidates (ranked on all samples afterwards)."""
         raise NotImplementedError
 
     def _estimate(self, problem, theta0, free):
+        cfg = self._config()
         rng = np.random.default_rng(self.seed)
         space = SearchSpace.around_sphere(
             problem,
             theta0,
             free,
-            diag_range=self.diag_range,
-            offdiag_range=self.offdiag_range,
-            offset_range=self.offset_range,
+            diag_range=cfg.diag_range,
+            offdiag_range=cfg.offdiag_range,
+            offset_range=cfg.offset_range,
+            tolerances=cfg.bounds,
         )
-        ev = _Evaluator(problem, self.subset)
-        best = _Best(ev)
-        finalists = self._search(rng, space, ev, best)
-        # Rank the final candidates on every sample: the answer is the best on the full data.
+        ev = _Evaluator(problem, cfg.subset)
+        best = _Best(ev, keep=cfg.answer == "best")
+        finalists = self._search(rng, space, ev, best, cfg)
+        # Rank the final candidates on every sample: the answer is the best on the full data
+        # (with answer="last", the best of the last generation, as the paper's §3.3).
         costs = ev.full(finalists)
         i = int(np.argmin(costs))
         theta, cost = finalists[i].copy(), float(costs[i])
-        if best.full_cost < cost:
+        if cfg.answer == "best" and best.full_cost < cost:
             theta, cost = best.theta, best.full_cost
         best.history[-1] = cost
         extra = {
             "search": {
-                "population": int(self.population),
-                "iterations": int(self.iterations),
+                "population": cfg.population,
+                "iterations": cfg.iterations,
                 "samples_per_evaluation": int(ev.n_search),
                 "bounds_lower": space.lower.tolist(),
                 "bounds_upper": space.upper.tolist(),
                 "bounds_centre": "least-squares sphere fit of the readings",
+                "bounds_from": "tolerances" if cfg.bounds else "ranges",
+                "settings": cfg.as_dict(),
             }
         }
         nfev = ev.nfev
@@ -358,45 +596,48 @@ class _PopulationCalibrator(ScalarEstimator):
             nfev += res.nfev
             if res.cost < cost:
                 theta = res.x
-        message = f"completed the budget of {int(self.iterations)} iterations × {int(self.population)} candidates" + (
+        message = f"completed the budget of {cfg.iterations} iterations × {cfg.population} candidates" + (
             " and the Levenberg–Marquardt polish" if self.polish else ""
         )
-        return EstimateOutcome(theta, 1, message, int(self.iterations), nfev, {"cost": best.history}, extra)
+        history = {"cost": best.history, "evaluations": best.evaluations}
+        return EstimateOutcome(theta, 1, message, cfg.iterations, nfev, history, extra)
 
     def _data_cost(self, ev: _Evaluator, costs: NDArray[np.float64]) -> NDArray[np.float64]:
         """Normalised costs → the paper's unit, data units² (for the fitness G of eq. 23)."""
         return costs * ev.problem.scale**2
 
     # --- the two halves of the hybrid, shared with PSO and GA -----------------------------------------
-    def _pso_init(self, rng, space, ev, best):
-        x = space.sample(rng, int(self.population))
-        v_max = self.velocity_limit * space.width
-        v = -v_max + 2.0 * v_max * rng.random(x.shape)
+    def _pso_init(self, rng, space, ev, best, cfg):
+        x = space.sample(rng, cfg.population)
+        v_max = cfg.velocity_limit * space.width
+        # Initial velocities: uniform in ± the limit; with no limit, in ± the box width.
+        v0 = v_max if math.isfinite(cfg.velocity_limit) else space.width
+        v = -v0 + 2.0 * v0 * rng.random(x.shape)
         f = ev.search(x)
         best.offer(x, f)
         best.record(0, self.callback)
         return x, v, v_max, x.copy(), f.copy()
 
-    def _pso_move(self, rng, space, k, x, v, v_max, pbest, gbest):
-        w = float(inertia_weight(k, int(self.iterations), self.w_max, self.w_min))
-        v = pso_velocity(rng, v, x, pbest, gbest, w, self.c1, self.c2, v_max)
+    def _pso_move(self, rng, space, k, x, v, v_max, pbest, gbest, cfg):
+        w = float(inertia_weight(k, cfg.iterations, cfg.w_max, cfg.w_min))
+        v = pso_velocity(rng, v, x, pbest, gbest, w, cfg.c1, cfg.c2, v_max)
         return space.clip(x + v), v  # eq. (20), clipped into the box
 
-    def _crossover_mutate(self, rng, space, x, g, g_max, g_avg, progress):
+    def _crossover_mutate(self, rng, space, x, g, g_max, g_avg, progress, cfg):
         """Adaptive arithmetic crossover of random pairs, then adaptive ±Δ mutation (copies ``x``)."""
         m = x.shape[0]
         perm = rng.permutation(m)
         a, b = perm[0 : m - m % 2 : 2], perm[1 : m - m % 2 : 2]
         g_pair = np.maximum(g[a], g[b])
-        do = rng.random(a.size) < adaptive_probability(g_pair, g_max, g_avg, self.pc_max, self.pc_min)
+        do = rng.random(a.size) < adaptive_probability(g_pair, g_max, g_avg, cfg.pc_max, cfg.pc_min)
         child = x.copy()
-        child[a], child[b] = arithmetic_crossover(rng, x[a], x[b], do, self.crossover_extension)
+        child[a], child[b] = arithmetic_crossover(rng, x[a], x[b], do, cfg.crossover_extension)
         space.clip(child)
         g_child = g.copy()
         g_child[a] = np.where(do, g_pair, g[a])
         g_child[b] = np.where(do, g_pair, g[b])
-        do_m = rng.random(m) < adaptive_probability(g_child, g_max, g_avg, self.pm_max, self.pm_min)
-        return mutate(rng, child, do_m, space, progress, self.mutation_shape)
+        do_m = rng.random(m) < adaptive_probability(g_child, g_max, g_avg, cfg.pm_max, cfg.pm_min)
+        return mutate(rng, child, do_m, space, progress, cfg.mutation_shape)
 
 
 _COMMON_DOC = """
@@ -407,6 +648,14 @@ _COMMON_DOC = """
     seed : int, Generator or None
         Seed of ``numpy.random.default_rng`` (stored as given): the same seed
         gives bit-identical results.
+    preset : {"seamag", "paper"}, default "seamag"
+        Where the constants the paper does not state come from (every setting
+        below shown as "preset" when left at None): ``"seamag"``, tuned on
+        simulated spins and tumbles; ``"paper"``, a reconstruction of the
+        text's literal operators with the constants a MATLAB implementation of
+        the time would likely have used (no velocity limit, c1 = c2 = 2,
+        λ ∈ [0, 1], SUS step 2/SwarmSize, no elitism, the last generation's
+        best). See :data:`PRESETS` and ``docs/paper_reproduction.md``.
     polish : bool, default False
         Finish with Levenberg–Marquardt from the best candidate (off: the
         paper's algorithm as it is).
@@ -415,12 +664,19 @@ _COMMON_DOC = """
         ``ceil(n/subset)``-th sample (an even stride over the whole record);
         ``None``: all. The best candidate of each iteration and the final
         candidates are always scored on all samples.
+    bounds : dict, optional
+        The search box from datasheet tolerances (worst cases, not 1σ), keys
+        :data:`BOUND_KEYS`: ``scale`` S (relative: ``R`` diagonal in
+        ``R₀(1 ± S)``), ``nonorthogonality_deg`` A (``R`` off-diagonal in
+        ``± tan(A)·R₀``), ``offset`` H (data units: ``c ± H`` around the sphere
+        centre). A key left out keeps the range below. The box decides more
+        than the algorithm: ``docs/paper_reproduction.md``.
     diag_range, offdiag_range, offset_range : float, default 0.3, 0.2, 0.3
-        The search box around a sphere fit ``|B − c| = ρ`` of the readings
-        (``R₀ = F/ρ``): ``R`` diagonal in ``R₀(1 ± diag_range)``, off-diagonal
-        in ``± offdiag_range·R₀``, offset in ``c ± offset_range·ρ``
-        (seamag's choice; the paper gives no bounds). Positions are clipped
-        into the box.
+        The default search box around a sphere fit ``|B − c| = ρ`` of the
+        readings (``R₀ = F/ρ``): ``R`` diagonal in ``R₀(1 ± diag_range)``,
+        off-diagonal in ``± offdiag_range·R₀``, offset in
+        ``c ± offset_range·ρ`` (seamag's choice; the paper gives no bounds).
+        Positions are clipped into the box.
     fix_matrix : array_like, shape (3, 3), optional
         Keep the correction matrix fixed and search the offset only.
     model : {"full", "diagonal", "offset"}, default "full"
@@ -435,23 +691,24 @@ _PSO_DOC = """
     w_max, w_min : float, default 0.95, 0.4
         Inertia weight, eq. (21), linear from ``w_max`` at the first iteration
         to ``w_min`` at the last (the paper's values).
-    c1, c2 : float, default 1.49445, 1.49445
+    c1, c2 : float, default preset (seamag 1.49445, paper 2)
         Learning factors of eq. (19). Not given in the paper; Eberhart & Shi's
         widely used values (c1 = c2 = 2 with the same inertia schedule left
         6 of 20 paper-spin runs above 30.5 nT, against 1 of 20).
-    velocity_limit : float, default 0.1
+    velocity_limit : float, default preset (seamag 0.1, paper ``inf``)
         Velocities are clamped to ``± velocity_limit × (box width)`` per
         dimension, and initial velocities drawn uniformly in that range
-        (seamag's choice; the paper states no limit).
+        (``inf``: no limit, initial velocities in ± the box width; the paper
+        states no limit).
 """
 
 _GA_DOC = """
-    pc_max, pc_min : float, default 0.9, 0.6
+    pc_max, pc_min : float, default preset (0.9, 0.6 in both)
         Crossover probability of the improved adaptive GA: ``pc_max`` for pairs
         whose fitter parent is below the mean fitness, falling linearly to
         ``pc_min`` at the best (the improved-AGA values of the literature; the
         paper gives none).
-    pm_max, pm_min : float, default 0.3, 0.01
+    pm_max, pm_min : float, default preset (seamag 0.3, 0.01; paper 0.1, 0.001)
         Mutation probability per individual, the same form (seamag's values
         for a one-gene mutation of a 9-gene real chromosome; the literature's
         0.1/0.001 are per bit of a binary one). ``pc_min = pm_min = 0`` gives
@@ -459,11 +716,10 @@ _GA_DOC = """
     mutation_shape : float, default 3.0
         ``b`` of the non-uniform mutation ``Δ = 1 − u^((1 − t/T)^b)``
         (seamag's choice, the usual value).
-    crossover_extension : float, default 1.0
-        ``α``: the crossover coefficient is ``λ ~ U[−α, 1 + α)`` (seamag's
-        choice; ``α = 0`` is the classic arithmetic crossover, which shrinks
-        the population towards its mean every generation and stalls far from
-        the optimum).
+    crossover_extension : float, default preset (seamag 1, paper 0)
+        ``α``: the crossover coefficient is ``λ ~ U[−α, 1 + α)`` (``α = 0`` is
+        the classic arithmetic crossover, which shrinks the population towards
+        its mean every generation and stalls far from the optimum).
 """
 
 
@@ -489,6 +745,7 @@ class PSOCalibrator(_PopulationCalibrator):
     """
 
     method = "pso"
+    _preset_keys = ("c1", "c2", "velocity_limit")
 
     def __init__(
         self,
@@ -496,13 +753,15 @@ class PSOCalibrator(_PopulationCalibrator):
         population: int = 100,
         iterations: int = 200,
         seed=None,
+        preset: str = "seamag",
         polish: bool = False,
         w_max: float = 0.95,
         w_min: float = 0.4,
-        c1: float = 1.49445,
-        c2: float = 1.49445,
-        velocity_limit: float = 0.1,
+        c1: float | None = None,
+        c2: float | None = None,
+        velocity_limit: float | None = None,
         subset: int | None = 2000,
+        bounds: Mapping[str, float] | None = None,
         diag_range: float = 0.3,
         offdiag_range: float = 0.2,
         offset_range: float = 0.3,
@@ -512,10 +771,10 @@ class PSOCalibrator(_PopulationCalibrator):
     ) -> None:
         self._store(dict(locals()))
 
-    def _search(self, rng, space, ev, best):
-        x, v, v_max, pbest, pcost = self._pso_init(rng, space, ev, best)
-        for k in range(int(self.iterations)):
-            x, v = self._pso_move(rng, space, k, x, v, v_max, pbest, best.theta)
+    def _search(self, rng, space, ev, best, cfg):
+        x, v, v_max, pbest, pcost = self._pso_init(rng, space, ev, best, cfg)
+        for k in range(cfg.iterations):
+            x, v = self._pso_move(rng, space, k, x, v, v_max, pbest, best.theta, cfg)
             f = ev.search(x)
             better = f < pcost
             pbest[better], pcost[better] = x[better], f[better]
@@ -531,20 +790,37 @@ class GACalibrator(_PopulationCalibrator):
     search box. Each generation: fitness ``G = 1/(1 + f)`` (eq. 23, ``f`` in
     data units²); stochastic universal sampling of a mating pool; arithmetic
     (extended-line) crossover of random pairs with the adaptive ``Pc``; ±Δ mutation with the
-    adaptive ``Pm``; the best individual so far replaces the worst offspring
-    when no offspring beats it (elitism).
+    adaptive ``Pm``; with elitism, the best individual so far replaces the
+    worst offspring when no offspring beats it.
 
     Parameters
     ----------{_COMMON_DOC}{_GA_DOC}
-    pointer_step : float, default 1.0
+    pointer_step : float, default preset (seamag 1, paper 2)
         Spacing of the selection pointers in units of ``1/population``
-        (classic stochastic universal sampling). The paper's example is
+        (1: classic stochastic universal sampling). The paper's example is
         ``2/SwarmSize`` (``pointer_step=2``): the pointers wrap around
         ``[0, 1)``, so it visits ``population/2`` distinct positions twice each
         — the same expected copies per individual, fewer distinct parents.
+    elitism : bool, default preset (seamag True, paper False)
+        Keep the best individual so far (the paper says nothing of elitism).
+    answer : {"best", "last"}, default preset (seamag "best", paper "last")
+        The result: the best candidate seen, or the best individual of the
+        last generation (§3.3: "the best individual of the last generation is
+        the optimum"). With ``"last"`` the history follows each generation's
+        best, which may rise (the paper's Fig. 10 GA "rebounds").
     """
 
     method = "ga"
+    _preset_keys = (
+        "pc_max",
+        "pc_min",
+        "pm_max",
+        "pm_min",
+        "crossover_extension",
+        "pointer_step",
+        "elitism",
+        "answer",
+    )
 
     def __init__(
         self,
@@ -552,15 +828,19 @@ class GACalibrator(_PopulationCalibrator):
         population: int = 100,
         iterations: int = 200,
         seed=None,
+        preset: str = "seamag",
         polish: bool = False,
-        pc_max: float = 0.9,
-        pc_min: float = 0.6,
-        pm_max: float = 0.3,
-        pm_min: float = 0.01,
+        pc_max: float | None = None,
+        pc_min: float | None = None,
+        pm_max: float | None = None,
+        pm_min: float | None = None,
         mutation_shape: float = 3.0,
-        crossover_extension: float = 1.0,
-        pointer_step: float = 1.0,
+        crossover_extension: float | None = None,
+        pointer_step: float | None = None,
+        elitism: bool | None = None,
+        answer: str | None = None,
         subset: int | None = 2000,
+        bounds: Mapping[str, float] | None = None,
         diag_range: float = 0.3,
         offdiag_range: float = 0.2,
         offset_range: float = 0.3,
@@ -570,43 +850,73 @@ class GACalibrator(_PopulationCalibrator):
     ) -> None:
         self._store(dict(locals()))
 
-    def _search(self, rng, space, ev, best):
-        m = int(self.population)
-        iterations = int(self.iterations)
+    def _search(self, rng, space, ev, best, cfg):
+        m, iterations = cfg.population, cfg.iterations
         pop = space.sample(rng, m)
         f = ev.search(pop)
         best.offer(pop, f)
         best.record(0, self.callback)
+        i = int(np.argmin(f))
+        elite, elite_cost = pop[i].copy(), float(f[i])
         for k in range(iterations):
             g = fitness(self._data_cost(ev, f))
-            pool = sus_select(rng, g, m, self.pointer_step / m)
-            child = self._crossover_mutate(rng, space, pop[pool], g[pool], g.max(), g.mean(), k / iterations)
+            pool = sus_select(rng, g, m, cfg.pointer_step / m)
+            child = self._crossover_mutate(rng, space, pop[pool], g[pool], g.max(), g.mean(), k / iterations, cfg)
             f_child = ev.search(child)
-            if f_child.min() > best.search_cost:  # elitism: the best so far survives
+            if cfg.elitism and f_child.min() > elite_cost:  # the best so far survives
                 worst = int(np.argmax(f_child))
-                child[worst], f_child[worst] = best.theta, best.search_cost
+                child[worst], f_child[worst] = elite, elite_cost
             pop, f = child, f_child
+            i = int(np.argmin(f))
+            if f[i] < elite_cost:
+                elite, elite_cost = pop[i].copy(), float(f[i])
             best.offer(pop, f)
             best.record(k + 1, self.callback)
         return pop
 
 
 class PSOGACalibrator(_PopulationCalibrator):
-    __doc__ = f"""The paper's PSO-GA hybrid, §3.4 (Fig. 4).
+    __doc__ = f"""The paper's PSO-GA hybrid, §3.4 (Fig. 4), in one of its readings (``variant``).
 
     Each iteration: PSO velocity and position update (eq. 19–21); the
-    particles are sorted by cost; the better half is kept untouched; the worse
-    half undergoes adaptive arithmetic crossover (random pairs within that
-    half) and adaptive ±Δ mutation; an offspring replaces its particle only
-    when its cost is lower, and then the particle's velocity becomes the step
-    that took it there (so eq. 20 still holds); finally ``Pbest`` and ``Gbest``
-    are updated.
+    particles are sorted by cost; the better half is kept untouched; the GA's
+    adaptive arithmetic crossover and adaptive ±Δ mutation make one offspring
+    per worse-half particle, which replaces it as the variant says; finally
+    ``Pbest`` and ``Gbest`` are updated. An iteration scores
+    ``population + population/2`` candidates.
 
     Parameters
-    ----------{_COMMON_DOC}{_PSO_DOC}{_GA_DOC}
+    ----------{_COMMON_DOC}
+    variant : str, default "better-half" (:data:`DEFAULT_VARIANT`, under either preset)
+        Which reading of §3.4's GA step (:data:`VARIANTS`); the text leaves
+        open who mates, when an offspring replaces its particle and what
+        becomes of its velocity:
+
+        * ``"worse-half"`` (seamag 0.1): the worse half mates among itself;
+          an offspring replaces its particle only when it is better, and the
+          velocity becomes the step that took it there;
+        * ``"better-half"``: the offspring of better-half parents replace the
+          worse-half particles they beat; a replaced particle's velocity is 0;
+        * ``"better-half-always"``: the same, every offspring replaces its particle;
+        * ``"catastrophe"``: the worse half is replaced by its own offspring
+          whatever their cost, velocities kept (the text's "灾变").
+
+        The default was chosen by the experiment of ``docs/paper_reproduction.md``.
+    {_PSO_DOC}{_GA_DOC}
     """
 
     method = "psoga"
+    _preset_keys = (
+        "c1",
+        "c2",
+        "velocity_limit",
+        "pc_max",
+        "pc_min",
+        "pm_max",
+        "pm_min",
+        "crossover_extension",
+    )
+    _min_population = 4
 
     def __init__(
         self,
@@ -614,19 +924,22 @@ class PSOGACalibrator(_PopulationCalibrator):
         population: int = 100,
         iterations: int = 200,
         seed=None,
+        variant: str = DEFAULT_VARIANT,
+        preset: str = "seamag",
         polish: bool = False,
         w_max: float = 0.95,
         w_min: float = 0.4,
-        c1: float = 1.49445,
-        c2: float = 1.49445,
-        velocity_limit: float = 0.1,
-        pc_max: float = 0.9,
-        pc_min: float = 0.6,
-        pm_max: float = 0.3,
-        pm_min: float = 0.01,
+        c1: float | None = None,
+        c2: float | None = None,
+        velocity_limit: float | None = None,
+        pc_max: float | None = None,
+        pc_min: float | None = None,
+        pm_max: float | None = None,
+        pm_min: float | None = None,
         mutation_shape: float = 3.0,
-        crossover_extension: float = 1.0,
+        crossover_extension: float | None = None,
         subset: int | None = 2000,
+        bounds: Mapping[str, float] | None = None,
         diag_range: float = 0.3,
         offdiag_range: float = 0.2,
         offset_range: float = 0.3,
@@ -636,30 +949,38 @@ class PSOGACalibrator(_PopulationCalibrator):
     ) -> None:
         self._store(dict(locals()))
 
-    def _search(self, rng, space, ev, best):
-        iterations = int(self.iterations)
-        x, v, v_max, pbest, pcost = self._pso_init(rng, space, ev, best)
+    def _search(self, rng, space, ev, best, cfg):
+        iterations = cfg.iterations
+        x, v, v_max, pbest, pcost = self._pso_init(rng, space, ev, best, cfg)
         for k in range(iterations):
             x_old = x
-            x, v = self._pso_move(rng, space, k, x, v, v_max, pbest, best.theta)
+            x, v = self._pso_move(rng, space, k, x, v, v_max, pbest, best.theta, cfg)
             f = ev.search(x)
-            x, v, f = self._ga_step(rng, space, x, v, f, x_old, k / iterations, ev)
+            x, v, f = self._ga_step(rng, space, x, v, f, x_old, k / iterations, ev, cfg)
             better = f < pcost
             pbest[better], pcost[better] = x[better], f[better]
             best.offer(pbest, pcost)
             best.record(k + 1, self.callback)
         return pbest
 
-    def _ga_step(self, rng, space, x, v, f, x_old, progress, ev):
-        """Keep the better half; cross and mutate the worse half; accept offspring that improve."""
+    def _ga_step(self, rng, space, x, v, f, x_old, progress, ev, cfg):
+        """Keep the better half; replace worse-half particles by offspring as ``cfg.variant`` reads §3.4."""
+        variant = VARIANTS[cfg.variant]
+        m = x.shape[0]
         order = np.argsort(f, kind="stable")
-        worse = order[x.shape[0] // 2 :]
+        keep, worse = order[: m // 2], order[m // 2 :]
         g = fitness(self._data_cost(ev, f))
-        child = self._crossover_mutate(rng, space, x[worse], g[worse], g.max(), g.mean(), progress)
+        parents = worse
+        if variant.parents == "better":
+            parents = keep if keep.size == worse.size else np.r_[keep, rng.choice(keep, worse.size - keep.size)]
+        child = self._crossover_mutate(rng, space, x[parents], g[parents], g.max(), g.mean(), progress, cfg)
         f_child = ev.search(child)
-        accept = f_child < f[worse]
+        accept = f_child < f[worse] if variant.accept == "greedy" else np.ones(worse.size, bool)
         rows = worse[accept]
         x, v, f = x.copy(), v.copy(), f.copy()
         x[rows], f[rows] = child[accept], f_child[accept]
-        v[rows] = x[rows] - x_old[rows]
+        if variant.velocity == "displacement":
+            v[rows] = x[rows] - x_old[rows]  # eq. (20) still holds
+        elif variant.velocity == "zero":
+            v[rows] = 0.0
         return x, v, f

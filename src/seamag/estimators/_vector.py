@@ -62,7 +62,8 @@ from ._base import (
     validate_reference,
     validate_weights,
 )
-from ._lm import LOSSES, SPIKE_SIGMAS, LMCalibrator, _robust_weights
+from ._base import spike_rows
+from ._lm import LOSSES, LMCalibrator, _robust_weights
 from ._objective import VectorProblem
 
 __all__ = ["VectorCalibrator", "calibrate_vector", "validate_attitude"]
@@ -543,7 +544,7 @@ class VectorCalibrator:
                 sol.nit += nit
                 res_norm = np.linalg.norm(problem.residual(sol.w, sol.h, sol.m), axis=1)
                 history["rmse"].append(self._progress(problem, sol, fit_weights, n_irls))
-            flagged = np.flatnonzero(res_norm > SPIKE_SIGMAS * scale / 1.4826)
+            flagged = spike_rows(res_norm, 1.0, scale=scale, limit=False)
             extra.update(
                 {
                     "loss": self.loss,
