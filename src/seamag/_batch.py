@@ -51,7 +51,7 @@ SUMMARY_NAME = "summary.csv"
 _MARKER_FORMAT = "seamag-batch-done"
 _MANIFEST_INPUT = ("input", "path", "file")
 _SUMMARY_COLUMNS = (
-    "name", "status", "exit_code", "reason", "input", "method", "reference", "n_samples",
+    "name", "status", "exit_code", "reason", "input", "method", "units", "reference", "n_samples",
     "rmse_before", "rmse_after", "offset_x", "offset_y", "offset_z",
     "offset_std_x", "offset_std_y", "offset_std_z", "n_warnings", "elapsed_s",
 )  # fmt: skip
@@ -67,7 +67,8 @@ class BatchResult:
         In input order. Keys: ``name``, ``input``, ``status`` (``"ok"``, ``"skipped"``
         — finished by an earlier run — or ``"failed"``), ``exit_code`` (the code the
         file alone would give on the command line: 0, 2 usage, 3 data, 1 unexpected),
-        ``reason`` (one line, empty when ok), ``method``, ``reference`` (nT, or NaN when
+        ``reason`` (one line, empty when ok), ``method``, ``units`` (of the file's readings,
+        canonical: ``nT``, ``uT``, ``gauss``...), ``reference`` (data units, or NaN when
         estimated), ``n_samples``, ``rmse_before``, ``rmse_after`` (data units),
         ``offset_x``…``offset_z`` and ``offset_std_x``…``offset_std_z`` (data units),
         ``n_warnings``, ``elapsed_s`` (s), and ``outputs`` (paths written).
@@ -97,7 +98,7 @@ class BatchResult:
 
     def table(self) -> str:
         """The summary as fixed-width text (what ``seamag batch`` prints)."""
-        head = f"{'file':<28}{'status':<9}{'samples':>9}{'rmse before':>13}{'rmse after':>12}  reason"
+        head = f"{'file':<28}{'status':<9}{'samples':>9}{'rmse before':>13}{'rmse after':>12} {'unit':<6} reason"
         lines = [head]
         for r in self.rows:
             n = "" if r.get("n_samples") is None else str(r["n_samples"])
@@ -106,7 +107,9 @@ class BatchResult:
             reason = r.get("reason") or ""
             if len(reason) > 100:
                 reason = reason[:99] + "…"
-            lines.append(f"{r['name'][:27]:<28}{r['status']:<9}{n:>9}{before:>13}{after:>12}  {reason}".rstrip())
+            unit = str(r.get("units") or "")[:6]
+            cells = f"{r['name'][:27]:<28}{r['status']:<9}{n:>9}{before:>13}{after:>12} {unit:<6}"
+            lines.append(f"{cells} {reason}".rstrip())
         lines.append(
             f"{self.count('ok')} ok, {self.count('skipped')} skipped (already done), {self.count('failed')} failed"
             + (f"; summary in {self.summary_path}" if self.summary_path else "")
@@ -203,7 +206,11 @@ def _read_manifest(path: str | os.PathLike) -> list[dict]:
 
 
 def _reference(job: Mapping[str, Any]) -> tuple[float | None, dict]:
-    """(reference total field or None, description) for one job: a value, or IGRF-14 at site/date."""
+    """(reference total field or None, description) for one job: a value, or IGRF-14 at site/date.
+
+    A value is in the data's unit; the IGRF is in nT (its record says so) until
+    :func:`seamag._units.reference_in_units` converts it, once the file's unit is known.
+    """
     reference, site, date = job.get("reference"), job.get("site"), job.get("date")
     if reference is not None:
         if not (np.isfinite(reference) and reference > 0):
@@ -276,6 +283,7 @@ def _row_from(cal, job: Mapping[str, Any], ref_value: float | None) -> dict:
     std = cal.offset_std
     return {
         "method": cal.method,
+        "units": cal.units,
         "reference": float("nan") if ref_value is None else ref_value,
         "n_samples": int(cal.metrics.get("n_samples", 0)),
         "rmse_before": cal.rmse_before,
@@ -300,6 +308,7 @@ def _corrected_columns(cal, b: np.ndarray) -> dict[str, np.ndarray]:
 def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Callable[[str], None]) -> dict:
     """Read, calibrate, write the calibration and the corrected file; the summary fields."""
     from ._calibrate import calibrate
+    from ._units import reference_in_units
     from .io import append_columns, check_writable, read_table
 
     overwrite = bool(job.get("overwrite"))
@@ -311,9 +320,10 @@ def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Call
             )
         check_writable(paths[key], overwrite=overwrite)
     ref_value, ref_info = _reference(job)
-    say(f"reference: {ref_info.get('kind')} {ref_info.get('total', '')}")
-    survey = read_table(job["input"], columns=job.get("columns"), units=job.get("units", "nT"))
-    say(f"read {survey.n} samples, columns {survey.columns}")
+    survey = read_table(job["input"], columns=job.get("columns"), units=job.get("units"))
+    say(f"read {survey.n} samples in {survey.units}, columns {survey.columns}")
+    ref_value, ref_info = reference_in_units(ref_value, ref_info, survey.units)  # IGRF: nT -> the data's unit
+    say(f"reference: {ref_info.get('kind')} {ref_info.get('total', '')} {survey.units}")
     provenance = {
         "input": {"path": str(job["input"]), "name": Path(job["input"]).name, "sha256": survey.sha256},
         "command": "seamag.batch",
@@ -342,7 +352,7 @@ def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Call
         paths["corrected"],
         lambda chunk: _corrected_columns(cal, chunk.b),
         columns=job.get("columns"),
-        units=job.get("units", "nT"),
+        units=survey.units,
         overwrite=overwrite,
     )
     say(f"wrote {paths['corrected']} ({result.n_rows_read} rows)")
@@ -502,7 +512,7 @@ def batch(
     date: str | None = None,
     method: str = "lm",
     columns: Mapping[str, str] | str | None = None,
-    units: str = "nT",
+    units: str | None = None,
     workers: int | None = None,
     scheduler: Any = None,
     overwrite: bool = False,
@@ -522,7 +532,7 @@ def batch(
         is the input's file name without its extension; and ``summary.csv``.
     manifest : path-like, optional
         A CSV with a header naming an ``input`` column (file paths, relative to the
-        manifest's folder) and optionally ``name``, ``reference`` (nT), ``site``
+        manifest's folder) and optionally ``name``, ``reference`` (data units), ``site``
         (``"LAT,LON,DEPTH_M"``, quoted) or ``lat``, ``lon``, ``depth`` (degrees,
         degrees, metres below sea level), ``date`` (``YYYY-MM-DD``) and ``method``,
         which override the arguments below for that file.
@@ -536,8 +546,11 @@ def batch(
         Estimator (see :func:`seamag.available_methods`).
     columns : dict or str, optional
         Column roles, as ``--columns`` (``"x=Bx,y=By,z=Bz"``).
-    units : str, default "nT"
-        Unit of the readings.
+    units : str, optional
+        Unit of the readings (and of ``reference``): ``"nT"``, ``"uT"``, ``"gauss"``,
+        ``"mG"``, a raw unit such as ``"counts"``... Default: per file, the unit in its
+        x/y/z column names, else nT. An IGRF reference (``site``) is converted to it; a raw
+        unit with ``site`` fails that file.
     workers : int, optional
         Number of worker processes (Dask: workers of a ``"local"`` cluster). Default:
         the number of CPUs, at most the number of files. ``1`` runs in this process.
@@ -649,7 +662,7 @@ def _write_summary(result: BatchResult) -> None:
     """``summary.csv``: one row per file, the columns of :data:`_SUMMARY_COLUMNS` (rewritten each run)."""
     from .io import write_table
 
-    text = {"name", "status", "reason", "input", "method"}
+    text = {"name", "status", "reason", "input", "method", "units"}
     columns = {}
     for key in _SUMMARY_COLUMNS:
         values = [r.get(key) for r in result.rows]

@@ -705,7 +705,7 @@ def parse_date(text: str) -> _dt.date:
         raise UsageError(f"{text.strip()!r} is not a calendar date; {hint}") from None
 
 
-def igrf_reference(lat: float, lon: float, depth_m: float, date) -> tuple[float, dict]:
+def igrf_reference(lat: float, lon: float, depth_m: float, date, *, units: str = "nT") -> tuple[float, dict]:
     """The IGRF-14 total field at a site and the ``reference`` record a calibration keeps.
 
     Parameters
@@ -716,21 +716,43 @@ def igrf_reference(lat: float, lon: float, depth_m: float, date) -> tuple[float,
         Metres below sea level.
     date : date, datetime, str or float
         As :func:`igrf_field`.
+    units : str, default "nT"
+        Unit of the data the reference is for (``"uT"``, ``"gauss"``, ``"mG"``...): the total
+        and the field vector are converted into it (``seamag._units``).
 
     Returns
     -------
     total : float
-        Total field, nT.
+        Total field, in ``units``.
     info : dict
-        ``kind="igrf"``, model, total, site, date and the NED field vector (nT).
+        ``kind="igrf"``, model, ``total`` and ``field_ned`` (the NED field vector), both in
+        ``units``; ``units``; site and date; ``converted_from: "nT"`` when ``units`` is not nT.
+
+    Raises
+    ------
+    UsageError
+        ``units`` is not a magnetic-field unit (``counts``, ``V``): the IGRF cannot be
+        expressed in it; give the reference in the data's unit instead.
+
+    Examples
+    --------
+    >>> f_nt, rec_nt = igrf_reference(-37.65, 50.40, 3000.0, "2019-01-01")
+    >>> f_ut, rec_ut = igrf_reference(-37.65, 50.40, 3000.0, "2019-01-01", units="µT")
+    >>> round(f_nt / f_ut, 9), rec_ut["units"], round(rec_nt["field_ned"][2] / rec_ut["field_ned"][2], 9)
+    (1000.0, 'uT', 1000.0)
     """
+    from ._units import reference_in_units
+
     day = date if hasattr(date, "isoformat") else parse_date(str(date))
     fv = igrf_field(lat, lon, depth_m, day)
-    return float(fv.total), {
+    record = {
         "kind": "igrf",
         "model": "IGRF-14",
         "total": float(fv.total),
+        "units": "nT",
         "site": {"lat": float(lat), "lon": float(lon), "depth_m": float(depth_m)},
         "date": day.isoformat()[:10],
         "field_ned": [float(fv.north), float(fv.east), float(fv.down)],
     }
+    total, record = reference_in_units(float(fv.total), record, units)
+    return float(total), record

@@ -7,6 +7,7 @@ import logging
 import click
 
 from ._app import cli, columns_option, overwrite_option, quiet_from
+from ._commands import units_option
 
 log = logging.getLogger("seamag")
 
@@ -18,14 +19,14 @@ log = logging.getLogger("seamag")
     "--manifest",
     type=click.Path(dir_okay=False),
     default=None,
-    help="CSV naming the inputs (column 'input') and, per file, 'reference' or 'site'/'date', 'method'.",
+    help="CSV naming the inputs (column 'input') and, per file, 'reference' (data units) or 'site'/'date', 'method'.",
 )
 @click.option("--reference", type=float, default=None, help="Reference total field for every file (data units).")
 @click.option("--site", metavar="LAT,LON,DEPTH_M", default=None, help="Site for the IGRF-14 reference.")
 @click.option("--date", metavar="YYYY-MM-DD", default=None, help="Date for the IGRF-14 reference.")
 @click.option("--method", default="lm", show_default=True, help="Estimator (see seamag calibrate --help).")
 @columns_option
-@click.option("--units", default="nT", show_default=True, help="Unit of the readings (and of --reference).")
+@units_option
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes (default: one per CPU).")
 @click.option(
     "--scheduler",

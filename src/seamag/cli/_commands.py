@@ -18,6 +18,18 @@ from ._app import cli, columns_option, json_option, overwrite_option, seed_optio
 log = logging.getLogger("seamag")
 
 
+def units_option(f):
+    """``--units``: unit of the readings (shared by calibrate, apply, report, batch)."""
+    return click.option(
+        "--units",
+        default=None,
+        metavar="UNIT",
+        help="Unit of the readings and of --reference/--field-ned: nT, uT (µT), mT, T, gauss (G), mG, or a raw "
+        "unit such as counts. Default: the unit in the x/y/z column names (mag_x (uT), Bx_gauss), else nT. "
+        "The IGRF reference is converted to it.",
+    )(f)
+
+
 def _echo_json(obj) -> None:
     click.echo(json.dumps(obj, indent=2, allow_nan=False))
 
@@ -220,7 +232,7 @@ def _strict_problems(cal, survey_check) -> list[str]:
 @click.option("--polish", is_flag=True, help="Finish stochastic methods with the lm step.")
 @seed_option
 @columns_option
-@click.option("--units", default="nT", show_default=True, help="Unit of the readings (and of --reference).")
+@units_option
 @click.option(
     "--fix-matrix",
     default=None,
@@ -251,7 +263,10 @@ def _strict_problems(cal, survey_check) -> list[str]:
 @click.option("--f-scale", type=float, default=None, help="Residual scale of the robust loss (data units).")
 @click.option("--windows", default=None, metavar="FILE", help="Time windows to include/exclude (start,end[,action]).")
 @click.option(
-    "--field-ned", default=None, metavar="N,E,D", help="Reference field vector (vector method, survey check)."
+    "--field-ned",
+    default=None,
+    metavar="N,E,D",
+    help="Reference field vector, data units (vector method, survey check).",
 )
 @click.option(
     "--igrf-track",
@@ -344,14 +359,12 @@ def calibrate(
             raise UsageError("--igrf-track takes the reference from the file: give no --reference or --site")
         if len(inputs) > 1:
             raise UsageError("--igrf-track works on one input at a time")
-        ref_value, ref_info = None, {"kind": "igrf-track", "model": "IGRF-14"}
+        ref_value, ref_info = None, {"kind": "igrf-track", "model": "IGRF-14", "units": "nT"}
     else:
         ref_value, ref_info = _reference_from_options(reference, site, date)
     field_vec = _parse_triple(field_ned, "--field-ned") if field_ned is not None else None
-    if field_vec is None and ref_info.get("field_ned") is not None:
-        field_vec = np.array(ref_info["field_ned"])
     attitudes = _parse_pair(survey_attitudes, "--survey-attitudes") if survey_attitudes else None
-    if attitudes is not None and field_vec is None:
+    if attitudes is not None and field_vec is None and ref_info.get("field_ned") is None:
         raise UsageError("--survey-attitudes needs the field vector: give --site/--date or --field-ned")
 
     surveys = [read_table(p, columns=columns, units=units, allow_missing=drop_missing) for p in inputs]
@@ -365,6 +378,11 @@ def calibrate(
                 ", ..." if len(sv.dropped_rows) > 10 else "",
             )
         _check_time(p, sv)
+    # One unit for every input (declared or from the column names); the reference follows it.
+    units = _data_units(inputs, surveys)
+    ref_value, ref_info = _reference_in_units(ref_value, ref_info, units, where=inputs[0])
+    if field_vec is None and ref_info.get("field_ned") is not None:
+        field_vec = np.array(ref_info["field_ned"])
     selections = [_select_windows(p, sv, windows) for p, sv in zip(inputs, surveys)]
 
     if len(inputs) > 1:
@@ -374,7 +392,7 @@ def calibrate(
     b = survey.b[keep]
     if igrf_track:
         ref_value = _track_reference(inputs[0], survey, date)[keep]
-        ref_info["total"] = float(np.mean(ref_value))
+        ref_info.update(total=float(np.mean(ref_value)), units=survey.units, converted_from="nT")
     settings = {}
     if fix_matrix is not None:
         settings["fix_matrix"] = _parse_matrix(fix_matrix)
@@ -490,12 +508,14 @@ def calibrate(
 
 
 def _track_reference(path, survey, date):
-    """IGRF-14 total field per sample from the file's position and time columns."""
+    """IGRF-14 total field per sample from the file's position and time columns, in ``survey.units``."""
     import numpy as np
 
     from .._igrf import igrf_track, parse_date
+    from .._units import nt_per_unit
     from ..errors import UsageError
 
+    nt_per_unit(survey.units, what=f"{path}: the IGRF-14 reference (--igrf-track)")  # refuse counts, V early
     if survey.position is None:
         raise UsageError(f"{path}: --igrf-track needs lat, lon and depth columns (see --columns)")
     if survey.time is not None:
@@ -506,7 +526,35 @@ def _track_reference(path, survey, date):
     else:
         raise UsageError(f"{path}: --igrf-track needs absolute timestamps, or --date for a time column in seconds")
     lat, lon, depth = survey.position.T
-    return np.asarray(igrf_track(lat, lon, depth, times).total, dtype=float)
+    total_nt = np.asarray(igrf_track(lat, lon, depth, times).total, dtype=float)
+    return total_nt / nt_per_unit(survey.units)
+
+
+def _data_units(inputs, surveys) -> str:
+    """The readings' unit, the same for every input (declared, or from the column names)."""
+    from .._units import same_unit
+    from ..errors import UsageError
+
+    first = surveys[0]
+    for p, sv in zip(inputs[1:], surveys[1:]):
+        if not same_unit(sv.units, first.units):
+            raise UsageError(
+                f"{inputs[0]} is in {first.units} but {p} is in {sv.units} (from the column names); "
+                "calibrate files in one unit together, or give --units"
+            )
+    return first.units
+
+
+def _reference_in_units(ref_value, ref_info, units, where):
+    """The reference value and record converted to the data's unit (IGRF: nT → ``units``)."""
+    from .._units import reference_in_units
+    from ..errors import UsageError
+
+    try:
+        value, info = reference_in_units(ref_value, ref_info, units)
+    except UsageError as exc:  # name the file whose unit (option or column names) it is
+        raise UsageError(f"{where}: {exc}") from None
+    return (float(value) if value is not None else None), info
 
 
 def _method_path(output: str, method: str) -> str:
@@ -704,21 +752,31 @@ def _format_comparison(results, label: str) -> str:
 @click.option(
     "--drop-missing", is_flag=True, help="Keep rows with missing values, leaving their corrected cells empty."
 )
+@units_option
 @overwrite_option
-def apply(calibration, input, output, columns, drop_missing, overwrite):
+def apply(calibration, input, output, columns, drop_missing, units, overwrite):
     """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
 
-    Streams the file in chunks, so its size is not limited by memory.
+    Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
+    else its column names, else nT) must be the calibration's: another unit is refused (exit 3).
     """
     import numpy as np
 
     from .._calibration import load_calibration
+    from .._units import check_data_units
     from ..io import append_columns, plan_outputs
 
     plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
     cal = load_calibration(calibration)
 
+    checked = []
+
     def compute(chunk):
+        if not checked:  # the first chunk: before anything is written
+            check_data_units(
+                cal.units, chunk, reference_total=cal.reference.get("total"), calibration=calibration, data=input
+            )
+            checked.append(True)
         corrected = cal.apply(chunk.b)
         return {
             "x_cal": corrected[:, 0],
@@ -727,7 +785,9 @@ def apply(calibration, input, output, columns, drop_missing, overwrite):
             "f_cal": np.linalg.norm(corrected, axis=1),
         }
 
-    append_columns(input, output, compute, columns=columns, overwrite=overwrite, allow_missing=drop_missing)
+    append_columns(
+        input, output, compute, columns=columns, units=units, overwrite=overwrite, allow_missing=drop_missing
+    )
     log.info("wrote %s", output)
 
 
@@ -742,28 +802,47 @@ def apply(calibration, input, output, columns, drop_missing, overwrite):
     help="Depth below sea level, m (negative: altitude).",
 )
 @click.option("--date", required=True, metavar="YYYY-MM-DD", help="Date (UTC).")
+@click.option(
+    "--units",
+    default="nT",
+    show_default=True,
+    metavar="UNIT",
+    help="Unit of the field values: nT, uT (µT), mT, T, gauss (G), mG.",
+)
 @json_option
-def igrf(lat, lon, depth, date, as_json):
-    """IGRF-14 field at a site: north, east, down, total (nT), inclination, declination (deg)."""
-    from .._igrf import igrf_field, parse_date
+def igrf(lat, lon, depth, date, units, as_json):
+    """IGRF-14 field at a site: north, east, down, total (nT or --units), inclination, declination (deg)."""
+    import math
 
+    from .._igrf import igrf_field, parse_date
+    from .._units import FIELD_UNITS, canonical_unit, from_nt, nt_per_unit
+    from ..errors import UsageError
+
+    unit = canonical_unit(units)
+    if unit not in FIELD_UNITS:
+        raise UsageError(f"--units {units}: not a magnetic-field unit; use one of {', '.join(FIELD_UNITS)}")
     fv = igrf_field(lat, lon, depth, parse_date(date))
     d = fv.to_dict()
+    for key in ("north", "east", "down", "horizontal", "total"):
+        if key in d:
+            d[key] = from_nt(d[key], unit, what="--units: the IGRF-14 field")
+    d["units"] = unit
     if as_json:
         _echo_json(d)
         return
     click.echo(f"IGRF-14 at {lat:.4f}°, {lon:.4f}°, depth {depth:.0f} m, {parse_date(date).isoformat()}")
-    for key, unit in (
-        ("north", "nT"),
-        ("east", "nT"),
-        ("down", "nT"),
-        ("horizontal", "nT"),
-        ("total", "nT"),
+    dec = max(0, 1 + round(math.log10(nt_per_unit(unit))))  # 0.1 nT: 1 decimal in nT, 4 in µT, 6 in gauss
+    for key, shown in (
+        ("north", unit),
+        ("east", unit),
+        ("down", unit),
+        ("horizontal", unit),
+        ("total", unit),
         ("inclination", "deg"),
         ("declination", "deg"),
     ):
         if key in d:
-            click.echo(f"  {key:<12} {d[key]:12.1f} {unit}" if unit == "nT" else f"  {key:<12} {d[key]:12.3f} {unit}")
+            click.echo(f"  {key:<12} {d[key]:12.{dec if shown == unit else 3}f} {shown}")
 
 
 @cli.command()

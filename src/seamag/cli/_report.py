@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from ._app import cli, columns_option, overwrite_option
+from ._commands import units_option
 from ._progress import status
 
 log = logging.getLogger("seamag")
@@ -28,14 +29,14 @@ def _reference_of(cals, override: float | None) -> float:
     if first.get("kind") == "per-sample":
         log.warning(
             "the calibration used a per-sample reference, which its file does not keep; the report uses "
-            "its mean %.1f (pass --reference to choose)",
+            "its mean %.6g (pass --reference to choose)",
             total,
         )
     for cal in cals[1:]:
         other = (cal.reference or {}).get("total")
         if other is not None and abs(other - total) > 1e-6 * abs(total):
             log.warning(
-                "calibrations record different reference fields (%.1f, %.1f); the report uses %.1f "
+                "calibrations record different reference fields (%.6g, %.6g); the report uses %.6g "
                 "(pass --reference to choose)",
                 total,
                 other,
@@ -72,10 +73,11 @@ def _reference_of(cals, override: float | None) -> float:
     help="Spacing of the Table-1 samples, seconds of record time.",
 )
 @click.option("--drop-missing", is_flag=True, help="Drop rows with empty/NaN values instead of stopping.")
+@units_option
 @overwrite_option
 @click.pass_context
 def report(
-    ctx, calibrations, input, output, png_dir, columns, reference, title, table_interval, drop_missing, overwrite
+    ctx, calibrations, input, output, png_dir, columns, reference, title, table_interval, drop_missing, units, overwrite
 ):
     """Write a self-contained HTML report of CAL.json (one or more) applied to INPUT.
 
@@ -83,23 +85,26 @@ def report(
     relative error per iteration, samples every --table-interval seconds, the method
     comparison) and the residual against heading, the readings against the reference
     sphere, attitude coverage, identifiability, parameters with uncertainties and the
-    provenance. It loads nothing from the network.
+    provenance. It loads nothing from the network. INPUT's unit (--units, else its column
+    names, else nT) must be the calibrations' unit: another unit is refused (exit 3).
 
     Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --png figures/
     """
     from .._calibration import load_calibration
+    from .._units import canonical_unit, check_data_units
     from ..errors import UsageError
     from ..io import plan_outputs, read_table
     from ..report import write_report
 
     plan_outputs(inputs=[*calibrations, input], outputs=[output], overwrite=overwrite)
     cals = [load_calibration(p) for p in calibrations]
-    units = {c.units for c in cals}
-    if len(units) > 1:
-        raise UsageError(f"the calibrations use different units ({', '.join(sorted(units))}); report them apart")
+    cal_units = {canonical_unit(c.units) for c in cals}
+    if len(cal_units) > 1:
+        raise UsageError(f"the calibrations use different units ({', '.join(sorted(cal_units))}); report them apart")
     ref = _reference_of(cals, reference)
     with status(ctx, f"reading {input}"):
-        survey = read_table(input, columns=columns, units=cals[0].units, allow_missing=drop_missing)
+        survey = read_table(input, columns=columns, units=units, allow_missing=drop_missing)
+    check_data_units(cals[0].units, survey, reference_total=ref, calibration=calibrations[0], data=input)
     info = {
         "name": Path(input).name,
         "path": str(input),

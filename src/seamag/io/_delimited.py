@@ -36,6 +36,7 @@ from typing import IO
 
 import numpy as np
 
+from .._units import canonical_unit, same_unit, unit_aliases
 from ..errors import InputDataError, UsageError
 from ._atomic import atomic_write
 from ._outputs import plan_outputs
@@ -93,10 +94,7 @@ _SINGLE_ALIASES = {
     "depth": ("depth",),
 }
 
-_MAG_UNITS = {
-    "nt", "ut", "µt", "μt", "mt", "pt", "t", "tesla", "g", "gauss", "mg", "mgauss",
-    "milligauss", "counts", "count", "lsb", "adc", "raw",
-}  # fmt: skip
+_MAG_UNITS = set(unit_aliases())  # nT, µT, gauss, mG, counts... (seamag._units)
 _TIME_UNITS = {"s", "sec", "secs", "second", "seconds", "utc"}
 _ANGLE_UNITS = {"deg", "degs", "degree", "degrees", "°"}
 _LENGTH_UNITS = {"m", "meter", "meters", "metre", "metres"}
@@ -183,7 +181,9 @@ class Survey:
     header : list of str
         All column names of the header, in file order (surrounding spaces stripped).
     units : str
-        Unit of :attr:`b`, as declared by the caller (``"nT"`` unless told otherwise).
+        Unit of :attr:`b`, canonical (``"nT"``, ``"uT"``, ``"gauss"``, ``"mG"``, ``"counts"``...;
+        see ``seamag._units``): the one the caller declared, else the one written in the
+        x/y/z column names (``mag_x (µT)``), else ``"nT"``.
     n_rows_read : int
         Data rows read (blank and comment lines are not rows), kept or dropped.
     dropped_rows : tuple of int
@@ -202,8 +202,12 @@ class Survey:
         ``","``, ``"\t"``, ``";"`` (or another single character given by the caller), or
         ``" "`` for runs of whitespace.
     column_units : dict of str to str
-        Role to the unit written in its column name (``"nT"`` for ``mag_x_nT``), for the
-        roles whose names carry one. Informative only: nothing is converted.
+        Role to the unit written in its column name (``"nT"`` for ``mag_x_nT``), as written,
+        for the roles whose names carry one. Nothing is converted; the x/y/z units decide
+        :attr:`units` when the caller declared none.
+    units_source : str
+        Where :attr:`units` came from: ``"option"`` (declared by the caller), ``"columns"``
+        (the x/y/z column names) or ``"default"`` (neither: nT).
     """
 
     path: Path
@@ -223,6 +227,7 @@ class Survey:
     line_numbers: np.ndarray | None = None
     delimiter: str = ","
     column_units: dict[str, str] | None = None
+    units_source: str = "default"
 
     def __len__(self) -> int:
         return int(self.b.shape[0])
@@ -1100,7 +1105,7 @@ def _survey(
     keeps: Sequence[np.ndarray | None],
     n_rows_read: int,
     dropped: tuple[int, ...],
-    units: str,
+    units: tuple[str, str],
     comments: list[str],
     sha256: str | None,
     t_ref: float | np.datetime64 | None,
@@ -1138,7 +1143,8 @@ def _survey(
         position=take(_GROUPS["position"]),
         columns={r: lay.header[i] for r, i in lay.roles.items()},
         header=list(lay.header),
-        units=units,
+        units=units[0],
+        units_source=units[1],
         n_rows_read=n_rows_read,
         dropped_rows=dropped,
         comments=list(comments),
@@ -1159,10 +1165,35 @@ def _first_time(lay: _Layout, p: _Parsed, keep: np.ndarray | None) -> float | np
     return float(p.values[i, lay.num_roles.index("t")])
 
 
-def _check_units(units: str) -> str:
-    if not isinstance(units, str) or not units.strip():
-        raise UsageError(f"units must be a non-empty string such as 'nT', not {units!r}")
-    return units.strip()
+def _check_units(units: str | None) -> str | None:
+    """The declared unit, canonical (``"µT"`` → ``"uT"``), or None when none was declared."""
+    return None if units is None else canonical_unit(units)
+
+
+def _resolve_units(lay: _Layout, declared: str | None) -> tuple[str, str]:
+    """(unit of the readings, where it came from): the declared one, the column names', or nT.
+
+    The x/y/z column names must agree with each other, and with ``declared`` when both say.
+    """
+    named = {r: lay.column_units[r] for r in ("x", "y", "z") if r in lay.column_units}
+    canon = {r: canonical_unit(u) for r, u in named.items()}
+    for r, u in canon.items():
+        if declared is not None and not same_unit(u, declared):
+            raise UsageError(
+                f"--units {declared} but column {lay.col(r)!r} of {lay.name} says {u}; give --units {u}, "
+                f"or leave --units out to use the column names' unit"
+            )
+    if declared is not None:
+        return declared, "option"
+    if named and (len(named) < 3 or len({u.lower() for u in canon.values()}) > 1):
+        cols = ", ".join(repr(lay.col(r)) for r in ("x", "y", "z"))
+        raise InputDataError(
+            f"{lay.name}: the magnetometer columns {cols} do not name one unit; write the same unit in all "
+            f"three names, or give --units"
+        )
+    if named:
+        return canon["x"], "columns"
+    return "nT", "default"
 
 
 def _header_only(lay: _Layout) -> InputDataError:
@@ -1181,7 +1212,7 @@ def read_table(
     *,
     columns: Mapping[str, str] | str | None = None,
     delimiter: str | None = None,
-    units: str = "nT",
+    units: str | None = None,
     allow_missing: bool = False,
     _engine: str | None = None,
 ) -> Survey:
@@ -1202,9 +1233,11 @@ def read_table(
         One character (``","``, ``";"``, ``"\t"``, ``"|"``...) or ``"whitespace"`` (also
         ``" "``) for runs of spaces and tabs. Default: detected from the header line
         (comma, tab, semicolon, else whitespace).
-    units : str
-        Unit of the magnetometer columns, stored in :attr:`Survey.units`; nothing is
-        converted. Default ``"nT"``.
+    units : str, optional
+        Unit of the magnetometer columns (``"nT"``, ``"uT"``/``"µT"``, ``"gauss"``, ``"mG"``,
+        ``"counts"``...), stored canonical in :attr:`Survey.units`; nothing is converted.
+        Default: the unit written in the x/y/z column names (``mag_x (µT)``, ``Bx_gauss``),
+        else ``"nT"``.
     allow_missing : bool
         Drop rows with an empty or non-finite (NaN, inf) cell in a used column and list them
         in :attr:`Survey.dropped_rows`, instead of raising.
@@ -1220,10 +1253,11 @@ def read_table(
     InputDataError
         Empty file, header only, no x/y/z columns, a line with the wrong number of fields,
         text in a used numeric column, empty or non-finite used cells (without
-        ``allow_missing``), no row left. The message names the file, line, row and column.
+        ``allow_missing``), no row left, x/y/z column names that name different units. The
+        message names the file, line, row and column.
     UsageError
         A bad ``columns`` or ``delimiter`` value, a named column missing from the file, the
-        file missing or unreadable.
+        file missing or unreadable, ``units`` that contradicts a unit in a column name.
 
     Notes
     -----
@@ -1246,9 +1280,10 @@ def read_table(
     >>> s.b.tolist(), s.t_s.tolist(), s.columns["x"], s.comments
     ([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], [0.0, 0.5], 'Bx (nT)', ['# dive 3'])
     """
-    units = _check_units(units)
+    declared = _check_units(units)
     with _Source(path, columns, delimiter, _engine) as src:
         lay = src.layout
+        units = _resolve_units(lay, declared)
         parts: list[_Parsed] = []
         line0, row0 = src.data_line0, 0
         for block in src.byte_blocks(_BLOCK_BYTES):
@@ -1282,9 +1317,10 @@ def read_table(
 
 
 def _iter_parsed(
-    src: _Source, chunk_rows: int, allow_missing: bool, units: str
+    src: _Source, chunk_rows: int, allow_missing: bool, declared: str | None
 ) -> Iterator[tuple[Survey, list[bytes], _Parsed, np.ndarray]]:
     lay = src.layout
+    units = _resolve_units(lay, declared)
     line0, row0 = src.data_line0, 0
     log = _MissingLog(lay)
     t_ref = None
@@ -1321,7 +1357,7 @@ def iter_chunks(
     chunk_rows: int = 25_000,
     columns: Mapping[str, str] | str | None = None,
     delimiter: str | None = None,
-    units: str = "nT",
+    units: str | None = None,
     allow_missing: bool = False,
     _engine: str | None = None,
 ) -> Iterator[Survey]:
@@ -1348,10 +1384,10 @@ def iter_chunks(
         non-finite cells stop the iteration: no further chunk is yielded, the rest of the
         file is scanned and the error names every such row, like :func:`read_table`.
     """
-    units = _check_units(units)
+    declared = _check_units(units)
     chunk_rows = _check_chunk_rows(chunk_rows)
     with _Source(path, columns, delimiter, _engine) as src:
-        for survey, *_ in _iter_parsed(src, chunk_rows, allow_missing, units):
+        for survey, *_ in _iter_parsed(src, chunk_rows, allow_missing, declared):
             yield survey
 
 
@@ -1510,7 +1546,7 @@ def append_columns(
     *,
     columns: Mapping[str, str] | str | None = None,
     delimiter: str | None = None,
-    units: str = "nT",
+    units: str | None = None,
     overwrite: bool = False,
     chunk_rows: int = 25_000,
     allow_missing: bool = False,
@@ -1562,7 +1598,7 @@ def append_columns(
         ``dst`` is ``src``; ``compute`` returned something other than equal-length 1-D columns
         with consistent names.
     """
-    units = _check_units(units)
+    declared = _check_units(units)
     chunk_rows = _check_chunk_rows(chunk_rows)
     float_format = _check_float_format(float_format)
     plan_outputs(inputs=[src], outputs=[dst], overwrite=overwrite)  # also refuses dst that is (a link to) src
@@ -1587,7 +1623,7 @@ def append_columns(
             out.write(_with_tails(lines, local, keep, cells, sep, blank))
 
         line_base = source.data_line0
-        for chunk, lines, p, keep in _iter_parsed(source, chunk_rows, allow_missing, units):
+        for chunk, lines, p, keep in _iter_parsed(source, chunk_rows, allow_missing, declared):
             n_rows += chunk.n_rows_read
             dropped.extend(chunk.dropped_rows)
             cells = None
