@@ -281,6 +281,14 @@ def _strict_problems(cal, survey_check) -> list[str]:
     help="Predict the uncertainty at survey attitudes (±pitch, ±roll, deg); used by --strict.",
 )
 @click.option(
+    "--holdout",
+    type=int,
+    default=None,
+    metavar="K",
+    help="Also score the method on K contiguous time blocks, each fitted on the others "
+    "(|B| error and, with attitude columns, the vector residual); recorded as metrics.holdout.",
+)
+@click.option(
     "--drop-missing",
     is_flag=True,
     help="Drop rows with empty/NaN values (they are listed) instead of stopping.",
@@ -318,6 +326,7 @@ def calibrate(
     windows,
     field_ned,
     survey_attitudes,
+    holdout,
     drop_missing,
     output,
     report_path,
@@ -420,7 +429,7 @@ def calibrate(
         },
         "command": "seamag " + " ".join(sys.argv[1:]) if sys.argv else "seamag calibrate",
     }
-    results = []
+    results, holdout_text = [], []
     for name in methods:
         kwargs = dict(settings)
         accepted = _accepted_settings(METHODS[name])
@@ -455,6 +464,9 @@ def calibrate(
 
             check = attitude_uncertainty(cal, field_vec, pitch_deg=attitudes[0], roll_deg=attitudes[1])
             cal = cal.with_updates(uncertainty={**cal.uncertainty, "survey_attitudes": check})
+        if holdout is not None:
+            cal, text = _with_holdout(cal, name, b, ref_value, kwargs, survey, keep, field_vec, units, holdout)
+            holdout_text.append(text if len(methods) == 1 else f"{name}: {text}")
         results.append(cal)
 
     problems = []
@@ -487,9 +499,9 @@ def calibrate(
     table_ref = ref_value if ref_value is not None else results[0].reference.get("total")
     if as_json:
         if len(results) == 1:
-            _echo_json(results[0].summary())
+            _echo_json(_summary(results[0]))
         else:
-            _echo_json({"results": [c.summary() for c in results], "table1": _table1(b, results, table_ref, t_s)})
+            _echo_json({"results": [_summary(c) for c in results], "table1": _table1(b, results, table_ref, t_s)})
     else:
         if len(results) == 1:
             click.echo(_format_summary(results[0], Path(inputs[0]).name))
@@ -499,6 +511,8 @@ def calibrate(
             click.echo(
                 _format_table1(_table1(b, results, table_ref, t_s), results[0].units, max(1, _decimals(results[0]) - 1))
             )
+        for text in holdout_text:
+            click.echo(text)
         if output is None:
             click.echo("(no calibration file written: add -o CAL.json to keep it)")
         elif problems:
@@ -638,6 +652,37 @@ def _progress(ctx, label, *, units="nT", total=None):
     except ImportError:
         return _NoProgress()
     return progress(ctx, label, units=units, total=total)
+
+
+def _with_holdout(cal, name, b, ref_value, kwargs, survey, keep, field_vec, units, blocks):
+    """``--holdout K``: seamag.holdout_check for this method, recorded in ``cal.metrics["holdout"]``."""
+    from .._holdout import holdout_check
+    from ..errors import InputDataError, UsageError
+
+    if blocks < 2:
+        raise UsageError(f"--holdout: need at least 2 time blocks, got {blocks}")
+    settings = {k: v for k, v in kwargs.items() if k != "callback"}
+    if name == "vector":  # the settings _calibrate_vector passes on
+        settings = {k: v for k, v in settings.items() if k in ("fix_matrix", "loss", "f_scale")}
+        settings["estimate_field"] = field_vec is None
+    attitude = None if survey.attitude is None else survey.attitude[keep]
+    try:
+        res = holdout_check(
+            b, ref_value, method=name, blocks=blocks, attitude=attitude, field_ned=field_vec, units=units, **settings
+        )
+    except UsageError as exc:
+        raise UsageError(f"--holdout: {exc}") from None
+    except InputDataError as exc:
+        raise type(exc)(f"{survey.path}: {exc}") from None
+    return cal.with_updates(metrics={**cal.metrics, "holdout": res.to_dict()}), res.describe(_decimals(cal))
+
+
+def _summary(cal) -> dict:
+    """``cal.summary()`` with the held-out scores (``--holdout``) as a top-level ``holdout`` object."""
+    out = cal.summary()
+    if "holdout" in out.get("metrics", {}):
+        out["holdout"] = out["metrics"].pop("holdout")
+    return out
 
 
 def _calibrate_vector(survey, keep, field_vec, ref_value, units, provenance, kwargs):
