@@ -279,6 +279,32 @@ def _finished(paths: Mapping[str, Path], sha: str, settings: dict) -> dict | Non
     return row if isinstance(row, dict) else None
 
 
+def _started(paths: Mapping[str, Path], sha: str, settings: dict) -> bool:
+    """Whether the marker says an earlier run began this very file (same input, same settings).
+
+    Written before any product, so the products found beside it are that run's own: an
+    interrupted run (Ctrl-C, SIGTERM, SIGKILL, a lost node) resumes by replacing them.
+    """
+    try:
+        doc = json.loads(paths["done"].read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (
+        isinstance(doc, dict)
+        and doc.get("format") == _MARKER_FORMAT
+        and doc.get("state") == "started"
+        and doc.get("sha256") == sha
+        and doc.get("settings") == settings
+    )
+
+
+def _write_marker(path: Path, doc: dict) -> None:
+    from .io import atomic_write
+
+    with atomic_write(path, overwrite=True) as fh:
+        fh.write(json.dumps(doc, indent=2, default=_json_default) + "\n")
+
+
 def _row_from(cal, job: Mapping[str, Any], ref_value: float | None) -> dict:
     std = cal.offset_std
     return {
@@ -382,23 +408,17 @@ def _run_one(job: dict) -> dict:
         done = None if job.get("overwrite") else _finished(paths, sha, settings)
         if done is not None:
             return {**done, "status": "skipped", "reason": "", "exit_code": 0, "elapsed_s": 0.0}
+        if _started(paths, sha, settings):  # its products are an interrupted run's: replace them
+            say("resuming: an earlier run of this file was interrupted; its outputs are replaced")
+            job = {**job, "overwrite": True}
+        base = {"format": _MARKER_FORMAT, "version": 1, "input": str(job["input"]), "sha256": sha}
+        _write_marker(paths["done"], {**base, "state": "started", "settings": settings})
         row.update(_calibrate_file(job, paths, say))
         row.update(status="ok", exit_code=0, reason="")
         row["elapsed_s"] = time.perf_counter() - start
         row["outputs"] = [str(paths[k]) for k in ("calibration", "corrected", "log")]
-        marker = {
-            "format": _MARKER_FORMAT,
-            "version": 1,
-            "input": str(job["input"]),
-            "sha256": sha,
-            "settings": settings,
-            "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "row": row,
-        }
-        from .io import atomic_write
-
-        with atomic_write(paths["done"], overwrite=True) as fh:
-            fh.write(json.dumps(marker, indent=2, default=_json_default) + "\n")
+        finished = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        _write_marker(paths["done"], {**base, "state": "done", "settings": settings, "finished": finished, "row": row})
         say(f"done in {row['elapsed_s']:.2f} s")
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
         reason = " ".join(str(exc).split()) or type(exc).__name__
@@ -445,14 +465,41 @@ def _run_pool(jobs: list[dict], workers: int, report: Callable[[dict], None]) ->
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from .io._atomic import worker_signals
+
     ctx = multiprocessing.get_context("spawn")  # no fork of a threaded parent; same on every OS
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_signals)
+    try:
         futures = {pool.submit(_run_one, job): job for job in jobs}
         for fut in as_completed(futures):
             try:
                 report(fut.result())
             except Exception as exc:  # noqa: BLE001 - a worker died (killed, out of memory)
                 report(_failed_row(futures[fut], f"worker process failed: {type(exc).__name__}: {exc}"))
+    except BaseException:  # Ctrl-C, SIGTERM (Interrupted): stop now, not after the queue
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_pool(pool: Any, grace_s: float = 1.0) -> None:
+    """Cancel the pending files and end the workers: SIGTERM (they delete their temporary files), then kill.
+
+    ``ProcessPoolExecutor`` has no public handle on its processes before Python 3.14's
+    ``terminate_workers``; ``_processes`` is the documented-by-use way.
+    """
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(OSError, ValueError):
+            proc.terminate()
+    deadline = time.monotonic() + grace_s
+    for proc in processes:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(grace_s)
 
 
 def _run_dask(jobs: list[dict], scheduler: Any, workers: int, report: Callable[[dict], None]) -> None:
@@ -612,7 +659,9 @@ def batch(
     seen: dict[str, Path] = {}
     for e in entries:
         path = Path(e["input"])
-        if path.name.endswith(".corrected.csv") and path.parent.resolve() == out.resolve():
+        if path.parent.resolve() == out.resolve() and (
+            path.name.endswith(".corrected.csv") or (path.name == SUMMARY_NAME and _is_summary(path))
+        ):
             continue  # this batch's own output, matched by a broad pattern
         name = e.get("name") or path.stem
         if name in seen:
@@ -638,6 +687,7 @@ def batch(
         )
     if not jobs:
         raise UsageError(f"no input files left: every match is an output of this batch in {out}")
+    _plan_outputs(jobs, manifest, out, overwrite)
     n_workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: dict[str, dict] = {}
 
@@ -646,16 +696,61 @@ def batch(
         if progress is not None:
             progress(row)
 
-    if scheduler is not None:
-        _run_dask(jobs, scheduler, n_workers, report)
-    elif n_workers == 1:
-        for job in jobs:
-            report(_run_one(job))
-    else:
-        _run_pool(jobs, n_workers, report)
+    try:
+        if scheduler is not None:
+            _run_dask(jobs, scheduler, n_workers, report)
+        elif n_workers == 1:
+            for job in jobs:
+                report(_run_one(job))
+        else:
+            _run_pool(jobs, n_workers, report)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as errors.Interrupted: keep what finished
+        _write_summary(BatchResult([rows.get(j["name"]) or _interrupted_row(j) for j in jobs], out / SUMMARY_NAME, out))
+        if hasattr(exc, "add_note"):  # Python 3.11+; the CLI prints it
+            exc.add_note(f"{out / SUMMARY_NAME} lists the files that finished; run the same command again to resume")
+        raise
     result = BatchResult([rows[j["name"]] for j in jobs], out / SUMMARY_NAME, out)
     _write_summary(result)
     return result
+
+
+def _is_summary(path: Path) -> bool:
+    """Whether ``path`` is a summary table this module wrote (its header), so it may be rewritten."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.readline(4096)
+    except OSError:
+        return False
+    return head.startswith(b"name,status,exit_code,reason,")
+
+
+def _plan_outputs(jobs: list[dict], manifest: Any, out: Path, overwrite: bool) -> None:
+    """Before any work: no output is an input (or another output); a foreign summary.csv is kept.
+
+    Existing per-file products are judged per file (finished, interrupted, or another
+    input's), so only clashes are refused here.
+    """
+    from .io._outputs import refuse_clashes
+
+    summary = out / SUMMARY_NAME
+    products = [p for job in jobs for p in _outputs(out, job["name"]).values()]
+    refuse_clashes(inputs=[*(job["input"] for job in jobs), manifest], outputs=[summary, *products])
+    if summary.exists() and not overwrite and not _is_summary(summary):
+        raise OutputExistsError(
+            f"{summary}: exists and is not a seamag batch summary; pass --overwrite to replace it, "
+            "or choose another --out folder"
+        )
+
+
+def _interrupted_row(job: Mapping[str, Any]) -> dict:
+    return {
+        "name": job["name"],
+        "input": str(job["input"]),
+        "method": job.get("method", "lm"),
+        "status": "interrupted",
+        "exit_code": None,
+        "reason": "not finished: the batch was interrupted; run the same command again to resume",
+    }
 
 
 def _write_summary(result: BatchResult) -> None:

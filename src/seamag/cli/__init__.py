@@ -80,8 +80,9 @@ def _interrupted(exc: KeyboardInterrupt) -> int:
 
     code = exc.exit_code if isinstance(exc, Interrupted) else 130
     name = exc.signal_name if isinstance(exc, Interrupted) else "Ctrl-C"
+    notes = "".join(f"; {note}" for note in getattr(exc, "__notes__", ()))  # e.g. batch: where its summary is
     with contextlib.suppress(OSError, ValueError):
-        click.echo(f"seamag: interrupted ({name}); no partial output left", err=True)
+        click.echo(f"seamag: interrupted ({name}); no partial output left{notes}", err=True)
     return code
 
 

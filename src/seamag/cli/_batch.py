@@ -43,7 +43,9 @@ def batch(ctx, inputs, out_dir, manifest, reference, site, date, method, columns
     One bad file does not stop the others; finished files are skipped on a rerun
     (their outputs exist and the done-marker's SHA-256 matches the input). The summary
     (DIR/summary.csv) is printed on stdout. Exit code: 0 every file ok or skipped,
-    3 some file failed (its reason is in the summary), 2 usage error.
+    3 some file failed (its reason is in the summary), 2 usage error, 130 Ctrl-C
+    (143 SIGTERM): the running files stop at once, the summary lists what finished,
+    and the same command resumes.
 
     Example: seamag batch 'dives/*.csv' --site -37.65,50.40,3000 --date 2019-01-01 --out calibrated/
     """

@@ -191,6 +191,19 @@ def worker_signals() -> None:
             signal.signal(signum, _end_worker)
 
 
+def _hold_signals() -> set | None:
+    """Block SIGINT, SIGTERM and SIGHUP in this thread (they wait); the previous mask."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, *_TERMINATING})
+
+
+def _release_signals(previous: set | None) -> None:
+    """Restore the mask: a signal that arrived meanwhile is handled now."""
+    if previous is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def _file_mode(existing: Path | None) -> int:
     if existing is not None:
         with contextlib.suppress(OSError):
@@ -238,9 +251,16 @@ def atomic_write(
     p = check_writable(path, overwrite=overwrite)
     target = write_target(p)
     folder = target.parent if str(target.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
-    _register(tmp)
+    # A signal between creating the file and registering it would leak it: hold them off meanwhile.
+    held = _hold_signals()
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
+        _register(tmp)
+    except BaseException:
+        _release_signals(held)
+        raise
+    try:
+        _release_signals(held)  # a signal that waited is raised here, where the cleanup below catches it
         kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": newline}
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh

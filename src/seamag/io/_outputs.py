@@ -32,10 +32,15 @@ PathArg = str | os.PathLike | None
 
 def _identity(path: Path) -> tuple:
     """What makes two paths the same file: (device, inode) if it exists, else its resolved path."""
+    real = path
     try:
         st = os.stat(path)  # follows symbolic links
     except OSError:
-        return ("path", os.path.normcase(os.path.realpath(path)))
+        real = os.path.realpath(path)  # also resolves "missing/..", which the kernel would not
+        try:
+            st = os.stat(real)
+        except OSError:
+            return ("path", os.path.normcase(real))
     return ("inode", st.st_dev, st.st_ino)
 
 

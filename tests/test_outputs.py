@@ -1,0 +1,373 @@
+"""Output safety (issue 11): no command destroys its input; signals leave no partial file.
+
+- Every command that writes refuses an output that is one of its inputs (the same path, a
+  symbolic link or a hard link to it) or another of its outputs: exit 2, one line naming
+  both, the input untouched, even with ``--overwrite``.
+- ``--overwrite`` through a symbolic link replaces the link's target and keeps the link.
+- SIGTERM and SIGINT in the middle of a write leave no ``.NAME.*.part`` file; the exit codes
+  are 143 (128 + SIGTERM) and 130 (Ctrl-C); a closed stdout ends quietly with 141.
+- ``batch``: a dive named ``summary.csv`` is never replaced; Ctrl-C stops the pool at once
+  and writes the summary of what finished; an interrupted file resumes on the next run.
+
+The signal tests run ``python -m seamag`` in a child process and wait for a condition (a
+``.part`` file appearing, a file finishing), never for a time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+import seamag
+from seamag.cli import main
+from seamag.errors import UsageError
+from seamag.io import atomic_write, plan_outputs, write_table
+from seamag.io._atomic import _LIVE_TEMPS, remove_live_temps
+
+posix_only = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals, links and FIFOs")
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A 60-s tumble, its calibration, a frame file and a window file, in one folder."""
+    d = tmp_path_factory.mktemp("outputs")
+    sim = seamag.simulate("tumble", seed=3, duration_s=60)
+    write_table(d / "dive.csv", sim.columns)
+    seamag.calibrate(sim.b_raw, reference=float(sim.reference.mean())).save(d / "cal.json")
+    assert main(["simulate", "tumble", "--duration", "20", "-o", str(d / "sim.csv"), "--frames", str(d / "t.bin")]) == 0
+    (d / "windows.csv").write_text("start,end\n0,50\n")
+    (d / "sensor.json").write_text("{}\n")
+    return d
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file() and not p.is_symlink()}
+
+
+def refused(capsys, argv, *names):
+    """Run ``seamag argv``: exit 2, one line on stderr naming every path in ``names``."""
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    for name in names:
+        assert name in err, err
+    return err
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs onto inputs, every command
+# ---------------------------------------------------------------------------------------------
+
+CASES = {
+    "calibrate -o": ["calibrate", "{d}/dive.csv", "-o", "{d}/dive.csv", "--overwrite"],
+    "calibrate --report": ["calibrate", "{d}/dive.csv", "--report", "{d}/dive.csv", "--overwrite"],
+    "calibrate --windows": ["calibrate", "{d}/dive.csv", "--windows", "{d}/windows.csv", "-o", "{d}/windows.csv"],
+    "calibrate --fix-matrix": ["calibrate", "{d}/dive.csv", "--fix-matrix", "{d}/cal.json", "-o", "{d}/cal.json"],
+    "calibrate, two dives": ["calibrate", "{d}/dive.csv", "{d}/sim.csv", "--reference", "5e4", "-o", "{d}/sim.csv"],
+    "apply onto the calibration": ["apply", "{d}/cal.json", "{d}/dive.csv", "-o", "{d}/cal.json", "--overwrite"],
+    "apply onto the data": ["apply", "{d}/cal.json", "{d}/dive.csv", "-o", "{d}/dive.csv", "--overwrite"],
+    "report onto the data": ["report", "{d}/cal.json", "{d}/dive.csv", "-o", "{d}/dive.csv", "--overwrite"],
+    "report onto the calibration": ["report", "{d}/cal.json", "{d}/dive.csv", "-o", "{d}/cal.json", "--overwrite"],
+    "convert onto the SD-card log": ["convert", "{d}/t.bin", "-o", "{d}/t.bin", "--overwrite"],
+    "convert onto its sensor file": ["convert", "{d}/t.bin", "--config", "{d}/sensor.json", "-o", "{d}/sensor.json"],
+    "live --record onto --config": [
+        "live", "--port", "loop://", "--config", "{d}/sensor.json", "--record", "{d}/sensor.json", "--overwrite",
+    ],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_output_onto_an_input_is_refused(case, work, capsys):
+    if case.startswith("live"):
+        pytest.importorskip("serial")
+    argv = [a.format(d=work) for a in CASES[case]]
+    before = snapshot(work)
+    err = refused(capsys, argv, "is an input", "--overwrite does not allow that")
+    assert snapshot(work) == before  # nothing written, nothing replaced
+    assert not list(work.glob(".*.part"))
+    assert "Traceback" not in err
+
+
+def test_two_outputs_of_one_command_must_differ(tmp_path, capsys):
+    a = str(tmp_path / "a.csv")
+    refused(capsys, ["simulate", "tumble", "-o", a, "--truth", a], "a.csv", "two outputs")
+    refused(capsys, ["simulate", "tumble", "-o", a, "--frames", a], "two outputs")
+    assert not list(tmp_path.iterdir())
+
+
+@posix_only
+@pytest.mark.parametrize("kind", ["symlink", "hardlink"])
+def test_a_link_to_the_input_is_refused(kind, work, tmp_path, capsys):
+    link = tmp_path / "link.json"
+    (os.symlink if kind == "symlink" else os.link)(work / "dive.csv", link)
+    before = (work / "dive.csv").read_bytes()
+    words = "through a symbolic link" if kind == "symlink" else "a hard link"
+    refused(
+        capsys, ["calibrate", str(work / "dive.csv"), "-o", str(link), "--overwrite"], "link.json", "dive.csv", words
+    )
+    refused(capsys, ["apply", str(work / "cal.json"), str(work / "dive.csv"), "-o", str(link), "--overwrite"], words)
+    assert (work / "dive.csv").read_bytes() == before
+
+
+@posix_only
+def test_a_link_between_two_outputs_is_refused(tmp_path, capsys):
+    """demo writes fixed names: a survey.csv that links to paper_spin.csv is one file twice."""
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "paper_spin.csv").write_text("old\n")
+    os.symlink("paper_spin.csv", out / "survey.csv")
+    refused(capsys, ["demo", "--out", str(out), "--overwrite"], "survey.csv", "paper_spin.csv", "two outputs")
+    assert (out / "paper_spin.csv").read_text() == "old\n"
+
+
+@posix_only
+def test_overwrite_through_a_symlink_keeps_the_link(work, tmp_path, capsys):
+    target = tmp_path / "store" / "real.json"
+    target.parent.mkdir()
+    target.write_text("old\n")
+    os.chmod(target, 0o640)
+    link = tmp_path / "cal.json"
+    os.symlink(target, link)
+    argv = ["calibrate", str(work / "dive.csv"), "-o", str(link), "--json"]
+    refused(capsys, argv, "cal.json", "output exists")  # no --overwrite: untouched
+    assert target.read_text() == "old\n"
+    assert main([*argv, "--overwrite"]) == 0
+    capsys.readouterr()
+    assert link.is_symlink() and os.readlink(link) == str(target)
+    assert seamag.load_calibration(link).matrix.shape == (3, 3)
+    assert target.stat().st_mode & 0o777 == 0o640  # the replaced file keeps its permissions
+    assert not list(target.parent.glob(".*.part")) and not list(tmp_path.glob(".*.part"))
+
+
+@posix_only
+def test_a_dangling_symlink_is_written_through(tmp_path):
+    link = tmp_path / "out.txt"
+    os.symlink(tmp_path / "made.txt", link)
+    with atomic_write(link) as fh:
+        fh.write("new")
+    assert link.is_symlink() and (tmp_path / "made.txt").read_text() == "new"
+
+
+def test_plan_outputs_rules(tmp_path):
+    src = tmp_path / "in.csv"
+    src.write_text("x\n")
+    assert plan_outputs(inputs=[src, None, "-"], outputs=["-", None, tmp_path / "o.csv"], overwrite=False) == [
+        tmp_path / "o.csv"
+    ]
+    with pytest.raises(UsageError, match="is the input .*in.csv; writing it would destroy the input"):
+        plan_outputs(inputs=[src], outputs=[tmp_path / "sub" / ".." / "in.csv"], overwrite=True)
+    with pytest.raises(UsageError, match="two outputs"):  # neither exists: compared by resolved path
+        plan_outputs(inputs=[], outputs=[tmp_path / "n.csv", f"{tmp_path}/./n.csv"], overwrite=True)
+    with pytest.raises(UsageError, match="output exists"):
+        plan_outputs(inputs=[], outputs=[src], overwrite=False)
+
+
+def test_live_temporary_files_are_registered_and_removed(tmp_path):
+    """The second line of defence: what atexit and a stopped batch worker delete."""
+    with pytest.raises(RuntimeError):
+        with atomic_write(tmp_path / "a.csv") as fh:
+            fh.write("partial")
+            (part,) = tmp_path.glob(".a.csv.*.part")
+            assert str(part) in _LIVE_TEMPS
+            assert remove_live_temps() == 1 and not part.exists()
+            raise RuntimeError("the writer fails after the cleanup")
+    assert not _LIVE_TEMPS and not list(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------------------------------------
+# batch: its output folder
+# ---------------------------------------------------------------------------------------------
+
+
+def test_batch_never_replaces_a_dive_named_summary_csv(work, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    dive = out / "summary.csv"
+    dive.write_bytes((work / "dive.csv").read_bytes())
+    argv = ["batch", str(dive), "--out", str(out), "--workers", "1"]
+    refused(capsys, argv, "summary.csv", "is an input")
+    refused(capsys, [*argv, "--overwrite"], "summary.csv", "is an input")
+    # Not an input, but not a summary either: kept unless --overwrite.
+    refused(capsys, ["batch", str(work / "dive.csv"), "--out", str(out), "--workers", "1"], "not a seamag batch")
+    assert dive.read_bytes() == (work / "dive.csv").read_bytes()
+    assert sorted(p.name for p in out.iterdir()) == ["summary.csv"]
+
+
+def test_batch_resumes_a_file_interrupted_mid_write(work, tmp_path, monkeypatch):
+    """Ctrl-C after the calibration was written, while the corrected file was: the rerun resumes."""
+    import seamag._batch as b
+    import seamag.io as sio
+
+    out = tmp_path / "out"
+
+    def interrupted(src, dst, *args, **kwargs):
+        with atomic_write(dst) as fh:
+            fh.write("half a file")
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sio, "append_columns", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        b.batch([work / "dive.csv"], out_dir=out, workers=1)
+    assert (out / "dive.cal.json").is_file() and not (out / "dive.corrected.csv").exists()
+    assert json.loads((out / "dive.done.json").read_text())["state"] == "started"
+    assert not list(out.glob(".*.part"))
+    assert read_summary(out)["dive"]["status"] == "interrupted"
+    monkeypatch.undo()
+    result = b.batch([work / "dive.csv"], out_dir=out, workers=1)  # no overwrite needed
+    assert [r["status"] for r in result.rows] == ["ok"], result.rows
+    assert json.loads((out / "dive.done.json").read_text())["state"] == "done"
+    assert "resuming" in (out / "dive.log").read_text()
+    assert [r["status"] for r in b.batch([work / "dive.csv"], out_dir=out, workers=1).rows] == ["skipped"]
+
+
+def read_summary(out: Path) -> dict[str, dict]:
+    with open(out / "summary.csv", newline="") as fh:
+        return {row["name"]: row for row in csv.DictReader(fh)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Signals and pipes (child processes)
+# ---------------------------------------------------------------------------------------------
+
+
+def seamag_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "seamag", *args]
+
+
+def wait_for(condition, proc: subprocess.Popen, what: str, limit_s: float = 60.0) -> None:
+    """Poll ``condition()`` until true; fail if the child ends first (a hang guard, not a timing)."""
+    start = time.monotonic()
+    while not condition():
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"seamag ended (exit {proc.returncode}) before {what}: {err.decode()[-800:]}")
+        if time.monotonic() - start > limit_s:
+            proc.kill()
+            pytest.fail(f"waited {limit_s} s for {what}")
+        time.sleep(0.002)
+
+
+def finish(proc: subprocess.Popen) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=60)  # a guard against a hang only
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("seamag did not stop after the signal")
+    return proc.returncode, err.decode()
+
+
+@pytest.fixture(scope="module")
+def long_record(tmp_path_factory):
+    """A 300 000-line file (constant rows): apply takes about a second to write its output."""
+    d = tmp_path_factory.mktemp("long")
+    (d / "long.csv").write_text("t,x,y,z\n" + "0.1,20000.5,1000.25,-30000.75\n" * 300_000)
+    return d / "long.csv"
+
+
+@posix_only
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
+def test_a_signal_mid_write_leaves_no_part_file(signum, code, work, long_record, tmp_path):
+    out = tmp_path / "corrected.csv"
+    proc = subprocess.Popen(
+        seamag_cmd("apply", str(work / "cal.json"), str(long_record), "-o", str(out)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    wait_for(lambda: any(tmp_path.glob(".corrected.csv.*.part")), proc, "the temporary output appeared")
+    proc.send_signal(signum)
+    rc, err = finish(proc)
+    assert rc == code, err
+    assert list(tmp_path.iterdir()) == []  # no output, no .part
+    assert err.strip().splitlines()[-1].startswith("seamag: interrupted (")
+    assert "Traceback" not in err
+
+
+@posix_only
+def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path):
+    """The issue's case: after a SIGTERM the rerun must not say 'cal.json exists … pass --overwrite'."""
+    lines = (work / "dive.csv").read_text().splitlines(keepends=True)
+    big = tmp_path / "big.csv"
+    big.write_text(lines[0] + "".join(lines[1:]) * 100)  # 60 000 rows: the same tumble, many times
+    out = tmp_path / "out"
+    argv = ["batch", str(work / "dive.csv"), str(big), "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_for(lambda: any(out.glob(".big.corrected.csv.*.part")), proc, "big's corrected file is being written")
+    proc.send_signal(signal.SIGTERM)
+    rc, err = finish(proc)
+    assert rc == 143, err
+    assert not list(out.glob(".*.part"))
+    summary = read_summary(out)
+    assert summary["dive"]["status"] == "ok" and summary["big"]["status"] == "interrupted"
+    assert "summary.csv lists the files that finished" in err
+    rerun = subprocess.run(seamag_cmd(*argv), capture_output=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr.decode()
+    summary = read_summary(out)
+    assert summary["dive"]["status"] == "skipped" and summary["big"]["status"] == "ok"
+
+
+@posix_only
+def test_ctrl_c_stops_the_batch_pool_and_writes_the_summary(work, tmp_path):
+    """A FIFO with no writer blocks its worker for ever: only stopping the pool ends the run."""
+    fifo = tmp_path / "stuck.csv"
+    os.mkfifo(fifo)
+    out = tmp_path / "out"
+    argv = [
+        "-v",
+        "batch",
+        str(work / "dive.csv"),
+        str(fifo),
+        str(work / "sim.csv"),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+    ]
+    proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(ln.decode() for ln in proc.stderr), daemon=True)
+    reader.start()
+    # -v logs each file as its result reaches the parent: wait until both readable files are in.
+    wait_for(lambda: {"seamag: dive: ok\n", "seamag: sim: ok\n"} <= set(lines), proc, "two files finished")
+    proc.send_signal(signal.SIGINT)
+    try:
+        rc = proc.wait(timeout=60)  # a guard against a hang only
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("seamag batch did not stop after Ctrl-C")
+    reader.join(10)
+    err = "".join(lines)
+    assert rc == 130, err
+    summary = read_summary(out)
+    assert [summary[n]["status"] for n in ("dive", "stuck", "sim")] == ["ok", "interrupted", "ok"]
+    assert not list(out.glob(".*.part")) and "Traceback" not in err
+
+
+@posix_only
+@pytest.mark.parametrize("args", [["igrf", "--lat", "10", "--lon", "20", "--date", "2020-01-01"], ["--help"]])
+def test_a_closed_stdout_ends_quietly(args):
+    """``seamag igrf ... | head -c0``: the reader is gone before the first write."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run(seamag_cmd(*args), stdout=write_end, stderr=subprocess.PIPE, timeout=60)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == 141
+    assert proc.stderr == b""
+
+
+def test_the_numbers_of_the_exit_codes():
+    from seamag.errors import Interrupted
+
+    assert Interrupted(signal.SIGTERM).exit_code == 143 and Interrupted(signal.SIGTERM).signal_name == "SIGTERM"
+    assert isinstance(Interrupted(signal.SIGTERM), KeyboardInterrupt)  # `except Exception` lets it through
