@@ -373,3 +373,21 @@ def test_batch_raw_unit_with_site_fails_that_file(capsys, record, tmp_path):
         capsys, "batch", record["nT"], "--units", "counts", *IGRF, "--out", tmp_path / "o", "--workers", 1
     )
     assert code == 3 and "cannot be converted to the data's unit 'counts'" in out
+
+
+def test_prior_in_other_units_is_refused(capsys, record, nt_result):
+    code, _, err = run(capsys, "calibrate", record["uT_named"], *IGRF, "--prior", record["dir"] / "nt.cal.json")
+    assert code == 3 and "--prior" in err and "is in nT but" in err and "in uT" in err
+
+
+def test_joint_inputs_in_different_units_are_refused(capsys, record):
+    code, out, err = run(capsys, "calibrate", record["uT_named"], record["nT"], *IGRF)
+    assert code == 2 and out == "" and "is in uT but" in err and "nt.csv is in nT" in err
+
+
+def test_joint_in_uT_prints_readable_numbers(capsys, record, nt_result):
+    code, out, err = run(capsys, "calibrate", record["uT_named"], record["uT_named"], *IGRF)
+    assert code == 0, err
+    row = next(x for x in out.splitlines() if x.startswith("ut_named.csv")).split()
+    assert "offset h (uT)" in out
+    np.testing.assert_allclose([float(v) * 1e3 for v in row[3:6]], H_TRUE, atol=5.0)

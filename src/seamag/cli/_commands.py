@@ -408,6 +408,7 @@ def calibrate(
     if model != "full":
         settings["model"] = model
     if prior is not None:
+        _check_prior_units(prior, survey, inputs[0])
         settings["prior"] = prior
     if tolerances is not None:
         settings["tolerances"] = _parse_tolerances(tolerances)
@@ -544,6 +545,20 @@ def _track_reference(path, survey, date):
     return total_nt / nt_per_unit(survey.units)
 
 
+def _check_prior_units(prior, survey, path) -> None:
+    """A ``--prior`` calibration must be in the data's unit (its offset and sigmas are in it)."""
+    from .._calibration import load_calibration
+    from .._units import check_same_units, declared_by
+
+    check_same_units(
+        load_calibration(prior).units,
+        survey.units,
+        calibration=f"--prior {prior}",
+        data=str(path),
+        declared_by=declared_by(survey),
+    )
+
+
 def _data_units(inputs, surveys) -> str:
     """The readings' unit, the same for every input (declared, or from the column names)."""
     from .._units import same_unit
@@ -553,8 +568,8 @@ def _data_units(inputs, surveys) -> str:
     for p, sv in zip(inputs[1:], surveys[1:]):
         if not same_unit(sv.units, first.units):
             raise UsageError(
-                f"{inputs[0]} is in {first.units} but {p} is in {sv.units} (from the column names); "
-                "calibrate files in one unit together, or give --units"
+                f"{inputs[0]} is in {first.units} but {p} is in {sv.units} (--units, else the column names' "
+                "unit, else nT); calibrate files in one unit together"
             )
     return first.units
 
@@ -726,8 +741,9 @@ def _calibrate_joint(inputs, surveys, selections, ref_value, units, output, over
         lines = [f"joint calibration of {len(inputs)} dives (shared sensor matrix, one offset per dive)"]
         lines.append(f"{'dive':<28}{'rmse before':>12}{'rmse after':>12}{'  offset h (' + units + ')':>40}")
         for n, c in zip(names, joint.calibrations):
-            off = "  ".join(f"{v:10.2f}" for v in c.offset)
-            lines.append(f"{n:<28}{c.rmse_before:12.2f}{c.rmse_after:12.2f}  {off}")
+            d = _decimals(c) if c.reference.get("total") else 2  # 2 in nT, 5 in µT, 7 in gauss
+            off = "  ".join(f"{v:10.{d}f}" for v in c.offset)
+            lines.append(f"{n:<28}{c.rmse_before:12.{d}f}{c.rmse_after:12.{d}f}  {off}")
         for i, row in enumerate(joint.matrix):
             lines.append(("matrix W   " if i == 0 else "           ") + "  ".join(f"{v:10.6f}" for v in row))
         lines.append("consistency: " + joint.consistency["verdict"])
