@@ -45,7 +45,7 @@ def cli(ctx: click.Context, verbose: int, quiet: bool) -> None:
 
     Results go to stdout (``--json`` for programs), logs and progress to stderr.
     Exit codes: 0 ok, 2 usage error, 3 bad input data, 4 not trustworthy
-    (``--strict``), 1 unexpected.
+    (``--strict``), 1 unexpected, 130 Ctrl-C (143 SIGTERM), 141 stdout closed.
     """
     ctx.ensure_object(dict)
     ctx.obj["verbose"] = verbose
