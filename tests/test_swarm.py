@@ -7,10 +7,14 @@ import pytest
 
 import seamag
 from seamag._simulate import simulate
+from seamag.errors import UsageError
 from seamag.estimators import METHODS, GACalibrator, LMCalibrator, PSOCalibrator, PSOGACalibrator
 from seamag.estimators._objective import ScalarProblem
 from seamag.estimators._quadric import fit_sphere
 from seamag.estimators._swarm import (
+    DEFAULT_VARIANT,
+    PRESETS,
+    VARIANTS,
     SearchSpace,
     _Evaluator,
     adaptive_probability,
@@ -19,6 +23,7 @@ from seamag.estimators._swarm import (
     inertia_weight,
     mutate,
     pso_velocity,
+    seed_histories,
     sus_pointers,
     sus_select,
 )
@@ -155,26 +160,72 @@ def test_search_space_is_around_sphere_fit_and_respects_fixed(tumble):
     np.testing.assert_allclose(fixed.centre[6:], theta0[6:])
 
 
-# --- Fig. 4: the hybrid keeps the better half -----------------------------------------------------------
-def test_psoga_ga_step_leaves_better_half_untouched(tumble):
+# --- Fig. 4: the hybrid keeps the better half; the variants differ in the worse half ----------------
+def _swarm(tumble, m=40):
     p = ScalarProblem(tumble.b_raw, tumble.reference)
     space = SearchSpace.around_sphere(p, np.zeros(9), np.ones(9, bool))
     rng = np.random.default_rng(5)
-    x = space.sample(rng, 40)
-    x_old = space.sample(rng, 40)
-    v = x - x_old
+    x = space.sample(rng, m)
+    x_old = space.sample(rng, m)
     ev = _Evaluator(p, None)
-    f = ev.search(x)
-    est = PSOGACalibrator()
-    x2, v2, f2 = est._ga_step(np.random.default_rng(6), space, x, v, f, x_old, 0.5, ev)
-    better = np.argsort(f)[:20]
+    return p, space, x, x - x_old, x_old, ev, ev.search(x)
+
+
+def _step(tumble, variant, **kw):
+    p, space, x, v, x_old, ev, f = _swarm(tumble)
+    est = PSOGACalibrator(variant=variant, **kw)
+    x2, v2, f2 = est._ga_step(np.random.default_rng(6), space, x, v, f, x_old, 0.5, ev, est._config())
+    return p, x, v, x_old, f, x2, v2, f2, np.argsort(f)[:20]
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_psoga_ga_step_leaves_better_half_untouched(variant, tumble):
+    p, x, v, _, f, x2, v2, f2, better = _step(tumble, variant)
     np.testing.assert_array_equal(x2[better], x[better])
     np.testing.assert_array_equal(v2[better], v[better])
-    assert np.all(f2 <= f)  # offspring accepted only when they improve
+    np.testing.assert_array_equal(f2[better], f[better])
     moved = np.flatnonzero(np.any(x2 != x, axis=1))
     assert moved.size > 0 and not np.isin(moved, better).any()
-    np.testing.assert_allclose(f2[moved], p.population_cost(x2[moved]))
-    np.testing.assert_allclose(v2[moved], x2[moved] - x_old[moved])  # eq. (20) still holds
+    np.testing.assert_allclose(f2[moved], p.population_cost(x2[moved]))  # offspring are scored
+
+
+def test_worse_half_is_seamag_01_reading(tumble):
+    """Mates within the worse half, greedy, velocity := the step that took it there (eq. 20 holds)."""
+    _, x, _, x_old, f, x2, v2, f2, _ = _step(tumble, "worse-half")
+    assert np.all(f2 <= f)
+    moved = np.flatnonzero(np.any(x2 != x, axis=1))
+    np.testing.assert_allclose(v2[moved], x2[moved] - x_old[moved])
+
+
+def test_better_half_children_come_from_better_parents_and_restart_at_rest(tumble):
+    # Without crossover and mutation every child is a copy of a better-half parent.
+    off = dict(pc_max=0.0, pc_min=0.0, pm_max=0.0, pm_min=0.0)
+    for variant in ("better-half", "better-half-always"):
+        _, x, v, _, f, x2, v2, f2, better = _step(tumble, variant, **off)
+        worse = np.setdiff1d(np.arange(40), better)
+        replaced = worse[np.any(x2[worse] != x[worse], axis=1)]
+        assert replaced.size > 0
+        for i in replaced:
+            assert np.any(np.all(x2[i] == x[better], axis=1))  # a copy of a better-half particle
+        np.testing.assert_array_equal(v2[replaced], 0.0)
+        if variant == "better-half":
+            assert np.all(f2 <= f)
+        else:
+            assert replaced.size == worse.size  # every child replaces its particle
+    _, x, v, _, f, x2, v2, f2, better = _step(tumble, "better-half")
+    worse = np.setdiff1d(np.arange(40), better)
+    assert np.all(f2 <= f)
+
+
+def test_catastrophe_replaces_worse_half_whatever_the_cost_and_keeps_velocity(tumble):
+    _, x, v, _, f, x2, v2, f2, better = _step(tumble, "catastrophe", pc_min=1.0, pc_max=1.0)
+    worse = np.setdiff1d(np.arange(40), better)
+    assert np.all(np.any(x2[worse] != x[worse], axis=1))  # all crossed (Pc = 1)
+    assert np.any(f2[worse] > f[worse])  # accepted although worse
+    np.testing.assert_array_equal(v2, v)
+    # Parents are the worse half itself: without crossover and mutation nothing changes.
+    _, x, v, _, f, x2, v2, f2, _ = _step(tumble, "catastrophe", pc_max=0.0, pc_min=0.0, pm_max=0.0, pm_min=0.0)
+    np.testing.assert_array_equal(x2, x)
 
 
 # --- the estimators -----------------------------------------------------------------------------------
@@ -250,10 +301,14 @@ def test_paper_spin_below_papers_best(cls, spin):
     assert cal.fit["history"]["rmse"][0] > 10 * cal.rmse_after  # random start, not the ellipsoid fit
 
 
-def test_polish_reaches_lm(tumble):
+def test_polish_reaches_the_magnitude_optimum(tumble):
+    """The polish is lm on the paper's cost, eq. (22): a stationary point, no worse than lm's fit."""
     lm = _fit(LMCalibrator, tumble).calibration_.rmse_after
     est = _fit(PSOCalibrator, tumble, seed=0, population=20, iterations=20, polish=True)
-    assert est.calibration_.rmse_after == pytest.approx(lm, rel=1e-6)
+    assert est.calibration_.rmse_after <= lm * (1 + 1e-6)  # rmse_after is the magnitude RMSE eq. (22) minimises
+    p = ScalarProblem(tumble.b_raw, tumble.reference)
+    r, jac = p.residual_jacobian(est.result_.theta)
+    assert np.linalg.norm(jac.T @ r) < 1e-6 * np.linalg.norm(jac, axis=0).max() * np.linalg.norm(r)
     assert est.calibration_.fit["polish"]["cost_after"] <= est.calibration_.fit["polish"]["cost_before"]
 
 
@@ -265,3 +320,197 @@ def test_registered_and_callable_through_calibrate(tumble):
         cal = seamag.calibrate(tumble.b_raw, tumble.reference, method="psoga", population=20, iterations=10, seed=0)
     assert cal.method == "psoga"
     assert cal.provenance["settings"]["population"] == 20
+
+
+# --- variants, presets, bounds: selectable, seeded, validated ---------------------------------------
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_variants_selectable_seeded_and_recorded(variant, tumble):
+    kw = dict(population=20, iterations=10, variant=variant)
+    a = _fit(PSOGACalibrator, tumble, seed=4, **kw)
+    b = _fit(PSOGACalibrator, tumble, seed=4, **kw)
+    c = _fit(PSOGACalibrator, tumble, seed=5, **kw)
+    np.testing.assert_array_equal(a.result_.theta, b.result_.theta)
+    assert a.result_.history["cost"] == b.result_.history["cost"]
+    assert not np.array_equal(a.result_.theta, c.result_.theta)
+    assert a.calibration_.fit["search"]["settings"]["variant"] == variant
+    assert a.calibration_.provenance["settings"]["variant"] == variant
+
+
+def test_variants_differ_and_default_is_documented_choice(tumble):
+    thetas = {
+        v: _fit(PSOGACalibrator, tumble, seed=1, population=20, iterations=10, variant=v).result_.theta
+        for v in VARIANTS
+    }
+    assert len({t.tobytes() for t in thetas.values()}) == len(VARIANTS)
+    assert PSOGACalibrator().variant == DEFAULT_VARIANT == "better-half"
+    np.testing.assert_array_equal(
+        _fit(PSOGACalibrator, tumble, seed=1, population=20, iterations=10).result_.theta, thetas[DEFAULT_VARIANT]
+    )
+
+
+@pytest.mark.parametrize("cls", CLASSES)
+def test_paper_preset_resolves_unstated_constants_and_explicit_settings_win(cls, tumble):
+    est = _fit(cls, tumble, seed=0, population=20, iterations=5, preset="paper")
+    used = est.calibration_.fit["search"]["settings"]
+    assert used["preset"] == "paper"
+    for key in cls._preset_keys:
+        expected = PRESETS["paper"][key]
+        assert used[key] == (None if expected == np.inf else expected)
+    key = "c1" if "c1" in cls._preset_keys else "crossover_extension"
+    mine = _fit(cls, tumble, seed=0, population=20, iterations=5, preset="paper", **{key: 0.5})
+    assert mine.calibration_.fit["search"]["settings"][key] == 0.5
+    # The default preset is seamag's: settings left at None resolve to its table.
+    assert (
+        _fit(cls, tumble, seed=0, population=20, iterations=5).calibration_.fit["search"]["settings"][key]
+        == (PRESETS["seamag"][key])
+    )
+
+
+def test_paper_preset_is_the_reconstruction_the_docs_describe():
+    paper = PRESETS["paper"]
+    assert paper["velocity_limit"] == np.inf and paper["c1"] == paper["c2"] == 2.0
+    assert paper["crossover_extension"] == 0.0 and paper["pointer_step"] == 2.0
+    assert paper["elitism"] is False and paper["answer"] == "last"
+
+
+def test_ga_without_elitism_answers_with_its_last_generation(tumble):
+    est = _fit(GACalibrator, tumble, seed=2, population=20, iterations=30, elitism=False, answer="last")
+    hist = np.asarray(est.result_.history["cost"])
+    assert np.any(np.diff(hist) > 0)  # each generation's best: the curve can rebound (paper Fig. 10)
+    p = ScalarProblem(tumble.b_raw, tumble.reference)
+    assert hist[-1] == pytest.approx(p.cost(est.result_.theta), rel=1e-9)
+    kept = _fit(GACalibrator, tumble, seed=2, population=20, iterations=30)
+    assert np.all(np.diff(kept.result_.history["cost"]) <= 0)
+
+
+@pytest.mark.parametrize("cls", CLASSES)
+def test_history_counts_evaluations(cls, tumble):
+    res = _fit(cls, tumble, seed=0, population=20, iterations=8).result_
+    ev = np.asarray(res.history["evaluations"])
+    assert ev.size == len(res.history["cost"]) == 9
+    per = 30 if cls is PSOGACalibrator else 20  # the hybrid scores 1.5× the candidates an iteration
+    np.testing.assert_array_equal(np.diff(ev), per)  # 2000 samples: scored exactly, no re-scoring
+    assert ev[0] == 20
+
+
+def test_bounds_from_datasheet_tolerances(tumble):
+    p = ScalarProblem(tumble.b_raw, tumble.reference)
+    free = np.ones(9, bool)
+    default = SearchSpace.around_sphere(p, np.zeros(9), free)
+    tol = {"scale": 0.1, "nonorthogonality_deg": 2.0, "offset": 500.0}
+    box = SearchSpace.around_sphere(p, np.zeros(9), free, tolerances=tol)
+    np.testing.assert_allclose(box.centre, default.centre)  # same sphere-fit centre
+    r0 = box.centre[0]
+    np.testing.assert_allclose(box.width[[0, 3, 5]], 2 * 0.1 * r0)
+    np.testing.assert_allclose(box.width[[1, 2, 4]], 2 * np.tan(np.deg2rad(2.0)) * r0)
+    np.testing.assert_allclose(box.width[6:] * p.scale, 2 * 500.0)  # offset in data units
+    partial = SearchSpace.around_sphere(p, np.zeros(9), free, tolerances={"scale": 0.1})
+    np.testing.assert_allclose(partial.width[6:], default.width[6:])  # a key left out keeps its range
+    est = _fit(PSOCalibrator, tumble, seed=0, population=20, iterations=5, bounds=tol)
+    search = est.calibration_.fit["search"]
+    assert search["bounds_from"] == "tolerances"
+    np.testing.assert_allclose(search["bounds_lower"], box.lower)
+
+
+@pytest.mark.parametrize(
+    ("kw", "words"),
+    [
+        ({"bounds": {"scale": 0.1, "skew": 1}}, "unknown key"),
+        ({"bounds": {"scale": -0.1}}, "bounds: scale"),
+        ({"bounds": {"scale": 1.5}}, "bounds: scale"),
+        ({"bounds": {"offset": float("nan")}}, "bounds: offset"),
+        ({"bounds": {"nonorthogonality_deg": 60}}, "nonorthogonality_deg"),
+        ({"bounds": [0.1, 2, 500]}, "not a mapping"),
+        ({"variant": "hybrid"}, "variant"),
+        ({"preset": "matlab"}, "preset"),
+        ({"population": 3}, "population"),
+        ({"iterations": 0}, "iterations"),
+        ({"velocity_limit": -1.0}, "velocity_limit"),
+        ({"pc_min": 0.9, "pc_max": 0.5}, "pc_min"),
+        ({"c1": "two"}, "c1"),
+    ],
+)
+def test_settings_are_validated_in_fit(kw, words, tumble):
+    est = PSOGACalibrator(**kw)  # stored unvalidated
+    with pytest.raises(UsageError, match=words):
+        est.fit(tumble.b_raw, tumble.reference)
+
+
+def test_ga_settings_validated(tumble):
+    for kw, words in (
+        ({"elitism": "yes"}, "elitism"),
+        ({"answer": "first"}, "answer"),
+        ({"pointer_step": 0}, "pointer"),
+    ):
+        with pytest.raises(UsageError, match=words):
+            GACalibrator(**kw).fit(tumble.b_raw, tumble.reference)
+
+
+# --- the paper's claims on a paper-spin-like record (the 40-seed version: docs/paper_reproduction.md) -----
+@pytest.fixture(scope="module")
+def short_spin():
+    return simulate("paper-spin", seed=0, duration_s=300)  # 3000 samples, the same level O-turn
+
+
+def _rmse_over_seeds(cls, sim, seeds, **kw):
+    return np.array([_fit(cls, sim, seed=s, **kw).calibration_.rmse_after for s in seeds])
+
+
+# --- Fig. 10/11 over seeds, and the command line ---------------------------------------------------------
+def test_convergence_figure_over_seeds_draws_median_and_iqr_band(tumble):
+    from matplotlib.collections import PolyCollection
+
+    from seamag.report._analysis import prepare
+    from seamag.report._figures import fig_history
+
+    cals = [_fit(cls, tumble, seed=s, population=20, iterations=6).calibration_ for cls in CLASSES for s in range(3)]
+    runs = []
+    for k in range(3):
+        first = cals[3 * k]
+        hist = {**first.fit["history"], "over_seeds": seed_histories(cals[3 * k : 3 * k + 3])}
+        runs.append(first.with_updates(fit={**first.fit, "history": hist}))
+    assert runs[0].fit["history"]["over_seeds"]["seeds"] == [0, 1, 2]
+    view = prepare(tumble.b_raw, runs, tumble.reference)
+    for axis in ("iterations", "evaluations"):
+        fig = fig_history(view, "rmse", axis)
+        ax = fig.axes[0]
+        assert sum(isinstance(c, PolyCollection) for c in ax.collections) == 3  # one IQR band per method
+        line = ax.get_lines()[2]  # the hybrid
+        y = np.asarray(runs[2].fit["history"]["over_seeds"]["rmse"])
+        np.testing.assert_allclose(line.get_ydata(), np.median(y, axis=0))
+        x = np.median(np.asarray(runs[2].fit["history"]["over_seeds"]["evaluations"]), axis=0)
+        np.testing.assert_allclose(line.get_xdata(), x if axis == "evaluations" else np.arange(7))
+        assert "median of 3 seeds" in line.get_label()
+    assert ax.get_xlabel() == "candidate evaluations"
+    with pytest.raises(ValueError, match="x_axis"):
+        fig_history(view, "rmse", "seconds")
+
+
+def test_cli_variant_preset_bounds_and_seeds(tmp_path, tumble, capsys):
+    import json
+
+    from seamag.cli import main
+
+    data = tmp_path / "tumble.csv"
+    np.savetxt(data, tumble.b_raw[:600], delimiter=",", header="x,y,z", comments="")
+    cal_path = tmp_path / "cal.json"
+    args = ["calibrate", str(data), "--reference", f"{tumble.reference[0]:.3f}", "--method", "psoga"]
+    args += ["--population", "12", "--iterations", "4", "--variant", "catastrophe", "--preset", "paper"]
+    args += ["--bounds", "scale=0.2,offset=3000", "--seeds", "3", "--seed", "7", "-o", str(cal_path)]
+    assert main(args) == 0, capsys.readouterr().err
+    fit = json.loads(cal_path.read_text())["fit"]
+    assert fit["search"]["settings"]["variant"] == "catastrophe"
+    assert fit["search"]["settings"]["preset"] == "paper"
+    assert fit["search"]["bounds_from"] == "tolerances"
+    assert fit["history"]["over_seeds"]["seeds"] == [7, 8, 9]
+    assert len(fit["history"]["over_seeds"]["rmse"]) == 3
+    for extra, words in (
+        (["--bounds", "scale=big"], "--bounds"),
+        (["--bounds", "skew=1"], "bounds: unknown key"),
+        (["--method", "lm", "--seeds", "2"], "--seeds"),
+        (["--method", "pso", "--variant", "better-half"], "--variant"),
+        (["--variant", "hybrid"], "variant"),
+    ):
+        capsys.readouterr()
+        assert main(args[:6] + extra) == 2
+        assert words in capsys.readouterr().err

@@ -177,7 +177,24 @@ def _parse_triple(text: str, name: str):
     return v
 
 
-def _parse_tolerances(text: str) -> dict:
+def _over_seeds(cal, n_seeds: int, kwargs: dict, run):
+    """``cal`` with the histories of ``n_seeds`` runs (its seed and the next ones) for Fig. 10/11 over seeds."""
+    from ..estimators._swarm import seed_histories
+
+    first = int(kwargs["seed"])
+    log.info(
+        "%s: %d more seeds (%d … %d) for the convergence figures",
+        cal.method,
+        n_seeds - 1,
+        first + 1,
+        first + n_seeds - 1,
+    )
+    others = [run(**{**kwargs, "seed": first + k, "callback": None}) for k in range(1, n_seeds)]
+    history = {**(cal.fit.get("history") or {}), "over_seeds": seed_histories([cal, *others])}
+    return cal.with_updates(fit={**cal.fit, "history": history})
+
+
+def _parse_tolerances(text: str, option: str = "--tolerances") -> dict:
     from ..errors import UsageError
 
     out = {}
@@ -187,7 +204,7 @@ def _parse_tolerances(text: str) -> dict:
             out[key.strip()] = float(value)
         except ValueError:
             raise UsageError(
-                f"--tolerances: {part!r} is not KEY=NUMBER (keys: scale, nonorthogonality_deg, offset)"
+                f"{option}: {part!r} is not KEY=NUMBER (keys: scale, nonorthogonality_deg, offset)"
             ) from None
     return out
 
@@ -230,6 +247,42 @@ def _strict_problems(cal, survey_check) -> list[str]:
 @click.option("--population", type=int, default=None, help="Population size (stochastic methods; paper: 100).")
 @click.option("--iterations", type=int, default=None, help="Iterations (stochastic methods; paper: 200).")
 @click.option("--polish", is_flag=True, help="Finish stochastic methods with the lm step.")
+@click.option(
+    "--variant",
+    default=None,
+    metavar="NAME",
+    help="psoga's reading of the paper's §3.4: better-half (default), better-half-always, worse-half "
+    "(seamag 0.1), catastrophe.",
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["seamag", "paper"]),
+    default=None,
+    help="Constants the paper leaves unstated (pso, ga, psoga): seamag (tuned; default) or paper "
+    "(a reconstruction of the text's literal operators).",
+)
+@click.option(
+    "--bounds",
+    default=None,
+    metavar="scale=S,nonorthogonality_deg=A,offset=H",
+    help="Search box of pso, ga, psoga from datasheet worst cases (offset in data units) around a sphere fit.",
+)
+@click.option(
+    "--seeds",
+    "n_seeds",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Run pso, ga, psoga with N seeds (--seed, +1, ...): the report draws Fig. 10/11 as median and IQR "
+    "band; the calibration kept is the first seed's.",
+)
+@click.option(
+    "--convergence-axis",
+    type=click.Choice(["iterations", "evaluations"]),
+    default="iterations",
+    show_default=True,
+    help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
+)
 @seed_option
 @columns_option
 @units_option
@@ -314,6 +367,11 @@ def calibrate(
     population,
     iterations,
     polish,
+    variant,
+    preset,
+    bounds,
+    n_seeds,
+    convergence_axis,
     seed,
     columns,
     units,
@@ -341,6 +399,7 @@ def calibrate(
     Example: seamag calibrate dive3.csv --site -37.65,50.40,3000 --date 2019-01-01 -o dive3.cal.json
     """
     import warnings
+    from functools import partial
 
     import numpy as np
 
@@ -417,6 +476,10 @@ def calibrate(
     if f_scale is not None:
         settings["f_scale"] = f_scale
     stochastic = {"population": population, "iterations": iterations, "seed": seed, "polish": polish or None}
+    stochastic["variant"], stochastic["preset"] = variant, preset
+    stochastic["bounds"] = None if bounds is None else _parse_tolerances(bounds, "--bounds")
+    if n_seeds > 1:
+        stochastic["seed"] = 0 if seed is None else seed
     provenance = {
         "input": {
             "path": str(inputs[0]),
@@ -434,6 +497,8 @@ def calibrate(
     for name in methods:
         kwargs = dict(settings)
         accepted = _accepted_settings(METHODS[name])
+        if n_seeds > 1 and "seed" not in accepted and len(methods) == 1:
+            raise UsageError(f"--seeds: method {name!r} is not stochastic (pso, ga, psoga are)")
         for key, value in stochastic.items():
             if value is not None:
                 if key in accepted:
@@ -458,6 +523,11 @@ def calibrate(
                     if isinstance(exc, CalibrationFileError):
                         raise
                     raise type(exc)(f"{inputs[0]}: {exc}") from None
+                if n_seeds > 1 and "seed" in accepted:
+                    again = partial(
+                        run_calibration, b, reference=ref_value, method=name, units=units, provenance=provenance
+                    )
+                    cal = _over_seeds(cal, n_seeds, kwargs, again)
         if ref_info["kind"] != "estimated":
             cal = cal.with_updates(reference={**cal.reference, **ref_info})
         if attitudes is not None:
@@ -494,6 +564,7 @@ def calibrate(
             attitude=None if survey.attitude is None else survey.attitude[keep],
             input_name=Path(inputs[0]).name,
             overwrite=overwrite,
+            convergence_axis=convergence_axis,
         )
         log.info("wrote %s", report_path)
     t_s = None if survey.t_s is None else survey.t_s[keep]

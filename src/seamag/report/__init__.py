@@ -72,6 +72,7 @@ def render_report(
     input_info: dict | None = None,
     table_interval_s: float = 10.0,
     created: str | None = None,
+    convergence_axis: str = "iterations",
 ) -> RenderedReport:
     """Build the report page in memory (see :func:`write_report` for the parameters).
 
@@ -81,7 +82,7 @@ def render_report(
     """
     cals = list(calibrations)
     view = prepare(b_raw, cals, reference, t_s, attitude)
-    figures = render_figures(view)
+    figures = render_figures(view, convergence_axis=convergence_axis)
     info = _input_info(input_name, input_info, cals)
     if title is None:
         title = "Magnetometer calibration report" + (f" — {info['name']}" if info.get("name") else "")
@@ -106,6 +107,7 @@ def write_report(
     png_dir: str | os.PathLike | None = None,
     table_interval_s: float = 10.0,
     input_info: dict | None = None,
+    convergence_axis: str = "iterations",
 ) -> Path:
     """Write the calibration report as one self-contained HTML file.
 
@@ -138,6 +140,10 @@ def write_report(
     input_info : dict, optional
         More provenance of the input: ``path``, ``sha256``, ``rows``, ``dropped_rows``,
         ``start``, ``end`` (first/last absolute time).
+    convergence_axis : {"iterations", "evaluations"}
+        x axis of the Fig. 10/11 convergence figures: iteration number, or
+        cumulative candidate evaluations (fair between methods whose iterations
+        cost different numbers of evaluations).
 
     Returns
     -------
@@ -169,6 +175,7 @@ def write_report(
         input_name=input_name,
         input_info=input_info,
         table_interval_s=table_interval_s,
+        convergence_axis=convergence_axis,
     )
     if png_path is not None:
         png_path.mkdir(parents=True, exist_ok=True)

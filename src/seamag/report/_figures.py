@@ -175,49 +175,98 @@ def fig_total_field(view: RecordView) -> Figure:
     return fig
 
 
-def fig_history(view: RecordView, key: str) -> Figure | None:
-    """RMSE to the reference (Fig. 10) or relative error (Fig. 11) per iteration.
+#: x axes of the convergence figures (``render_figures(convergence_axis=...)``, ``--convergence-axis``).
+CONVERGENCE_AXES = ("iterations", "evaluations")
+
+
+def _history_curves(hist: dict, key: str, x_axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, int]:
+    """``(x, median, (q25, q75) or None, runs)`` of one method's history ``key``.
+
+    With ``hist["over_seeds"]`` (``--seeds N``) the median and interquartile range
+    over the runs, per iteration; else the one run. ``x``: iteration numbers, or the
+    (median) cumulative candidate evaluations when ``x_axis`` is ``"evaluations"``
+    and the history records them.
+    """
+    runs = (hist.get("over_seeds") or {}).get(key) or []
+    if len(runs) >= 2 and len({len(r) for r in runs}) == 1:
+        y = np.asarray(runs, dtype=float)
+        evals = (hist.get("over_seeds") or {}).get("evaluations") or []
+        ev = np.asarray(evals, dtype=float) if evals and len({len(e) for e in evals}) == 1 else None
+        med, band = np.median(y, axis=0), np.percentile(y, [25, 75], axis=0)
+        n_runs = y.shape[0]
+    else:
+        med, band, n_runs = np.asarray(hist[key], dtype=float), None, 1
+        ev = np.asarray([hist["evaluations"]], dtype=float) if hist.get("evaluations") else None
+    if x_axis == "evaluations" and ev is not None and ev.shape[1] == med.size:
+        x = np.median(ev, axis=0)
+    else:
+        x = np.arange(med.size, dtype=float)
+    return x, med, band, n_runs
+
+
+def fig_history(view: RecordView, key: str, x_axis: str = "iterations") -> Figure | None:
+    """RMSE to the reference (Fig. 10) or relative error (Fig. 11) per iteration or per evaluation.
+
+    A method run over several seeds (``fit["history"]["over_seeds"]``, from
+    ``calibrate --seeds N``) is drawn as its median curve with the interquartile
+    range as a band; a single run as its curve.
 
     Parameters
     ----------
     key : {"rmse", "relative_error"}
         History entry; ``relative_error`` is drawn in percent.
+    x_axis : {"iterations", "evaluations"}
+        Iteration number, or cumulative candidate evaluations (a hybrid
+        iteration scores 1.5× the candidates of a PSO or GA iteration, so
+        "lower at the same iteration" need not mean "lower for the same work").
+        Methods that record no evaluation counts stay on iterations.
 
     Returns
     -------
     Figure or None
         None when no method recorded two or more iterations.
     """
+    if x_axis not in CONVERGENCE_AXES:
+        raise ValueError(f"x_axis: {x_axis!r} is not one of {', '.join(CONVERGENCE_AXES)}")
     shown = [(i, mv) for i, mv in enumerate(view.methods) if mv.has_history(key)]
     if not shown:
         return None
     fig = Figure(figsize=(FIG_WIDTH_IN / 2, 4.4), layout="constrained")
     ax = fig.subplots()
     lo, hi = math.inf, 0.0
+    pct = 100.0 if key == "relative_error" else 1.0
+    on_evals = False
     for i, mv in shown:
-        y = np.asarray(mv.history[key], dtype=float) * (100.0 if key == "relative_error" else 1.0)
-        it = np.arange(y.size)
+        x, y, band, runs = _history_curves(mv.history, key, x_axis)
+        y = y * pct
+        on_evals |= x_axis == "evaluations" and not np.array_equal(x, np.arange(y.size))
+        what = f"median of {runs} seeds, band: IQR" if runs > 1 else f"{y.size - 1} iterations"
         ax.plot(
-            it,
+            x,
             y,
             color=method_color(i),
             lw=1.6,
-            marker="o" if y.size <= 60 else None,
+            marker="o" if y.size <= 60 and runs == 1 else None,
             ms=3,
-            label=f"{mv.label} ({y.size - 1} iterations)",
+            label=f"{mv.label} ({what})",
         )
-        pos = y[np.isfinite(y) & (y > 0)]
+        values = y
+        if band is not None:
+            ax.fill_between(x, band[0] * pct, band[1] * pct, color=method_color(i), alpha=0.2, lw=0)
+            values = np.concatenate([y, band.ravel() * pct])
+        pos = values[np.isfinite(values) & (values > 0)]
         if pos.size:
             lo, hi = min(lo, pos.min()), max(hi, pos.max())
     if hi > 0 and hi / lo > 20:
         ax.set_yscale("log")
-    ax.set_xlabel("iteration (0 = starting point)")
+    ax.set_xlabel("candidate evaluations" if on_evals else "iteration (0 = starting point)")
+    per = "evaluation" if on_evals else "iteration"
     if key == "relative_error":
         ax.set_ylabel("relative error, RMSE / mean F (%)")
-        ax.set_title("relative error per iteration (paper Fig. 11)", loc="left")
+        ax.set_title(f"relative error per {per} (paper Fig. 11)", loc="left")
     else:
         ax.set_ylabel(f"RMSE to the reference ({view.units})")
-        ax.set_title("RMSE to the reference per iteration (paper Fig. 10)", loc="left")
+        ax.set_title(f"RMSE to the reference per {per} (paper Fig. 10)", loc="left")
     ax.legend(loc="upper right")
     return fig
 
@@ -357,18 +406,18 @@ def _render(key: str, fig: Figure, notes: dict | None = None) -> RenderedFigure:
     return RenderedFigure(key, png, int(round(w)), int(round(h)), notes or {})
 
 
-def render_figures(view: RecordView) -> dict[str, RenderedFigure]:
+def render_figures(view: RecordView, *, convergence_axis: str = "iterations") -> dict[str, RenderedFigure]:
     """Every figure of the page, keyed by its id, in page order.
 
     Keys: ``total-field``, ``rmse-iterations`` and ``relative-error-iterations``
-    (absent when no method recorded iterations), ``residual-heading``, ``sphere``,
-    ``coverage``.
+    (absent when no method recorded iterations; x axis ``convergence_axis``, see
+    :func:`fig_history`), ``residual-heading``, ``sphere``, ``coverage``.
     """
     out: dict[str, RenderedFigure] = {}
     with matplotlib.rc_context(STYLE):
         out["total-field"] = _render("total-field", fig_total_field(view))
         for key, hist in (("rmse-iterations", "rmse"), ("relative-error-iterations", "relative_error")):
-            fig = fig_history(view, hist)
+            fig = fig_history(view, hist, convergence_axis)
             if fig is not None:
                 out[key] = _render(key, fig)
         fig, source = fig_residual_heading(view)
