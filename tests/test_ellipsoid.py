@@ -64,7 +64,7 @@ def test_exact_recovery_full_sphere(constrained):
 def test_noisy_close_to_lm_optimum():
     b = _sphere(seed=1, noise=3.0)
     ell = seamag.calibrate(b, F, method="ellipsoid")
-    lm = seamag.calibrate(b, F, method="lm")
+    lm = seamag.calibrate(b, F, method="lm", cost="magnitude")  # the cost rmse_after measures
     np.testing.assert_allclose(ell.offset, lm.offset, atol=0.01)
     np.testing.assert_allclose(ell.matrix, lm.matrix, atol=1e-6)
     assert ell.rmse_after >= lm.rmse_after - 1e-9  # the ML fit is the optimum of the true cost

@@ -11,6 +11,13 @@ Scenarios (``seamag simulate SCENARIO``):
 ``tumble``
     Ten minutes of full-sphere attitudes (heading sweeping, pitch ±85°, roll
     through ±180°) at the same site: every parameter is determined.
+``level-spin``
+    Ten minutes of turning at 3 °/s about the vertical, exactly level (no roll
+    or pitch at all): a single-axis rotation, the extreme of the paper's case,
+    with the mirror offset (``docs/uncertainty.md``).
+``tilted-spin``
+    The same at a constant pitch of 4° and roll of −3°: still a single-axis
+    rotation (about the vertical, which is now tilted in the body frame).
 ``survey``
     Comb-pattern survey lines at several headings, 1.5 m/s at 2900 m depth,
     with realistic pitch (±6°) and roll (±4°) oscillations: held-out data to
@@ -47,7 +54,7 @@ from .errors import UsageError
 
 __all__ = ["SCENARIOS", "Simulation", "SensorErrors", "simulate"]
 
-SCENARIOS = ("paper-spin", "tumble", "survey")
+SCENARIOS = ("paper-spin", "tumble", "survey", "level-spin", "tilted-spin")
 
 #: The paper's Duanqiao work area on the Southwest Indian Ridge (approximate centre).
 PAPER_SITE = (-37.65, 50.40, 3000.0)
@@ -135,6 +142,11 @@ def _attitude(scenario: str, t: NDArray[np.float64], rng: np.random.Generator, d
         heading = 360.0 * t / 97.0 + rng.uniform(0, 360)
         pitch = 85.0 * np.sin(2 * np.pi * t / 61.0 + rng.uniform(0, 6.3))
         roll = 180.0 * np.sin(2 * np.pi * t / 43.0 + rng.uniform(0, 6.3))
+    elif scenario in ("level-spin", "tilted-spin"):
+        heading = 3.0 * t + rng.uniform(0, 360)
+        tilt = scenario == "tilted-spin"
+        roll = np.full(n, -3.0 if tilt else 0.0)
+        pitch = np.full(n, 4.0 if tilt else 0.0)
     elif scenario == "survey":
         line_s = 240.0
         headings = np.array([0.0, 180.0, 90.0, 270.0, 45.0, 225.0, 135.0, 315.0])
@@ -162,7 +174,7 @@ def simulate(
 
     Parameters
     ----------
-    scenario : {"paper-spin", "tumble", "survey"}
+    scenario : {"paper-spin", "tumble", "survey", "level-spin", "tilted-spin"}
     seed : int or None
         Seed of ``numpy.random.default_rng``; the same seed gives the same record.
     duration_s : float, optional
@@ -195,7 +207,7 @@ def simulate(
         raise UsageError("duration and rate must be positive")
     sensor = sensor or SensorErrors()
     rng = np.random.default_rng(seed)
-    duration = duration_s or {"paper-spin": 3600.0, "tumble": 600.0, "survey": 1920.0}[scenario]
+    duration = duration_s or {"paper-spin": 3600.0, "tumble": 600.0, "survey": 1920.0, "level-spin": 600.0, "tilted-spin": 600.0}[scenario]
     dt = 1.0 / rate_hz
     n = int(round(duration * rate_hz))
     if n < 2:

@@ -210,27 +210,10 @@ def _parse_tolerances(text: str, option: str = "--tolerances") -> dict:
 
 
 def _strict_problems(cal, survey_check) -> list[str]:
-    """Why a calibration is not trustworthy under --strict (empty: trustworthy)."""
-    import math
+    """Why a calibration is not trustworthy under --strict (the library's one trust rule)."""
+    from .._trust import trust_problems
 
-    problems = []
-    # A fit that stops only because it drifts along undetermined directions is judged by the
-    # survey check when there is one: those directions may not matter at the survey attitudes.
-    drifting = cal.fit.get("status") in (0, -2) and bool(cal.identifiability.get("weak_directions"))
-    if not cal.success and not (drifting and survey_check is not None):
-        problems.append(f"{cal.method} did not converge ({cal.fit.get('message', '')})")
-    if survey_check is not None:
-        limit = max(cal.rmse_after, 1e-12)
-        worst = survey_check["total_std_max"]
-        if not math.isfinite(worst) or worst > limit:
-            problems.append(
-                f"at the survey attitudes (pitch ±{survey_check['pitch_deg']:g}°, roll ±{survey_check['roll_deg']:g}°) "
-                f"the corrected total field is uncertain by up to {worst:.3g} {cal.units} (1σ), more than the "
-                f"calibration residual {limit:.3g} {cal.units}: parameters that matter there are undetermined"
-            )
-    elif cal.identifiability.get("weak_directions"):
-        problems.append("parameters are undetermined by the manoeuvre (see identifiability)")
-    return problems
+    return trust_problems(cal, survey_check)
 
 
 @cli.command()
@@ -517,7 +500,14 @@ def calibrate(
                     kwargs["callback"] = callback
                 try:
                     cal = run_calibration(
-                        b, reference=ref_value, method=name, units=units, provenance=provenance, **kwargs
+                        b,
+                        reference=ref_value,
+                        method=name,
+                        units=units,
+                        provenance=provenance,
+                        field_ned=field_vec,
+                        attitude=None if survey.attitude is None else survey.attitude[keep],
+                        **kwargs,
                     )
                 except InputDataError as exc:  # name the file: the library only knows the arrays
                     if isinstance(exc, CalibrationFileError):
@@ -525,7 +515,14 @@ def calibrate(
                     raise type(exc)(f"{inputs[0]}: {exc}") from None
                 if n_seeds > 1 and "seed" in accepted:
                     again = partial(
-                        run_calibration, b, reference=ref_value, method=name, units=units, provenance=provenance
+                        run_calibration,
+                        b,
+                        reference=ref_value,
+                        method=name,
+                        units=units,
+                        provenance=provenance,
+                        field_ned=field_vec,
+                        attitude=None if survey.attitude is None else survey.attitude[keep],
                     )
                     cal = _over_seeds(cal, n_seeds, kwargs, again)
         if ref_info["kind"] != "estimated":
@@ -545,13 +542,22 @@ def calibrate(
         for cal in results:
             for problem in _strict_problems(cal, cal.uncertainty.get("survey_attitudes")):
                 problems.append(f"{cal.method}: {problem}" if len(results) > 1 else problem)
+    from .._trust import refusal
+
+    # Refused estimates (outside the physical region) are never written; alone, they fail the command.
+    refused = [f"{cal.method}: " + "; ".join(refusal(cal)) for cal in results if refusal(cal)]
     if problems and outputs:
         # A calibration that failed --strict is not written: scripts must not pick it up.
         log.warning("calibration file(s) not written: not trustworthy under --strict")
         outputs = []
     for cal, path in zip(results, outputs):
+        if refusal(cal):
+            log.warning("%s not written: the %s estimate is outside the physical region", path, cal.method)
+            continue
         cal.save(path, overwrite=overwrite)
         log.info("wrote %s", path)
+    if refused and len(results) == 1 and not problems:
+        problems = refused
     if report_path:
         from ..report import write_report
 
@@ -590,7 +596,8 @@ def calibrate(
         elif problems:
             click.echo("(no calibration file written: not trustworthy under --strict)")
     if problems:
-        raise NotTrustworthyError(f"{inputs[0]}: calibration not trustworthy under --strict: " + "; ".join(problems))
+        why = "not trustworthy under --strict" if strict else "refused (outside the physical region)"
+        raise NotTrustworthyError(f"{inputs[0]}: calibration {why}: " + "; ".join(problems))
 
 
 def _track_reference(path, survey, date):
@@ -978,7 +985,7 @@ def igrf(lat, lon, depth, date, units, as_json):
 
 
 @cli.command()
-@click.argument("scenario", type=click.Choice(["paper-spin", "tumble", "survey"]))
+@click.argument("scenario", type=click.Choice(["paper-spin", "tumble", "survey", "level-spin", "tilted-spin"]))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write.")
 @seed_option
 @click.option("--duration", type=float, default=None, help="Record length, s (default per scenario).")
@@ -1005,7 +1012,7 @@ def igrf(lat, lon, depth, date, units, as_json):
 )
 @overwrite_option
 def simulate(scenario, output, seed, duration, rate, truth, frames_path, corrupt, overwrite):
-    """Simulate a calibration manoeuvre with known truth (paper-spin, tumble, survey)."""
+    """Simulate a calibration manoeuvre with known truth (paper-spin, tumble, survey, level-spin, tilted-spin)."""
     from .._simulate import simulate as run_simulation
     from ..errors import UsageError
     from ..io import atomic_write, plan_outputs, write_table

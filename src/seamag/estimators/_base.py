@@ -24,8 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._calibration import Calibration
 from .._identifiability import InformationAnalysis, analyse_gram, describe_parameter
-from .._region import region_problems
 from .._model import scalar_reduction
+from .._region import region_problems
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
 from ._objective import COSTS, N_PARAMS, PARAM_NAMES, ScalarProblem, pack, unpack
 from ._quadric import closed_form_start, fit_sphere

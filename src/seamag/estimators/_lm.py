@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import UsageError
-from ._base import SPIKE_SIGMAS, EstimateOutcome, ScalarEstimator, spike_rows
+from ._base import EstimateOutcome, ScalarEstimator, spike_rows
 from ._objective import N_PARAMS, JointProblem, ScalarProblem, pack
 from ._quadric import SUBSET_SIZE, closed_form_start
 

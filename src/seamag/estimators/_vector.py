@@ -56,13 +56,13 @@ from .._model import decompose_correction
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
 from ._base import (
     _plain,
+    spike_rows,
     total_field_metrics,
     validate_matrix,
     validate_readings,
     validate_reference,
     validate_weights,
 )
-from ._base import spike_rows
 from ._lm import LOSSES, LMCalibrator, _robust_weights
 from ._objective import VectorProblem
 
