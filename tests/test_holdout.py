@@ -156,14 +156,17 @@ def test_outside_estimator_errors_and_refusals_are_reported(tumble):
             raise np.linalg.LinAlgError("singular")
         if calls["n"] == 4:
             raise NotTrustworthyError("outside the physical region")
+        if calls["n"] == 5:  # a peer that returns NaN (magyc's twostep does, on BROAD trial 32)
+            return np.full((3, 3), np.nan), np.zeros(3)
         cal = seamag.calibrate(b, reference)
         return cal.matrix, cal.offset
 
     res = seamag.holdout_check(tumble.b_raw, tumble.reference, method=fit, blocks=4)
     assert res.method == "fit"
-    assert [b.status for b in res.blocks] == ["scored", "failed", "refused", "scored"]
+    assert [b.status for b in res.blocks] == ["scored", "failed", "refused", "failed"]
     assert res.blocks[1].error == "LinAlgError: singular"
-    assert res.failed == (1, 2)
+    assert "non-finite" in res.blocks[3].error
+    assert res.failed == (1, 2, 3) and res.n_scored == 1
     assert res.blocks[0].fit_success is None  # an outside estimator reports no convergence
 
 
@@ -203,3 +206,30 @@ def test_bad_requests_are_one_line_errors(tumble):
         seamag.holdout_check(b, f, method="vector", field_ned=[1.0, 0.0, 0.0])
     with pytest.raises(InputDataError, match="attitude"):
         seamag.holdout_check(b, f, attitude=np.zeros((5, 3)))
+
+
+def test_cli_holdout_prints_and_records_the_scores(tmp_path, capsys):
+    from seamag.cli import main
+
+    csv = tmp_path / "tumble.csv"
+    assert main(["simulate", "tumble", "-o", str(csv), "--seed", "4", "--duration", "90"]) == 0
+    site = ["--site", "-37.65,50.40,3000", "--date", "2019-01-01"]
+    capsys.readouterr()
+    assert main(["calibrate", str(csv), *site, "--holdout", "3", "--json", "-o", str(tmp_path / "cal.json")]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    ho = doc["holdout"]
+    assert ho["units"] == "nT" and ho["method"] == "lm" and len(ho["blocks"]) == 3 and ho["failed"] == []
+    assert ho["field"] == "given"  # the file has roll, pitch, heading; the site gives the IGRF vector
+    assert ho["in_sample"]["rmse"] == pytest.approx(doc["rmse_after"])
+    # 90 s of tumble in 3 blocks: some held-out directions are extrapolated (test_covered < 1).
+    assert doc["rmse_after"] <= ho["rmse"] < 3 * 3.0  # the simulator's noise, 3 nT
+    assert min(blk["test_covered"] for blk in ho["blocks"]) < 1.0
+    assert "holdout" not in doc["metrics"]  # once, at the top level
+    saved = json.loads((tmp_path / "cal.json").read_text())
+    assert saved["metrics"]["holdout"]["rmse"] == pytest.approx(ho["rmse"])
+
+    assert main(["calibrate", str(csv), *site, "--holdout", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "held-out (3 time blocks" in out and "vector rmse" in out
+    assert main(["calibrate", str(csv), *site, "--holdout", "1"]) == 2
+    assert "--holdout" in capsys.readouterr().err

@@ -78,7 +78,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._calibration import Calibration, _jsonable
-from .errors import NotTrustworthyError, SeamagError, UsageError
+from .errors import InputDataError, NotTrustworthyError, SeamagError, UsageError
 
 __all__ = ["holdout_check", "HoldoutResult", "HoldoutBlock", "best_rotation"]
 
@@ -386,6 +386,8 @@ def _correction(result: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], 
         raise UsageError("method: a callable must return a Calibration or (matrix 3×3, offset 3)") from None
     if w.shape != (3, 3) or h.shape != (3,):
         raise UsageError("method: a callable must return a Calibration or (matrix 3×3, offset 3)")
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(h))):
+        raise InputDataError("the fit returned a non-finite correction (NaN or inf in the matrix or offset)")
     return w, h, None
 
 
