@@ -140,7 +140,8 @@ def test_unknown_method_and_setting():
 
 def test_callback_and_history(tumble):
     calls = []
-    est = seamag.LMCalibrator(callback=lambda it, info: calls.append((it, info["cost"])))
+    # The history is of the fitted cost: with the paper's magnitude cost its last RMS is rmse_after.
+    est = seamag.LMCalibrator(cost="magnitude", callback=lambda it, info: calls.append((it, info["cost"])))
     est.fit(tumble.b_raw, tumble.reference)
     hist = est.calibration_.fit["history"]
     assert len(hist["rmse"]) == len(calls) + 1

@@ -118,6 +118,8 @@ def test_apply_then_inverse_is_identity(w_entries, h, b):
     if not np.isfinite(cond) or cond > 1e6:
         return  # not invertible in float64 to a useful precision: outside the property
     cal = Calibration(matrix=w, offset=h, mode="vector")
+    if cal.region_problems():
+        return  # apply refuses corrections outside the physical region (tested in test_core_trust)
     rows = np.array([b, h, np.zeros(3)])
     scale = 1.0 + np.abs(rows).max() + np.abs(h).max()
     tol = 1e-12 * cond * scale
