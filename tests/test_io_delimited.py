@@ -785,7 +785,7 @@ def test_append_columns_refuses_to_overwrite(tmp_path):
     assert dst.read_text() == "keep me"
     append_columns(src, dst, calibrate, overwrite=True)
     assert dst.read_text().startswith("x,y,z,x_cal")
-    with pytest.raises(UsageError, match="output is the input file"):
+    with pytest.raises(UsageError, match="this output is an input; writing it would destroy the input"):
         append_columns(src, src, calibrate, overwrite=True)
 
 

@@ -23,6 +23,7 @@ benchmarks.
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import itertools
@@ -541,6 +542,11 @@ def _resolve_roles(
 # --------------------------------------------------------------------------------------------
 
 
+#: Longest line the readers accept (bytes). Longer is not a table row: a NUL-padded tail, a
+#: file with no line ends. Reading stops there, so memory stays bounded whatever the file.
+_MAX_LINE_BYTES = 1 << 20
+
+
 class _Source:
     """An open input file positioned at its first data line."""
 
@@ -585,7 +591,9 @@ class _Source:
         self.comments: list[str] = []
         line_no = 0
         while True:
-            raw = self.fh.readline()
+            raw = self.fh.readline(_MAX_LINE_BYTES + 1)
+            if len(raw) > _MAX_LINE_BYTES:
+                raise self._too_long(line_no + 1, raw)
             if not raw:
                 if not self.comments:
                     raise InputDataError(
@@ -635,7 +643,9 @@ class _Source:
         """
         pos = self.fh.tell()
         rows: list[list[str]] = []
-        for raw in itertools.islice(self.fh, 200):
+        for raw in itertools.islice(self._bounded_lines(), 200):
+            if len(raw) > _MAX_LINE_BYTES:
+                break  # the block readers report it, with its line number
             body = _strip_eol(raw.decode("utf-8", "replace"))
             st = body.lstrip(" \t")
             if st and not st.startswith("#"):
@@ -658,9 +668,36 @@ class _Source:
 
     # --- blocks ------------------------------------------------------------------------------
 
+    def _bounded_lines(self) -> Iterator[bytes]:
+        """The file's lines, each cut at ``_MAX_LINE_BYTES + 1`` bytes; none after the first cut one."""
+        for raw in iter(functools.partial(self.fh.readline, _MAX_LINE_BYTES + 1), b""):
+            yield raw
+            if len(raw) > _MAX_LINE_BYTES:
+                return  # the caller reports it; reading on would fill memory with its pieces
+
+    def _nul_error(self, line: int) -> InputDataError:
+        return InputDataError(
+            f"{self.name}: line {line}: NUL bytes (\\0) where text should be: padding a logger writes after a "
+            f"power loss? keep the lines before it (head -n {line - 1} {self.name} > fixed.csv)"
+        )
+
+    def _too_long(self, line: int, piece: bytes) -> InputDataError:
+        if b"\x00" in piece:
+            return self._nul_error(line)
+        hint = "; are its lines ended by \\r alone? convert them to \\n" if b"\r" in piece else ""
+        return InputDataError(
+            f"{self.name}: line {line} is longer than {_MAX_LINE_BYTES >> 20} MiB without a line end; "
+            f"a delimited text file has one row per line{hint}"
+        )
+
     def byte_blocks(self, size: int) -> Iterator[bytes]:
-        """Blocks of about ``size`` bytes, each ending at a line end (or the end of file)."""
+        """Blocks of about ``size`` bytes, each ending at a line end (or the end of file).
+
+        Stops at the first NUL byte and at a line longer than ``_MAX_LINE_BYTES``
+        (:class:`InputDataError`), so memory stays within about two blocks.
+        """
         carry = b""
+        line = self.data_line0  # line number of the first line in ``carry + data``
         while True:
             data = self.fh.read(size)
             if not data:
@@ -668,9 +705,15 @@ class _Source:
                     yield carry
                 return
             self.hasher.update(data)
+            nul = data.find(b"\x00")
+            if nul >= 0:  # ``carry`` holds no line end: count in ``data`` only
+                raise self._nul_error(line + data.count(b"\n", 0, nul))
             if carry:
                 data = carry + data
             cut = data.rfind(b"\n") + 1
+            line += data.count(b"\n", 0, cut)
+            if len(data) - cut > _MAX_LINE_BYTES:
+                raise self._too_long(line, data[cut : cut + 4096])
             if cut == 0:
                 carry = data
                 continue
@@ -682,13 +725,23 @@ class _Source:
                 yield data
 
     def line_blocks(self, n_lines: int) -> Iterator[tuple[bytes, list[bytes]]]:
-        """Blocks of at most ``n_lines`` lines, with the lines."""
+        """Blocks of at most ``n_lines`` lines, with the lines.
+
+        Stops at the first NUL byte and at a line longer than ``_MAX_LINE_BYTES``
+        (:class:`InputDataError`): memory is bounded by the chunk, not by the file.
+        """
+        lines_in = self._bounded_lines()
+        line = self.data_line0
         while True:
-            lines = list(itertools.islice(self.fh, n_lines))
+            lines = list(itertools.islice(lines_in, n_lines))
             if not lines:
                 return
             block = b"".join(lines)
+            if b"\x00" in block or max(map(len, lines)) > _MAX_LINE_BYTES:
+                bad = next(i for i, ln in enumerate(lines) if b"\x00" in ln or len(ln) > _MAX_LINE_BYTES)
+                raise self._too_long(line + bad, lines[bad][:4096])
             self.hasher.update(block)
+            line += len(lines)
             yield block, lines
 
 
