@@ -207,7 +207,12 @@ def simulate(
         raise UsageError("duration and rate must be positive")
     sensor = sensor or SensorErrors()
     rng = np.random.default_rng(seed)
-    duration = duration_s or {"paper-spin": 3600.0, "tumble": 600.0, "survey": 1920.0, "level-spin": 600.0, "tilted-spin": 600.0}[scenario]
+    duration = (
+        duration_s
+        or {"paper-spin": 3600.0, "tumble": 600.0, "survey": 1920.0, "level-spin": 600.0, "tilted-spin": 600.0}[
+            scenario
+        ]
+    )
     dt = 1.0 / rate_hz
     n = int(round(duration * rate_hz))
     if n < 2:
