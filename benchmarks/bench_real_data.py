@@ -1,16 +1,30 @@
-"""seamag vs peers on every real recording in tests/data, side by side in one run.
+"""seamag vs peers on every real recording in tests/data, judged on data they were not fitted to.
 
-Metric: relative std of |B| (population std / mean, in %) after each correction,
-computed here the same way for every method from its returned offset and matrix.
-Columns: raw; a hard-iron-only sphere fit (algebraic, done here); seamag ``lm``
-and ``ellipsoid`` (no reference: magnitude estimated); magyc's
-``ellipsoid_fit_fang`` and ``twostep_hsi``; magcc's ``calibrate_lse`` and
-``calibrate_lm``; for the circuitpython devices, the device's own stored
-calibration applied as the upstream ``mag_cal.Sensor.apply`` does; and the
-ellipsoid-fit figure of /work/shared/data/README.md (copied into ``README_ELLIPSOID``).
+Prints Markdown tables that docs/real_data.md pastes (one run gives every number there):
 
-Peers are benchmark-only and optional (``pip install magyc==1.0.0 magcc==0.1.1``);
-a missing one prints ``n/a``. Notes on their APIs:
+1. **Held-out |B| error** (the ranking): ``seamag.holdout_check`` with 5 contiguous time
+   blocks; each block is corrected by a fit on the other four and scored by the RMS of
+   ``|B_cal| − F`` in % of ``F``, ``F`` = the training blocks' mean corrected magnitude (no
+   reference field is known for these recordings). Every method, seamag's and the peers', is
+   scored by that one function.
+2. **Vector residual against the optical attitude** (BROAD recordings): the corrected vector
+   against the constant field seen through the OptiTrack attitude, after the best constant
+   rotation (and field) fitted on the training blocks; % of ``|m|``, held-out and in-sample.
+3. **In-sample |B| spread** (fit and scored on the same samples; the metric a run-away fit can
+   win): ``std(|B_cal|)/mean(|B_cal|)`` in %, plus the circuitpython devices' own stored
+   calibrations and the ellipsoid-fit figures of /work/shared/data/README.md (copied into
+   ``README_ELLIPSOID``; the benchmark never reads /work/shared).
+4. Fits that failed or did not converge (per fold), and the time per fit.
+
+Methods: a hard-iron-only sphere fit (algebraic, here); seamag ``lm``, ``ellipsoid`` and, on
+sunsided and ck_explorer, ``pso``/``ga``/``psoga`` (seed 0, default budget, given lm's
+estimated magnitude as their reference, which they need); seamag ``vector`` (estimated
+field) on the BROAD recordings; magyc's ``ellipsoid_fit_fang`` and ``twostep_hsi``; magcc's
+``calibrate_lse`` and ``calibrate_lm``.
+
+Peers are benchmark-only and optional (``pip install magyc==1.0.0 magcc==0.1.1``; see
+docs/real_data.md for installing them next to numpy 2); a missing one prints ``n/a``.
+Notes on their APIs:
 
 * magyc 1.0.0 pins ``numpy<2`` but its fitting code runs on numpy 2 except for
   one use of ``np.Inf`` (removed in numpy 2) in ``twostep_hsi``: we set
@@ -27,11 +41,15 @@ a missing one prints ``n/a``. Notes on their APIs:
   magnitude: we give it seamag lm's estimate. Its model: ``B_cal = A (B - h)``
   with A symmetric.
 
-The circuitpython devices have 24 shots each; seamag accepts them (it needs 12)
-and warns that a 9-parameter fit on 24 shots is nearly saturated.
+The magnitude handed to the peers and the swarm methods is lm's on the whole record: it sets
+only their scale, and every score here is relative.
 
-``pso``, ``ga`` and ``psoga``, where ``seamag.METHODS`` has them, are run on
-sunsided and ck_explorer with ``seed=0`` and the default budget.
+BROAD attitude: ``opt_quat`` (w, x, y, z; IMU frame to the optical ENU-like frame) becomes
+``C_nb = T·R(q)`` with ``T`` the ENU→NED swap (a proper rotation); rows where the cameras lost
+the body (NaN quaternion) are dropped from that recording for every method. Trial 32 is used
+in its magnet-attached movement phase only, rows ``BROAD32_ROWS``: before row ~10,800 and
+after ~27,300 the magnet is off the board (|B| = 44.3 ± 0.8 µT), so the whole record holds
+two different sensors.
 
 Timing: BLAS threads are set to 1 (unless set already) when this file is run
 on its own; on a loaded 2-core machine multi-threaded OpenBLAS made the
@@ -48,11 +66,12 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import glob  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -63,6 +82,24 @@ DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 
 #: Ellipsoid-fit column of /work/shared/data/README.md ("raw → sphere fit → ellipsoid fit").
 README_ELLIPSOID = {"sunsided": 0.46, "ck_explorer": 1.27, "broad_trial02": 1.74}
+#: Held-out time blocks.
+BLOCKS = 5
+#: Trial 32's magnet-attached movement phase (0-based rows, end exclusive): movement starts at
+#: row 11,807 (the file's ``movement`` flag); the magnet comes off the board at ~27,200.
+BROAD32_ROWS = (11_807, 27_000)
+#: |B| of the magnet-free, factory-calibrated sensor in the BROAD room (µT; both trials' magnet-free
+#: rows): turns the vector residual's % of |m| into µT.
+BROAD_FIELD_UT = 44.3
+#: Recordings the swarm methods run on (they take 0.3-0.5 s per fit on 10,000 rows).
+SWARM_ON = ("sunsided", "ck_explorer")
+
+
+@dataclass
+class Recording:
+    name: str
+    b: np.ndarray
+    units: str
+    c_nb: np.ndarray | None = None  # (n, 3, 3) body to NED-like frame
 
 
 def spread(v: np.ndarray) -> float:
@@ -74,27 +111,46 @@ def spread(v: np.ndarray) -> float:
 # --------------------------------------------------------------------------- data
 
 
-def load_recordings() -> list[tuple[str, np.ndarray, str]]:
-    """(name, B (n, 3), units) for every real recording present in tests/data."""
+def _broad(path: Path, rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    import h5py
+    from scipy.spatial.transform import Rotation
+
+    with h5py.File(path, "r") as fh:
+        b = np.asarray(fh["imu_mag"], dtype=float)
+        q = np.asarray(fh["opt_quat"], dtype=float)
+    if rows is not None:
+        b, q = b[rows[0] : rows[1]], q[rows[0] : rows[1]]
+    ok = np.all(np.isfinite(q), axis=1)
+    enu_to_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    c_nb = enu_to_ned @ Rotation.from_quat(q[ok][:, [1, 2, 3, 0]]).as_matrix()
+    return b[ok], c_nb
+
+
+def load_recordings() -> list[Recording]:
+    """Every real recording present in tests/data."""
     recs = []
     sun = DATA / "sunsided_hmc5883l_full_sphere" / "mag.csv"
     if sun.exists():
-        recs.append(("sunsided", np.loadtxt(sun, delimiter=",", skiprows=1)[:, 1:4], "G"))
+        recs.append(Recording("sunsided", np.loadtxt(sun, delimiter=",", skiprows=1)[:, 1:4], "G"))
     ck = DATA / "ck_explorer_acc_mag_log" / "acc_mag_log.csv"
     if ck.exists():
-        recs.append(("ck_explorer", np.loadtxt(ck, delimiter=",", skiprows=1)[:, 3:6], "G"))
-    broad = sorted(glob.glob(str(DATA / "broad_trial02" / "*.hdf5")))
-    if broad:
+        recs.append(Recording("ck_explorer", np.loadtxt(ck, delimiter=",", skiprows=1)[:, 3:6], "G"))
+    for name, pattern, rows in (
+        ("broad_trial02", "broad_trial02/*.hdf5", None),
+        ("broad_trial32", "broad_trial32/*.hdf5", BROAD32_ROWS),
+    ):
+        files = sorted(DATA.glob(pattern))
+        if not files:
+            continue
         try:
-            import h5py
-
-            with h5py.File(broad[0], "r") as fh:
-                recs.append(("broad_trial02", np.asarray(fh["imu_mag"], dtype=float), "uT"))
+            b, c_nb = _broad(files[0], rows)
         except ImportError:
-            print("broad_trial02: h5py not installed, skipped")
+            print(f"{name}: h5py not installed, skipped")
+            continue
+        recs.append(Recording(name, b, "uT", c_nb))
     for path in sorted((DATA / "circuitpython_mag_cal_fixtures").glob("*.json")):
         b, _ = load_device(path)
-        recs.append((f"cp:{path.stem}", b, "uT"))
+        recs.append(Recording(f"cp:{path.stem}", b, "uT"))
     return recs
 
 
@@ -131,24 +187,15 @@ def apply_device_calibration(b: np.ndarray, calib: np.ndarray, non_linear: bool 
 
 
 # --------------------------------------------------------------------------- fits
-# Each returns the corrected readings (n, 3).
+# A method is scored by seamag.holdout_check: either a seamag method name (with settings) or an
+# outside estimator fit(b, reference) -> Calibration | (W, h) with B_cal = W (B - h).
 
 
-def fit_sphere(b: np.ndarray) -> np.ndarray:
+def fit_sphere(b: np.ndarray, _ref=None) -> tuple[np.ndarray, np.ndarray]:
     """Hard-iron-only algebraic sphere fit: |B|² = 2 c·B + d."""
     a = np.column_stack([2.0 * b, np.ones(len(b))])
     c = np.linalg.lstsq(a, np.sum(b * b, axis=1), rcond=None)[0][:3]
-    return b - c
-
-
-def fit_seamag(method: str, **kw) -> Callable[[np.ndarray, dict], np.ndarray]:
-    def fit(b: np.ndarray, ctx: dict) -> np.ndarray:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            cal = seamag.calibrate(b, method=method, units=ctx["units"], **kw)
-        return cal.apply(b)
-
-    return fit
+    return np.eye(3), c
 
 
 def _magyc():
@@ -159,141 +206,286 @@ def _magyc():
     return magyc
 
 
-def fit_magyc_fang(b: np.ndarray, ctx: dict) -> np.ndarray:
-    hi, si, _ = _magyc().ellipsoid_fit_fang(b)
-    return (b - hi) @ np.linalg.inv(si).T
+def peer(name: str, f_lm: float) -> Callable[[np.ndarray, object], tuple[np.ndarray, np.ndarray]]:
+    """A peer's fit as ``fit(b, reference) -> (W, h)`` (``f_lm``: the magnitude it is given)."""
+    if name == "magyc fang":
 
+        def fit(b, _ref=None):
+            hi, si, _ = _magyc().ellipsoid_fit_fang(b)
+            return np.linalg.inv(si), np.asarray(hi, dtype=float).ravel()
 
-def fit_magyc_twostep(b: np.ndarray, ctx: dict) -> np.ndarray:
-    f = ctx["f_lm"]
-    hi, si, _ = _magyc().twostep_hsi(b, np.array([f, 0.0, 0.0]), measurement_noise_std=float(2e-3 * f))
-    return (b - hi) @ np.linalg.inv(si).T
+    elif name == "magyc twostep":
 
+        def fit(b, _ref=None):
+            hi, si, _ = _magyc().twostep_hsi(b, np.array([f_lm, 0.0, 0.0]), measurement_noise_std=float(2e-3 * f_lm))
+            return np.linalg.inv(si), np.asarray(hi, dtype=float).ravel()
 
-def _magcc(name: str) -> Callable[[np.ndarray, dict], np.ndarray]:
-    def fit(b: np.ndarray, ctx: dict) -> np.ndarray:
-        from magcc import magcc
+    else:
+        func = {"magcc lse": "calibrate_lse", "magcc lm": "calibrate_lm"}[name]
 
-        hi, si, _, _ = getattr(magcc, name)(b, ctx["f_lm"])
-        return (b - hi) @ si.T
+        def fit(b, _ref=None):
+            from magcc import magcc
 
+            hi, si, _, _ = getattr(magcc, func)(b, f_lm)
+            return np.asarray(si, dtype=float), np.asarray(hi, dtype=float).ravel()
+
+    fit.__name__ = name
     return fit
 
 
-FITS: dict[str, Callable[[np.ndarray, dict], np.ndarray]] = {
-    "sphere": lambda b, ctx: fit_sphere(b),
-    "lm": fit_seamag("lm"),
-    "ellipsoid": fit_seamag("ellipsoid"),
-    "magyc fang": fit_magyc_fang,
-    "magyc twostep": fit_magyc_twostep,
-    "magcc lse": _magcc("calibrate_lse"),
-    "magcc lm": _magcc("calibrate_lm"),
-}
+def swarm(method: str, f_lm: float, units: str) -> Callable[[np.ndarray, object], seamag.Calibration]:
+    def fit(b, _ref=None):
+        return seamag.calibrate(b, f_lm, method=method, units=units, seed=0)
+
+    fit.__name__ = method
+    return fit
 
 
-def timed(fn: Callable[[], np.ndarray]) -> tuple[np.ndarray, float]:
-    """Result and best wall time (s) of 7 runs (5 if one takes over 0.1 s)."""
+PEERS = ("magyc fang", "magyc twostep", "magcc lse", "magcc lm")
+
+
+def methods_for(rec: Recording, f_lm: float) -> dict[str, tuple[object, dict]]:
+    """Column name → (``method`` argument of holdout_check, its settings), for this recording."""
+    out: dict[str, tuple[object, dict]] = {"sphere": (fit_sphere, {}), "lm": ("lm", {}), "ellipsoid": ("ellipsoid", {})}
+    if rec.c_nb is not None:
+        out["vector"] = ("vector", {"estimate_field": True})
+    if rec.name in SWARM_ON:
+        for m in ("pso", "ga", "psoga"):
+            if m in seamag.METHODS:
+                out[m] = (swarm(m, f_lm, rec.units), {})
+    for name in PEERS:
+        out[name] = (peer(name, f_lm), {})
+    return out
+
+
+#: The module each peer needs (a missing one prints n/a, not a failed fit).
+PEER_MODULES = {"magyc fang": "magyc", "magyc twostep": "magyc", "magcc lse": "magcc.magcc", "magcc lm": "magcc.magcc"}
+
+
+COLUMNS = ("sphere", "lm", "ellipsoid", "vector", "pso", "ga", "psoga", *PEERS)
+
+
+def timed(fn: Callable[[], object]) -> tuple[object, float]:
+    """Result and best wall time (s) of 5 runs (3 if one takes over 0.1 s)."""
     t0 = time.perf_counter()
     out = fn()
     best = time.perf_counter() - t0
-    for _ in range(6 if best < 0.1 else 4):
+    for _ in range(4 if best < 0.1 else 2):
         t0 = time.perf_counter()
         fn()
         best = min(best, time.perf_counter() - t0)
     return out, best
 
 
-def run_fit(name: str, b: np.ndarray, ctx: dict) -> tuple[str, str]:
-    try:
-        out, dt = timed(lambda: FITS[name](b, ctx))
-    except ImportError as exc:
-        return "n/a", f"n/a ({exc.name})"
-    except Exception as exc:  # a peer failing on a recording is a result, not a crash
-        return "fail", type(exc).__name__
-    s = spread(out)
-    return (f"{s:.4f}" if np.isfinite(s) else "nan"), _ms(dt)
+def plausibility(result, b: np.ndarray) -> str | None:
+    """Words when a whole-record correction is physically implausible, else None.
+
+    Flagged: an offset beyond 5× the readings' magnitude, or a matrix whose singular values differ
+    by more than 10× (``|B_cal|`` then hardly depends on ``B``: a collapse, not a calibration).
+    """
+    w, h = (result.matrix, result.offset) if isinstance(result, seamag.Calibration) else result
+    w, h = np.asarray(w, dtype=float), np.asarray(h, dtype=float)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(h))):
+        return "non-finite correction"
+    sv = np.linalg.svd(w, compute_uv=False)
+    ratio = float(np.linalg.norm(h) / np.median(np.linalg.norm(b, axis=1)))
+    if ratio > 5 or sv[0] > 10 * sv[-1]:
+        return (
+            f"|h| = {ratio:.3g}× the raw readings' median |B|, singular values of W "
+            f"{', '.join(f'{x:.3g}' for x in sv)} (ratio {sv[0] / sv[-1]:.3g})"
+        )
+    return None
 
 
-def _ms(dt: float) -> str:
-    return f"{dt * 1e3:.1f}" if dt < 1.0 else f"{dt * 1e3:.0f}"
+def _one_fit(method, settings, rec: Recording) -> Callable[[], object]:
+    if callable(method):
+        return lambda: method(rec.b, None)
+    kw = dict(settings)
+    if method == "vector":
+        kw["attitude"] = rec.c_nb
+    return lambda: seamag.calibrate(rec.b, method=method, units=rec.units, **kw)
 
 
-def table(header: list[str], rows: list[list[str]]) -> str:
-    w = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    line = lambda r: "  ".join(str(c).rjust(w[i]) if i else str(c).ljust(w[i]) for i, c in enumerate(r))  # noqa: E731
-    return "\n".join([line(header), line(["-" * x for x in w]), *map(line, rows)])
+def evaluate(rec: Recording, method, settings) -> dict:
+    """Held-out and in-sample scores, failures and time of one method on one recording."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = seamag.holdout_check(rec.b, method=method, blocks=BLOCKS, attitude=rec.c_nb, units=rec.units, **settings)
+        if res.in_sample.get("error") is not None:
+            return {"res": res, "time": math.nan, "implausible": None}
+        whole, t = timed(_one_fit(method, settings, rec))
+    return {"res": res, "time": t, "implausible": plausibility(whole, rec.b)}
 
 
-def import_peers() -> None:
-    """Import the peers once up front, so that no fit's time includes an import."""
-    for imp in (_magyc, lambda: __import__("magcc.magcc")):
+def import_peers() -> set[str]:
+    """Import the peers once up front (no fit's time includes an import); the modules missing."""
+    missing = set()
+    for module in sorted(set(PEER_MODULES.values())):
         try:
-            imp()
+            _magyc() if module == "magyc" else __import__(module)
         except ImportError as exc:
-            print(f"peer not installed: {exc.name} (its columns print n/a)")
+            print(f"peer not installed: {module} ({exc.name} missing; its columns print n/a)")
+            missing.add(module)
+    return missing
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def _cell(x: float, digits: int, best: bool = False) -> str:
+    if x is None or not math.isfinite(x):
+        return "fail"
+    s = f"{x:.{digits}f}"
+    return f"**{s}**" if best else s
+
+
+def markdown(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _ranked_rows(recs, results, cols, score, digits, extra=None):
+    """One row per recording: the score per column, the best in bold, and the ranking."""
+    rows = []
+    for rec in recs:
+        got = results[rec.name]
+        vals = {}
+        for c in cols:
+            r = got.get(c)
+            if r is None:
+                continue
+            vals[c] = math.nan if "missing" in r else score(r["res"])
+        finite = {c: v for c, v in vals.items() if math.isfinite(v)}
+        best = min(finite.values()) if finite else None
+        cells = []
+        for c in cols:
+            r = got.get(c)
+            if r is None:
+                cells.append("–")
+            elif "missing" in r:
+                cells.append("n/a")
+            else:
+                cells.append(_cell(vals[c], digits, vals[c] == best))
+        order = sorted(finite, key=finite.get)
+        rank = " < ".join(order[:3]) + (" …" if len(order) > 3 else "")
+        rows.append([rec.name, len(rec.b), *cells, *(extra(rec) if extra else []), rank])
+    return rows
 
 
 def main() -> None:
-    import_peers()
+    missing = import_peers()
     recs = load_recordings()
-    names = list(FITS)
-    spreads, times = [], []
-    for rec, b, units in recs:
+    results: dict[str, dict[str, dict]] = {}
+    for rec in recs:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            f_lm = float(seamag.calibrate(b, units=units).reference["total"])
-            ctx = {"units": units, "f_lm": f_lm}
-            res = [run_fit(n, b, ctx) for n in names]
-        if rec.startswith("cp:"):
-            _, calib = load_device(DATA / "circuitpython_mag_cal_fixtures" / f"{rec[3:]}.json")
-            dev = f"{spread(apply_device_calibration(b, calib)):.4f}"
-            dev_lin = f"{spread(apply_device_calibration(b, calib, non_linear=False)):.4f}"
-            ref = "-"
-        else:
-            dev = dev_lin = "-"
-            ref = f"{README_ELLIPSOID[rec]:.2f}"
-        spreads.append([rec, len(b), f"{spread(b):.2f}", *(r[0] for r in res), dev, dev_lin, ref])
-        times.append([rec, len(b), *(r[1] for r in res)])
-    print("Relative std of |B| after correction, % (lower is better)")
-    print(table(["recording", "n", "raw", *names, "device", "device lin", "README ell."], spreads))
-    print("\nTime per fit, ms (best of 7 runs, 5 where one takes > 0.1 s; same rows)")
-    print(table(["recording", "n", *names], times))
+            f_lm = float(seamag.calibrate(rec.b, units=rec.units).reference["total"])
+        results[rec.name] = {
+            name: {"missing": PEER_MODULES[name]} if PEER_MODULES.get(name) in missing else evaluate(rec, m, kw)
+            for name, (m, kw) in methods_for(rec, f_lm).items()
+        }
+        print(f"<!-- {rec.name}: done -->", flush=True)
+    cols = [c for c in COLUMNS if any(c in results[r.name] for r in recs)]
+
+    print(f"\n### Held-out |B| error, % of F ({BLOCKS} contiguous time blocks, each fitted on the others)\n")
     print(
-        "\ndevice: the device's stored conf.calib.mag applied as mag_cal.Sensor.apply does "
-        "(centre, RBF, transform); device lin: without the RBF terms."
+        markdown(
+            ["recording", "n", *cols, "ranking (held-out)"],
+            _ranked_rows(recs, results, cols, lambda r: r.rmse_pct, 3),
+        )
     )
 
-    swarm = [m for m in ("pso", "ga", "psoga") if m in seamag.METHODS]
-    if not swarm:
-        print("\npso/ga/psoga: not in seamag.METHODS in this tree")
-        return
-    print("\nSwarm estimators (seed=0, default budget), relative std of |B| %, [time ms]")
+    vec_recs = [r for r in recs if r.c_nb is not None]
+    if vec_recs:
+        print(
+            "\n### Vector residual against the optical attitude, % of |m| "
+            f"(× {BROAD_FIELD_UT / 100:.3f} = µT): held-out, then in-sample\n"
+        )
+        print(
+            markdown(
+                ["recording", "n", *cols, "ranking (held-out)"],
+                _ranked_rows(vec_recs, results, cols, lambda r: r.vector_rmse_pct, 2),
+            )
+        )
+        print()
+        print(
+            markdown(
+                ["recording (in-sample)", "n", *cols, "ranking (in-sample)"],
+                _ranked_rows(vec_recs, results, cols, lambda r: r.in_sample.get("vector_rmse_pct", math.nan), 2),
+            )
+        )
+
+    def device(rec):
+        if rec.name.startswith("cp:"):
+            _, calib = load_device(DATA / "circuitpython_mag_cal_fixtures" / f"{rec.name[3:]}.json")
+            return [
+                f"{spread(apply_device_calibration(rec.b, calib)):.4f}",
+                f"{spread(apply_device_calibration(rec.b, calib, non_linear=False)):.4f}",
+                "–",
+            ]
+        ref = README_ELLIPSOID.get(rec.name)
+        return ["–", "–", "–" if ref is None else f"{ref:.2f}"]
+
+    print("\n### In-sample |B| spread, % (fitted and scored on the same samples: a run-away can win it)\n")
+    print(
+        markdown(
+            ["recording", "n", "raw", *cols, "device", "device lin", "README ell.", "ranking (in-sample)"],
+            [
+                [row[0], row[1], f"{spread(rec.b):.2f}", *row[2:]]
+                for rec, row in zip(
+                    recs,
+                    _ranked_rows(recs, results, cols, lambda r: r.in_sample.get("spread_pct", math.nan), 4, device),
+                )
+            ],
+        )
+    )
+
+    print("\n### Fits that failed, did not report convergence, or are physically implausible\n")
+    notes = []
+    for rec in recs:
+        for name, r in results[rec.name].items():
+            if "missing" in r:
+                continue
+            res = r["res"]
+            fails = [b for b in res.blocks if b.status != "scored"]
+            unconv = [b for b in res.blocks if b.status == "scored" and b.fit_success is False]
+            whole = res.in_sample
+            bits = []
+            if whole.get("error"):
+                bits.append(f"whole record failed ({whole['error'][:80]})")
+            elif whole.get("fit_success") is False:
+                bits.append("whole-record fit not converged")
+            if fails:
+                bits.append(f"{len(fails)}/{BLOCKS} folds failed ({fails[0].error[:80]})")
+            if unconv:
+                bits.append(f"{len(unconv)}/{BLOCKS} folds not converged")
+            if r.get("implausible"):
+                bits.append(f"whole-record correction implausible: {r['implausible']}")
+            if bits:
+                notes.append(f"- {rec.name}, {name}: " + "; ".join(bits))
+    print("\n".join(notes) or "- none")
+
+    print("\n### Time per fit on the whole record, ms (best of 3-5 runs)\n")
     rows = []
-    for rec, b, units in recs:
-        if rec not in ("sunsided", "ck_explorer"):
-            continue
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            lm = seamag.calibrate(b, units=units)
-        row = [rec, len(b), f"{spread(lm.apply(b)):.3f}"]
-        for m in swarm:
-            t0 = time.perf_counter()
-            note = ""
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    try:
-                        cal = seamag.calibrate(b, method=m, units=units, seed=0)
-                    except Exception:
-                        # needs a reference: give it lm's estimated magnitude
-                        cal = seamag.calibrate(b, lm.reference["total"], method=m, units=units, seed=0)
-                        note = "*"
-                row.append(f"{spread(cal.apply(b)):.3f}{note} [{_ms(time.perf_counter() - t0)}]")
-            except Exception as exc:
-                row.append(f"fail ({type(exc).__name__})")
-        rows.append(row)
-    print(table(["recording", "n", "lm", *swarm], rows))
-    print("* needed a reference; given lm's estimated magnitude cal.reference['total']")
+    for rec in recs:
+        got = results[rec.name]
+        cells = []
+        for c in cols:
+            r = got.get(c)
+            if r is None:
+                cells.append("–")
+            elif "missing" in r:
+                cells.append("n/a")
+            elif not math.isfinite(r["time"]):
+                cells.append("fail")
+            else:
+                cells.append(f"{r['time'] * 1e3:.1f}" if r["time"] < 1.0 else f"{r['time'] * 1e3:.0f}")
+        rows.append([rec.name, len(rec.b), *cells])
+    print(markdown(["recording", "n", *cols], rows))
+    missing = sorted({r["missing"] for got in results.values() for r in got.values() if "missing" in r})
+    if missing:
+        print(f"\nn/a: not installed: {', '.join(missing)}")
 
 
 if __name__ == "__main__":
