@@ -345,19 +345,30 @@ def markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _ranked_rows(recs, results, cols, score, digits, extra=None):
-    """One row per recording: the score per column, the best in bold, and the ranking."""
+def _ranked_rows(recs, results, cols, score, digits, extra=None, held_out=True):
+    """One row per recording: the score per column, the best in bold, and the ranking.
+
+    Held-out: ranked first the corrections that are physically plausible and scored on every
+    fold, by score; then those with failed folds (cell: ``score (k/5)``, pooled over the k
+    scored folds); last the implausible ones. The bold cell is the best of the first group.
+    In-sample (``held_out=False``): by the score alone. Implausible corrections are marked †.
+    """
     rows = []
     for rec in recs:
         got = results[rec.name]
-        vals = {}
+        vals, tier = {}, {}
         for c in cols:
             r = got.get(c)
-            if r is None:
+            if r is None or "missing" in r:
                 continue
-            vals[c] = math.nan if "missing" in r else score(r["res"])
+            vals[c] = score(r["res"])
+            if not held_out:  # in-sample: ranked by the score alone, to show what a run-away wins
+                tier[c] = 0
+            else:
+                tier[c] = 2 if r.get("implausible") else (1 if r["res"].failed else 0)
         finite = {c: v for c, v in vals.items() if math.isfinite(v)}
-        best = min(finite.values()) if finite else None
+        first = [v for c, v in finite.items() if tier[c] == 0]
+        best = min(first) if first else None
         cells = []
         for c in cols:
             r = got.get(c)
@@ -366,8 +377,11 @@ def _ranked_rows(recs, results, cols, score, digits, extra=None):
             elif "missing" in r:
                 cells.append("n/a")
             else:
-                cells.append(_cell(vals[c], digits, vals[c] == best))
-        order = sorted(finite, key=finite.get)
+                cell = _cell(vals[c], digits, tier[c] == 0 and vals[c] == best)
+                if tier[c] == 1 and math.isfinite(vals[c]):
+                    cell += f" ({r['res'].n_scored}/{BLOCKS})"
+                cells.append(cell + ("†" if r.get("implausible") else ""))
+        order = sorted(finite, key=lambda c: (tier[c], finite[c]))
         rank = " < ".join(order[:3]) + (" …" if len(order) > 3 else "")
         rows.append([rec.name, len(rec.b), *cells, *(extra(rec) if extra else []), rank])
     return rows
@@ -412,7 +426,9 @@ def main() -> None:
         print(
             markdown(
                 ["recording (in-sample)", "n", *cols, "ranking (in-sample)"],
-                _ranked_rows(vec_recs, results, cols, lambda r: r.in_sample.get("vector_rmse_pct", math.nan), 2),
+                _ranked_rows(
+                    vec_recs, results, cols, lambda r: r.in_sample.get("vector_rmse_pct", math.nan), 2, held_out=False
+                ),
             )
         )
 
@@ -435,7 +451,9 @@ def main() -> None:
                 [row[0], row[1], f"{spread(rec.b):.2f}", *row[2:]]
                 for rec, row in zip(
                     recs,
-                    _ranked_rows(recs, results, cols, lambda r: r.in_sample.get("spread_pct", math.nan), 4, device),
+                    _ranked_rows(
+                        recs, results, cols, lambda r: r.in_sample.get("spread_pct", math.nan), 4, device, False
+                    ),
                 )
             ],
         )
