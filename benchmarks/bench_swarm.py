@@ -13,7 +13,10 @@ each, the start included). Every run is timed side by side in this one process:
   same velocity limit, clipping at the bounds) and pymoo's ``GA`` (its default
   operators), both with a vectorised numpy objective over all 36 000 samples
   (``|R(B − h)|`` for every candidate and sample in one batched matmul). PSO-GA has no
-  library equivalent: its "obvious" row is seamag's own PSO-GA on all samples.
+  library equivalent: its "obvious" row is seamag's own PSO-GA on all samples (default variant).
+
+Then every PSO-GA variant (``variant=``) at the same budget: they share one evaluation path,
+so their times differ only by the few operator draws.
 
 Both peers search the same box as seamag (unit-cube coordinates mapped onto it,
 so that one scalar velocity limit means the same as seamag's per-dimension one).
@@ -36,7 +39,7 @@ import numpy as np
 import seamag
 from seamag.estimators import GACalibrator, PSOCalibrator, PSOGACalibrator
 from seamag.estimators._objective import ScalarProblem, unpack
-from seamag.estimators._swarm import SearchSpace
+from seamag.estimators._swarm import PRESETS, VARIANTS, SearchSpace
 
 POPULATION, ITERATIONS = 100, 200
 
@@ -74,8 +77,8 @@ def run_pyswarms(problem, space, seed):
 
     cost = obvious_cost(problem)
     lower, width = space.lower, space.width
-    vmax = PSOCalibrator().velocity_limit
-    c = PSOCalibrator().c1
+    vmax = PRESETS["seamag"]["velocity_limit"]
+    c = PRESETS["seamag"]["c1"]
     np.random.seed(seed)  # noqa: NPY002 - pyswarms draws from numpy's global generator
     t = time.perf_counter()
     opt = ps.single.GlobalBestPSO(
@@ -155,6 +158,11 @@ def main() -> None:
             f"{name:<7}{fast[0]:>9.2f}{fast[1]:>7.1f} | {full[0]:>13.2f}{full[1]:>7.1f} | "
             f"{peer_name:<26}{other[0]:>7.2f}{other[1]:>7.1f} | {other[0] / fast[0]:>13.1f}×"
         )
+    print(f"\npsoga variants (same budget, {args.seeds} seeds, medians)")
+    for variant in VARIANTS:
+        runs = np.array([run_seamag(PSOGACalibrator, sim, s, variant=variant) for s in seeds])
+        t, rmse = np.median(runs, axis=0)
+        print(f"  {variant:<20}{t:>7.2f} s{rmse:>7.1f} nT")
 
 
 if __name__ == "__main__":

@@ -428,6 +428,7 @@ def test_bounds_from_datasheet_tolerances(tumble):
         ({"velocity_limit": -1.0}, "velocity_limit"),
         ({"pc_min": 0.9, "pc_max": 0.5}, "pc_min"),
         ({"c1": "two"}, "c1"),
+        ({"seed": -3}, "seed"),
     ],
 )
 def test_settings_are_validated_in_fit(kw, words, tumble):
@@ -449,11 +450,30 @@ def test_ga_settings_validated(tumble):
 # --- the paper's claims on a paper-spin-like record (the 40-seed version: docs/paper_reproduction.md) -----
 @pytest.fixture(scope="module")
 def short_spin():
-    return simulate("paper-spin", seed=0, duration_s=300)  # 3000 samples, the same level O-turn
+    return simulate("paper-spin", seed=0, duration_s=600)  # 6000 samples, the same level O-turn
 
 
-def _rmse_over_seeds(cls, sim, seeds, **kw):
-    return np.array([_fit(cls, sim, seed=s, **kw).calibration_.rmse_after for s in seeds])
+FAST = dict(population=60, iterations=100)  # a fast budget; the paper's 100 × 200 is in the benchmark
+
+
+def _rmse_over_seeds(cls, sim, **kw):
+    return np.array([_fit(cls, sim, seed=s, **FAST, **kw).calibration_.rmse_after for s in range(8)])
+
+
+def test_default_hybrid_beats_pso_on_a_paper_spin(short_spin):
+    """8 seeds at a fast budget (40 seeds at the paper's: 6.0 against 10.9 nT, p = 8e-6, the page)."""
+    pso = _rmse_over_seeds(PSOCalibrator, short_spin)
+    psoga = _rmse_over_seeds(PSOGACalibrator, short_spin)
+    assert np.median(psoga) < 0.6 * np.median(pso)
+    assert np.sum(psoga < pso) >= 6
+
+
+def test_paper_preset_reproduces_table1_ordering(short_spin):
+    """PSOGA < GA < PSO, as Table 1 (43.9 < 57.4 < 71.8 nT mean |error|), with the paper preset."""
+    med = {c.method: np.median(_rmse_over_seeds(c, short_spin, preset="paper")) for c in CLASSES}
+    assert med["psoga"] < med["ga"] < med["pso"]
+    # The unstated constants make the gap: without a velocity limit PSO ends far above seamag's.
+    assert med["pso"] > 3 * np.median(_rmse_over_seeds(PSOCalibrator, short_spin))
 
 
 # --- Fig. 10/11 over seeds, and the command line ---------------------------------------------------------

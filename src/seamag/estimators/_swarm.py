@@ -551,7 +551,10 @@ class _PopulationCalibrator(ScalarEstimator):
 
     def _estimate(self, problem, theta0, free):
         cfg = self._config()
-        rng = np.random.default_rng(self.seed)
+        try:
+            rng = np.random.default_rng(self.seed)
+        except (TypeError, ValueError) as exc:
+            raise UsageError(f"seed: {self.seed!r} is not a seed ({exc}); give a non-negative integer") from None
         space = SearchSpace.around_sphere(
             problem,
             theta0,

@@ -185,7 +185,7 @@ def _history_curves(hist: dict, key: str, x_axis: str) -> tuple[np.ndarray, np.n
     With ``hist["over_seeds"]`` (``--seeds N``) the median and interquartile range
     over the runs, per iteration; else the one run. ``x``: iteration numbers, or the
     (median) cumulative candidate evaluations when ``x_axis`` is ``"evaluations"``
-    and the history records them.
+    (None when the history records none).
     """
     runs = (hist.get("over_seeds") or {}).get(key) or []
     if len(runs) >= 2 and len({len(r) for r in runs}) == 1:
@@ -197,8 +197,8 @@ def _history_curves(hist: dict, key: str, x_axis: str) -> tuple[np.ndarray, np.n
     else:
         med, band, n_runs = np.asarray(hist[key], dtype=float), None, 1
         ev = np.asarray([hist["evaluations"]], dtype=float) if hist.get("evaluations") else None
-    if x_axis == "evaluations" and ev is not None and ev.shape[1] == med.size:
-        x = np.median(ev, axis=0)
+    if x_axis == "evaluations":
+        x = np.median(ev, axis=0) if ev is not None and ev.shape[1] == med.size else None
     else:
         x = np.arange(med.size, dtype=float)
     return x, med, band, n_runs
@@ -219,7 +219,8 @@ def fig_history(view: RecordView, key: str, x_axis: str = "iterations") -> Figur
         Iteration number, or cumulative candidate evaluations (a hybrid
         iteration scores 1.5× the candidates of a PSO or GA iteration, so
         "lower at the same iteration" need not mean "lower for the same work").
-        Methods that record no evaluation counts stay on iterations.
+        On the evaluations axis a method that records no evaluation counts
+        (lm) is drawn as a dotted line at its final value.
 
     Returns
     -------
@@ -235,11 +236,14 @@ def fig_history(view: RecordView, key: str, x_axis: str = "iterations") -> Figur
     ax = fig.subplots()
     lo, hi = math.inf, 0.0
     pct = 100.0 if key == "relative_error" else 1.0
-    on_evals = False
     for i, mv in shown:
         x, y, band, runs = _history_curves(mv.history, key, x_axis)
         y = y * pct
-        on_evals |= x_axis == "evaluations" and not np.array_equal(x, np.arange(y.size))
+        if x is None:  # no evaluation counts: its final value as a level to compare with
+            ax.axhline(y[-1], color=method_color(i), ls=":", lw=1.6, label=f"{mv.label} (final, {y[-1]:.3g})")
+            if y[-1] > 0:
+                lo, hi = min(lo, y[-1]), max(hi, y[-1])
+            continue
         what = f"median of {runs} seeds, band: IQR" if runs > 1 else f"{y.size - 1} iterations"
         ax.plot(
             x,
@@ -259,6 +263,7 @@ def fig_history(view: RecordView, key: str, x_axis: str = "iterations") -> Figur
             lo, hi = min(lo, pos.min()), max(hi, pos.max())
     if hi > 0 and hi / lo > 20:
         ax.set_yscale("log")
+    on_evals = x_axis == "evaluations"
     ax.set_xlabel("candidate evaluations" if on_evals else "iteration (0 = starting point)")
     per = "evaluation" if on_evals else "iteration"
     if key == "relative_error":
