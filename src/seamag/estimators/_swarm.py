@@ -34,6 +34,7 @@ compares with Table 1.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -444,8 +445,8 @@ def _count(name: str, value, lo: int) -> int:
     if isinstance(value, (bool, np.bool_)):
         raise UsageError(f"{name}: {value!r} is not an integer")
     try:
-        v = int(np.asarray(value).item()) if isinstance(value, np.generic) else value.__index__()
-    except (AttributeError, TypeError, ValueError):
+        v = operator.index(value)
+    except TypeError:
         raise UsageError(f"{name}: {value!r} is not an integer") from None
     if v < lo:
         raise UsageError(f"{name}: {v} is too small (at least {lo})")
