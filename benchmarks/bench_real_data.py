@@ -68,6 +68,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import json  # noqa: E402
 import math  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -112,18 +113,12 @@ def spread(v: np.ndarray) -> float:
 
 
 def _broad(path: Path, rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    import h5py
-    from scipy.spatial.transform import Rotation
+    """Readings (µT) and body-to-NED matrices of a BROAD trial, by the converter's one reader."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from broad_to_csv import read_broad
 
-    with h5py.File(path, "r") as fh:
-        b = np.asarray(fh["imu_mag"], dtype=float)
-        q = np.asarray(fh["opt_quat"], dtype=float)
-    if rows is not None:
-        b, q = b[rows[0] : rows[1]], q[rows[0] : rows[1]]
-    ok = np.all(np.isfinite(q), axis=1)
-    enu_to_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-    c_nb = enu_to_ned @ Rotation.from_quat(q[ok][:, [1, 2, 3, 0]]).as_matrix()
-    return b[ok], c_nb
+    data = read_broad(path, rows=rows)
+    return data["mag"], data["c_nb"]
 
 
 def load_recordings() -> list[Recording]:
@@ -277,24 +272,28 @@ def timed(fn: Callable[[], object]) -> tuple[object, float]:
     return out, best
 
 
-def plausibility(result, b: np.ndarray) -> str | None:
-    """Words when a whole-record correction is physically implausible, else None.
+def plausibility(result, b: np.ndarray, units: str) -> str | None:
+    """Words when a whole-record correction is outside seamag's physical region, else None.
 
-    Flagged: an offset beyond 5× the readings' magnitude, or a matrix whose singular values differ
-    by more than 10× (``|B_cal|`` then hardly depends on ``B``: a collapse, not a calibration).
+    The one region (``seamag._region``: det W > 0, singular values of W in [0.1, 10] and at most
+    3 : 1 apart, |h| at most 5× the field), with the raw readings' median |B| standing for the
+    field and W taken in the gauge in which the corrected readings keep that magnitude, so that a
+    peer that normalises to a unit sphere is judged like one that keeps the data's unit. The
+    matrix is judged by its scalar reduction ``R`` (``W = Q·R``): a magnitude fit cannot see a
+    rotation or reflection ``Q`` (magyc's fang returns ``det W < 0``), so neither counts here.
     """
+    from seamag._model import scalar_reduction
+    from seamag._region import region_problems
+
     w, h = (result.matrix, result.offset) if isinstance(result, seamag.Calibration) else result
     w, h = np.asarray(w, dtype=float), np.asarray(h, dtype=float)
     if not (np.all(np.isfinite(w)) and np.all(np.isfinite(h))):
         return "non-finite correction"
-    sv = np.linalg.svd(w, compute_uv=False)
-    ratio = float(np.linalg.norm(h) / np.median(np.linalg.norm(b, axis=1)))
-    if ratio > 5 or sv[0] > 10 * sv[-1]:
-        return (
-            f"|h| = {ratio:.3g}× the raw readings' median |B|, singular values of W "
-            f"{', '.join(f'{x:.3g}' for x in sv)} (ratio {sv[0] / sv[-1]:.3g})"
-        )
-    return None
+    raw = float(np.median(np.linalg.norm(b, axis=1)))
+    cal = float(np.median(np.linalg.norm((b - h) @ w.T, axis=1)))
+    if not cal > 0:
+        return "every reading is corrected to zero"
+    return "; ".join(region_problems(scalar_reduction(w)[1] * (raw / cal), h, raw, units)) or None
 
 
 def _one_fit(method, settings, rec: Recording) -> Callable[[], object]:
@@ -314,7 +313,7 @@ def evaluate(rec: Recording, method, settings) -> dict:
         if res.in_sample.get("error") is not None:
             return {"res": res, "time": math.nan, "implausible": None}
         whole, t = timed(_one_fit(method, settings, rec))
-    return {"res": res, "time": t, "implausible": plausibility(whole, rec.b)}
+    return {"res": res, "time": t, "implausible": plausibility(whole, rec.b, rec.units)}
 
 
 def import_peers() -> set[str]:

@@ -159,23 +159,30 @@ def test_lm_reaches_the_minimum_of_its_own_cost(case, cost):
         h_true = np.array(sim.truth["h"])
     if case == "paper-spin-short" and cost == "magnitude":
         pytest.skip("the magnitude cost has no finite minimum on a near-level spin (documented)")
-    cal = seamag.calibrate(raw, ref, cost=cost, max_iterations=300)
-    if cal.fit.get("anchored"):
-        pytest.skip("anchored fits minimise the cost plus the anchor")
+    est = seamag.LMCalibrator(cost=cost, max_iterations=300).fit(raw, ref)
+    cal = est.calibration_
     problem = ScalarProblem(raw, ref, cost_kind=cost)
+    # An anchored fit minimises the cost plus its anchor: the same augmented residual for scipy.
+    pen = np.zeros((0, 9))
+    mu = np.zeros(9)
+    if est.anchor_ is not None:
+        assert cal.fit["anchored"]
+        mu, p_fit, _ = est.anchor_
+        evals, evecs = np.linalg.eigh(p_fit)
+        pen = (evecs * np.sqrt(np.clip(evals, 0, None))).T  # penᵀpen = P_fit
+
+    def residual(t):
+        return np.concatenate([problem.residual(t), pen @ (t - mu)])
+
+    def jacobian(t):
+        return np.vstack([problem.residual_jacobian(t)[1], pen])
+
     theta = problem.from_data_units(scalar_reduction(cal.matrix)[1], cal.offset)
-    mine = problem.cost(theta)
+    mine = float(residual(theta) @ residual(theta))
     best = np.inf
     for start in (theta, problem.from_data_units(scalar_reduction(w_true)[1], h_true)):
         sol = least_squares(
-            problem.residual,
-            start,
-            jac=lambda t: problem.residual_jacobian(t)[1],
-            xtol=1e-15,
-            ftol=1e-15,
-            gtol=1e-15,
-            max_nfev=5000,
-            method="lm",
+            residual, start, jac=jacobian, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=5000, method="lm"
         )
         best = min(best, 2 * sol.cost)
     assert mine <= best * (1 + 1e-6) + 1e-18
@@ -247,3 +254,92 @@ def test_robust_loss_survives_gross_spikes():
         robust = seamag.calibrate(b, sim.reference, loss="huber", f_scale=f_scale)
         assert np.abs(robust.offset - clean.offset).max() < 1.0
         assert robust.fit["n_flagged"] == 3
+
+
+# --- real recordings and the commands around the core --------------------------------------------
+
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
+
+def _broad(name, rows=None):
+    pytest.importorskip("h5py")
+    import sys
+
+    sys.path.insert(0, str(DATA.parents[1] / "tools"))
+    from broad_to_csv import read_broad
+
+    path = next((DATA / name).glob("*.hdf5"))
+    return read_broad(path, rows=rows)
+
+
+def test_real_recordings_are_inside_the_region():
+    sun = np.loadtxt(DATA / "sunsided_hmc5883l_full_sphere" / "mag.csv", delimiter=",", skiprows=1)[:, 1:4]
+    ck = np.loadtxt(DATA / "ck_explorer_acc_mag_log" / "acc_mag_log.csv", delimiter=",", skiprows=1)[:, 3:6]
+    trial02 = _broad("broad_trial02")["mag"]
+    for b, units in ((sun, "G"), (ck, "G"), (trial02, "uT")):
+        cal = seamag.calibrate(b, units=units)
+        assert cal.fit["state"] == "converged" and not cal.region_problems(), cal.fit
+        assert cal.rmse_after < cal.rmse_before
+
+
+def test_magnet_on_the_board_lm_agrees_with_the_optical_attitude():
+    """BROAD trial 32's magnet phase (a magnet 1 cm from the IMU): hard iron of 58 µT, W ≈ I.
+
+    seamag 0.1's lm ran away there (h_z 178 µT); the vector fit against the optical attitude is
+    the independent answer.
+    """
+    d = _broad("broad_trial32", rows=(11_807, 27_000))
+    vec = seamag.calibrate(d["mag"], method="vector", attitude=d["attitude"], estimate_field=True, units="uT")
+    lm = seamag.calibrate(d["mag"], units="uT")
+    assert lm.fit["state"] == "converged" and not lm.region_problems() and not vec.region_problems()
+    assert np.allclose(lm.offset, vec.offset, atol=2.0), (lm.offset, vec.offset)  # µT, on |h| ≈ 58 µT
+
+
+def test_method_all_with_every_estimate_refused(tmp_path, monkeypatch):
+    import seamag._region as region
+
+    monkeypatch.setattr(region, "MAX_OFFSET_FIELDS", 1e-4)  # every estimate's offset is then "unphysical"
+    sim = seamag.simulate("tumble", seed=2, duration_s=60)
+    path = tmp_path / "t.csv"
+    np.savetxt(path, sim.b_raw, delimiter=",", header="x,y,z", comments="")
+    out, rep = tmp_path / "c.json", tmp_path / "r.html"
+    code = main(
+        ["calibrate", str(path), "--reference", "37023.26", "--method", "all", "--seed", "0", "--iterations", "5"]
+        + ["--population", "10", "-o", str(out), "--report", str(rep)]
+    )
+    assert code == 4
+    assert not list(tmp_path.glob("c*.json")) and not rep.exists()
+
+
+def test_batch_uses_the_site_field_for_the_mirror(tmp_path):
+    raw, w, h, _ = spin(6, n=1200)
+    (tmp_path / "in").mkdir()
+    np.savetxt(tmp_path / "in" / "spin.csv", raw, delimiter=",", header="x,y,z", comments="")
+    res = seamag.batch(
+        [tmp_path / "in" / "spin.csv"],
+        out_dir=tmp_path / "out",
+        site="-37.65,50.40,3000",
+        date="2019-01-01",
+        settings={"fix_matrix": w.tolist()},
+        workers=1,
+    )
+    assert res.rows[0]["status"] == "ok", res.rows[0]
+    cal = seamag.load_calibration(tmp_path / "out" / "spin.cal.json")
+    assert cal.identifiability["ambiguity"]["resolved_by"] == "reference vector"
+    assert np.allclose(cal.offset, h, atol=5.0)
+
+
+def test_cli_cost_option(tmp_path, capsys):
+    raw, w, h, _ = spin(8, osc=3.0, n=1500)
+    path = tmp_path / "tilt.csv"
+    np.savetxt(path, raw, delimiter=",", header="x,y,z", comments="")
+    capsys.readouterr()
+    out = {}
+    for cost in ("geometric", "magnitude"):
+        assert main(["calibrate", str(path), "--reference", str(F), "--cost", cost, "--json"]) == 0
+        out[cost] = json.loads(capsys.readouterr().out)
+        assert out[cost]["fit"]["cost"] == cost
+        api = seamag.calibrate(raw, F, cost=cost)
+        np.testing.assert_allclose(out[cost]["offset"], api.offset, rtol=1e-9)
+    assert out["geometric"]["offset"] != out["magnitude"]["offset"]
+    assert main(["calibrate", str(path), "--reference", str(F), "--cost", "magnitude", "--method", "pso"]) == 2

@@ -58,7 +58,9 @@ def attitude_from_dcm(c_nb: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.rad2deg(np.column_stack([roll, pitch, heading]))
 
 
-def read_broad(path: str | Path, *, movement_only: bool = False) -> dict[str, NDArray[np.float64]]:
+def read_broad(
+    path: str | Path, *, movement_only: bool = False, rows: tuple[int, int] | None = None
+) -> dict[str, NDArray[np.float64]]:
     """Read a BROAD HDF5 trial.
 
     Parameters
@@ -67,6 +69,9 @@ def read_broad(path: str | Path, *, movement_only: bool = False) -> dict[str, ND
         ``NN_*.hdf5`` from the BROAD repository.
     movement_only : bool
         Keep only the samples flagged ``movement``.
+    rows : (int, int), optional
+        ``[start, stop)`` of the file's rows to read (before rows without orientation are
+        dropped), e.g. the magnet phase of trial 32.
 
     Returns
     -------
@@ -83,6 +88,10 @@ def read_broad(path: str | Path, *, movement_only: bool = False) -> dict[str, ND
         movement = np.asarray(f["movement"], dtype=bool)
         rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
     keep = np.all(np.isfinite(quat), axis=1) & np.all(np.isfinite(mag), axis=1)
+    if rows is not None:
+        inside = np.zeros(keep.size, bool)
+        inside[rows[0] : rows[1]] = True
+        keep &= inside
     if movement_only:
         keep &= movement
     t = np.arange(mag.shape[0]) / rate

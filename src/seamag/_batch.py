@@ -365,6 +365,8 @@ def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Call
             method=job.get("method", "lm"),
             units=survey.units,
             provenance=provenance,
+            field_ned=ref_info.get("field_ned"),  # decides a single-axis rotation's mirror offset
+            attitude=survey.attitude,
             **settings,
         )
     if ref_info["kind"] != "estimated":

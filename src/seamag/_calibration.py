@@ -189,7 +189,7 @@ class Calibration:
 
     @property
     def success(self) -> bool:
-        """Whether the estimator reported convergence."""
+        """Whether the estimator reported convergence and the estimate is inside the physical region."""
         return bool(self.fit.get("success", True))
 
     def terms(self) -> ErrorTerms:

@@ -14,8 +14,9 @@ support the answer, never that an unusual but real sensor was rejected:
   readings-to-reference magnitude check on input);
 * ``W`` no more anisotropic than 3 : 1 (largest over smallest singular value:
   a fluxgate's axes and a vehicle's soft iron differ by percent, not by
-  factors; a "scale" of 0.02 on one axis is a run-away along a direction the
-  manoeuvre does not determine);
+  factors — even with a magnet 1 cm from the sensor, BROAD trial 32's vector
+  fit against the optical attitude is 1.03 : 1 — while a "scale" of 0.02 on
+  one axis is a run-away along a direction the manoeuvre does not determine);
 * ``|h|`` at most 5 × the reference field (hard iron larger than that
   saturates any vehicle magnetometer's range long before).
 
@@ -27,9 +28,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["SINGULAR_RANGE", "MAX_ANISOTROPY", "MAX_OFFSET_FIELDS", "region_problems"]
+__all__ = ["SINGULAR_RANGE", "MAX_ANISOTROPY", "MAX_OFFSET_FIELDS", "inside", "region_problems"]
 
 #: Accepted range of the singular values of W (dimensionless).
 SINGULAR_RANGE = (0.1, 10.0)
@@ -37,6 +38,24 @@ SINGULAR_RANGE = (0.1, 10.0)
 MAX_ANISOTROPY = 3.0
 #: Largest accepted |h| in units of the reference total field.
 MAX_OFFSET_FIELDS = 5.0
+
+
+def inside(matrix: NDArray[np.float64], offset: NDArray[np.float64], field_total: float) -> bool:
+    """Whether ``(W, h)`` is inside the region (the test of :func:`region_problems`, without words).
+
+    Cheap enough for every trial step of an optimiser (one 3×3 SVD).
+    """
+    if not (np.all(np.isfinite(matrix)) and np.all(np.isfinite(offset))):
+        return False
+    sv = np.linalg.svd(matrix, compute_uv=False)
+    lo, hi = SINGULAR_RANGE
+    return bool(
+        np.linalg.det(matrix) > 0
+        and lo <= sv[-1]
+        and sv[0] <= hi
+        and sv[0] <= MAX_ANISOTROPY * sv[-1]
+        and np.linalg.norm(offset) <= MAX_OFFSET_FIELDS * field_total
+    )
 
 
 def region_problems(matrix: ArrayLike, offset: ArrayLike, field_total: float | None, units: str = "nT") -> list[str]:

@@ -297,6 +297,12 @@ def _strict_problems(cal, survey_check) -> list[str]:
     help="Robust loss against spikes (lm).",
 )
 @click.option("--f-scale", type=float, default=None, help="Residual scale of the robust loss (data units).")
+@click.option(
+    "--cost",
+    type=click.Choice(["geometric", "magnitude"]),
+    default=None,
+    help="lm's residual: geometric (default; unbiased for per-axis sensor noise) or magnitude (the paper's eq. 22).",
+)
 @click.option("--windows", default=None, metavar="FILE", help="Time windows to include/exclude (start,end[,action]).")
 @click.option(
     "--field-ned",
@@ -363,6 +369,7 @@ def calibrate(
     prior,
     tolerances,
     loss,
+    cost,
     f_scale,
     windows,
     field_ned,
@@ -458,6 +465,8 @@ def calibrate(
         settings["loss"] = loss
     if f_scale is not None:
         settings["f_scale"] = f_scale
+    if cost is not None:
+        settings["cost"] = cost
     stochastic = {"population": population, "iterations": iterations, "seed": seed, "polish": polish or None}
     stochastic["variant"], stochastic["preset"] = variant, preset
     stochastic["bounds"] = None if bounds is None else _parse_tolerances(bounds, "--bounds")
@@ -556,15 +565,20 @@ def calibrate(
             continue
         cal.save(path, overwrite=overwrite)
         log.info("wrote %s", path)
-    if refused and len(results) == 1 and not problems:
-        problems = refused
+    if refused and len(refused) == len(results) and not problems:
+        problems = refused  # nothing usable came out: the command fails
+    # Refused estimates are listed, never applied: the report and Table 1 show the others.
+    applicable = [cal for cal in results if not refusal(cal)]
+    if report_path and not applicable:
+        log.warning("%s not written: every estimate was refused", report_path)
+        report_path = None
     if report_path:
         from ..report import write_report
 
         write_report(
             report_path,
             b_raw=b,
-            calibrations=results,
+            calibrations=applicable,
             reference=ref_value if ref_value is not None else results[0].reference.get("total"),
             t_s=None if survey.t_s is None else survey.t_s[keep],
             attitude=None if survey.attitude is None else survey.attitude[keep],
@@ -579,16 +593,22 @@ def calibrate(
         if len(results) == 1:
             _echo_json(_summary(results[0]))
         else:
-            _echo_json({"results": [_summary(c) for c in results], "table1": _table1(b, results, table_ref, t_s)})
+            table1 = _table1(b, applicable, table_ref, t_s) if applicable else []
+            _echo_json({"results": [_summary(c) for c in results], "table1": table1})
     else:
         if len(results) == 1:
             click.echo(_format_summary(results[0], Path(inputs[0]).name))
         else:
             click.echo(_format_comparison(results, Path(inputs[0]).name))
             click.echo("")
-            click.echo(
-                _format_table1(_table1(b, results, table_ref, t_s), results[0].units, max(1, _decimals(results[0]) - 1))
-            )
+            if applicable:
+                click.echo(
+                    _format_table1(
+                        _table1(b, applicable, table_ref, t_s), results[0].units, max(1, _decimals(results[0]) - 1)
+                    )
+                )
+            else:
+                click.echo("(no Table 1: every estimate was refused)")
         for text in holdout_text:
             click.echo(text)
         if output is None:
@@ -856,12 +876,14 @@ def _format_table1(rows, units: str, decimals: int = 1) -> str:
 
 
 def _status_word(cal) -> str:
-    """Ok / stopped (iteration limit) / failed, with the start of the reason."""
-    status = cal.fit.get("status", 1)
-    if status > 0:
+    """The fit's state (``docs/methods.md``, "Status vocabulary"), with the start of the reason."""
+    state = cal.fit.get("state") or ("converged" if cal.fit.get("status", 1) > 0 else "failed")
+    if state == "converged":
         return "ok"
-    word = "stopped" if status == 0 else "failed"
-    return f"{word}: {str(cal.fit.get('message', ''))[:56]}"
+    if state == "budget-spent":
+        return "budget spent"
+    reason = "; ".join(cal.fit.get("refused") or []) if state == "refused" else str(cal.fit.get("message", ""))
+    return f"{state}: {reason[:56]}"
 
 
 def _format_comparison(results, label: str) -> str:

@@ -460,9 +460,16 @@ class ScalarEstimator:
         h_plus, h_minus, t, normal = mirror_roots(r, h, problem.b, problem.reference)
         if t * s <= 1e-9 * s:
             return outcome, None
+        # The estimate already sits on one root when its axis component is ±t: it is reused, and
+        # only the other root is fitted (a second full fit only when it sits in between).
+        c_now = float(np.mean(problem.corrected(outcome.theta) @ normal))
+        at_root = 0 if abs(c_now - t) < 0.1 * t else 1 if abs(c_now + t) < 0.1 * t else None
         candidates = []
-        for h_root in (h_plus, h_minus):
+        for i, h_root in enumerate((h_plus, h_minus)):
             theta = pack(r, h_root)
+            if i == at_root:
+                candidates.append(outcome)
+                continue
             if self.refines_start and free[6:].any():
                 cand = self._run(problem, theta, free, units)
                 if not free[:6].any():
@@ -503,8 +510,9 @@ class ScalarEstimator:
             (costs[0], costs[1]), sigma2, (comps[0], comps[1]), offsets, expected, units, null_std=null_std
         )
         chosen = candidates[choice.index]
-        chosen.nit = max(chosen.nit, outcome.nit)
-        chosen.nfev += outcome.nfev if chosen is not outcome else 0
+        if chosen is not outcome:
+            chosen.nit = max(chosen.nit, outcome.nit)
+            chosen.nfev += outcome.nfev
         other = offsets[1 - choice.index]
         ambiguity = {
             "kind": "mirror-offset",
@@ -700,6 +708,8 @@ def _with_coverage(cal: Calibration, arr: NDArray[np.float64], info) -> Calibrat
     """Add what the uncertainty means at attitudes the manoeuvre did not visit."""
     from .._uncertainty import coverage_gap_profile
 
+    if cal.fit.get("refused"):
+        return cal  # a refused estimate is never applied, not even to predict its error
     try:
         profile = coverage_gap_profile(cal, arr)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError):

@@ -1,10 +1,13 @@
 """Maximum-likelihood scalar calibration by Levenberg–Marquardt (seamag's default).
 
-Under white Gaussian noise on the total field, the maximum-likelihood estimate
-of ``(R, h)`` minimises the paper's own cost, eq. (22), ``Σ (|R(B_i − h)| − F_i)²``.
-This module minimises it by Gauss–Newton steps damped à la Marquardt on the
-analytic Jacobian of :mod:`seamag.estimators._objective`, starting from the
-closed-form ellipsoid (or, if the data do not give one, sphere) fit.
+Under white Gaussian noise on each sensor axis, the maximum-likelihood estimate
+of ``(R, h)`` minimises, to first order, the sum of squared *geometric*
+residuals ``(|R(B_i − h)| − F_i)/|Rᵀu_i|`` (the default, ``cost="geometric"``);
+under noise on the total field alone it minimises the paper's eq. (22),
+``Σ (|R(B_i − h)| − F_i)²`` (``cost="magnitude"``). This module minimises
+either by Gauss–Newton steps damped à la Marquardt on the analytic Jacobians of
+:mod:`seamag.estimators._objective`, from the closed-form ellipsoid (sphere, or
+for single-axis data in-plane ellipse) start.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from ._base import EstimateOutcome, ScalarEstimator, spike_rows
 from ._objective import N_PARAMS, JointProblem, ScalarProblem, pack
 from ._quadric import SUBSET_SIZE, closed_form_start
 
+#: Consecutive trial steps out of the physical region after which lm stops (status −2).
+MAX_OUTSIDE = 10
 #: Records longer than this are evaluated in chunks of this many samples (bounded memory).
 CHUNK = 262_144
 
@@ -27,9 +32,9 @@ __all__ = ["LMCalibrator", "LMResult", "closed_form_start", "levenberg_marquardt
 
 #: Status codes follow scipy.optimize.least_squares; ``success = status > 0``.
 STATUS_MESSAGES = {
-    -2: "the parameters ran away along a direction the data do not determine (offset beyond "
-    "5× the field or a scale factor beyond 10×): the cost has no minimum at physical values; "
-    "the last physical iterate is returned — see identifiability, fix the matrix or add tilt",
+    -2: "the parameters kept running out of the physical region along a direction the data do not "
+    "determine: the cost has no minimum at physical values; the last physical iterate is returned — "
+    "see identifiability, fix the matrix or add tilt",
     -1: "the damped step could not reduce the cost (numerically singular problem)",
     0: "the maximum number of iterations was reached before convergence",
     1: "converged: gradient norm below gtol",
@@ -136,11 +141,13 @@ def levenberg_marquardt(
     system singular; such parameters are reported by the identifiability
     analysis, not silently trusted.
 
-    On a level spin the cost has no minimum at finite parameters: moving the z
-    offset to infinity while shrinking the z scale keeps ``R_zz·(B_z − h_z)``
-    fixed and suppresses the z-axis noise, so the cost keeps falling. The
-    iteration stops with status −2 as soon as a step would leave the physical
-    region (``|h| > 5·F`` or a diagonal of ``R`` outside [0.1, 10]).
+    On a level spin the magnitude cost has no minimum at finite parameters:
+    moving the z offset to infinity while shrinking the z scale keeps
+    ``R_zz·(B_z − h_z)`` fixed and suppresses the z-axis noise, so the cost keeps
+    falling. A trial step out of the physical region (``seamag._region``) is
+    rejected like a failed one; after ``MAX_OUTSIDE`` such steps in a row the
+    iteration stops with status −2. (:class:`LMCalibrator` anchors such
+    directions before it gets there.)
     """
     k_params = getattr(problem, "n_params", N_PARAMS)
     free = np.ones(k_params, bool) if free is None else np.asarray(free, bool)
@@ -215,6 +222,7 @@ def levenberg_marquardt(
     quad_tol = np.sqrt(xtol)
     dec_tol = np.sqrt(ftol)
     decrement = np.inf  # predicted decrease of a full Gauss–Newton step at the current θ
+    outside = 0  # consecutive trial steps that left the physical region
     while nit < max_iterations:
         if np.max(np.abs(g)) <= gtol * max(cost, 1e-300) ** 0.5:
             status = 1
@@ -243,10 +251,18 @@ def levenberg_marquardt(
         predicted = -(2.0 * step @ g + step @ a @ step)
         actual = cost - cost_t
         rho = actual / predicted if predicted > 0 else -1.0
-        if rho > 0 and np.isfinite(cost_t):
-            if not problem.is_physical(trial):
+        if rho > 0 and np.isfinite(cost_t) and not problem.is_physical(trial):
+            # A step out of the physical region is rejected like a failed one (more damping, a
+            # shorter step); only a valley that keeps pushing out, step after step, ends the search.
+            outside += 1
+            if outside >= MAX_OUTSIDE:
                 status = -2
                 break
+            mu *= nu
+            nu *= 2.0
+            continue
+        if rho > 0 and np.isfinite(cost_t):
+            outside = 0
             nit += 1
             theta = trial
             fresh = False
@@ -294,10 +310,13 @@ def _gauss_newton_decrement(a: NDArray[np.float64], g: NDArray[np.float64], dg: 
 class LMCalibrator(ScalarEstimator):
     """Maximum-likelihood scalar calibration (Levenberg–Marquardt), seamag's default.
 
-    Minimises ``Σ (|R(B_i − h)| − F_i)²`` — the ML estimate under white Gaussian
-    total-field noise — from the closed-form ellipsoid (or sphere) estimate.
-    With a prior (``prior`` or ``tolerances``) it is the MAP estimate; with a
-    robust ``loss`` an M-estimate by iteratively reweighted least squares.
+    Minimises the geometric residual ``(|R(B_i − h)| − F_i)/|Rᵀu_i|`` — the ML
+    estimate, to first order, under white Gaussian noise on each axis — or with
+    ``cost="magnitude"`` the paper's eq. (22), from the closed-form start. With a
+    prior (``prior`` or ``tolerances``) it is the MAP estimate; parameters the
+    manoeuvre does not determine are anchored at documented defaults (see
+    ``docs/uncertainty.md``); with a robust ``loss`` an M-estimate by
+    iteratively reweighted least squares.
 
     Parameters
     ----------
@@ -322,6 +341,8 @@ class LMCalibrator(ScalarEstimator):
         of the residuals of the ordinary fit.
     fix_matrix : array_like, shape (3, 3), optional
         Estimate the offset only.
+    cost : {"geometric", "magnitude"}, optional
+        The residual (default geometric; ``docs/methods.md``).
     callback : callable, optional
         ``callback(iteration, {"cost": ...})`` after each accepted step.
 

@@ -151,9 +151,11 @@ class ScalarProblem:
 
     @staticmethod
     def is_physical(theta: NDArray[np.float64]) -> bool:
-        """Whether θ is inside the physical region: ``|h| ≤ 5·F`` and ``diag(R)`` in [0.1, 10]."""
-        d = theta[[0, 3, 5]]
-        return bool(np.linalg.norm(theta[6:9]) <= 5.0 and np.all(d >= 0.1) and np.all(d <= 10.0))
+        """Whether θ is inside the physical region (``seamag._region``; normalised units, F = 1)."""
+        from .._region import inside
+
+        r, h = unpack(theta)
+        return inside(r, h, 1.0)
 
     # --- conversions between normalised θ and data units -------------------------
     def to_data_units(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -75,6 +75,15 @@ class Plane:
         """Whether the points are close enough to one plane for a mirror root to exist."""
         return self.ratio < PLANAR_RATIO
 
+    def in_plane(self, points: NDArray[np.float64]):
+        """An orthonormal in-plane basis ``e1, e2`` and the points' coordinates ``x, y`` in it (about the centre)."""
+        n = self.normal
+        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        d = points - self.centre
+        return e1, e2, d @ e1, d @ e2
+
 
 def plane_of(points: NDArray[np.float64]) -> Plane:
     """Principal-axis plane of ``points`` (n, 3)."""
@@ -99,11 +108,7 @@ def circle_offset(points: NDArray[np.float64], radius: NDArray[np.float64] | flo
     """
     plane = plane_of(points)
     n = plane.normal
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
-    d = points - plane.centre
-    x, y = d @ e1, d @ e2
+    e1, e2, x, y = plane.in_plane(points)
     a = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
     sol, *_ = np.linalg.lstsq(a, x * x + y * y, rcond=None)
     rho2 = sol[2] + sol[0] ** 2 + sol[1] ** 2
@@ -243,11 +248,7 @@ def planar_start(b: NDArray[np.float64], field: NDArray[np.float64]) -> tuple[ND
     """
     plane = plane_of(b)
     n = plane.normal
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
-    d = b - plane.centre
-    x, y = d @ e1, d @ e2
+    e1, e2, x, y = plane.in_plane(b)
     design = np.column_stack([x * x, x * y, y * y, x, y])
     coef, *_ = np.linalg.lstsq(design, np.ones_like(x), rcond=None)
     a, bxy, c, dx, ey = coef
