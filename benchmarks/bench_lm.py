@@ -32,7 +32,7 @@ def main() -> None:
     n = b.shape[0]
 
     def run_lm():
-        p = ScalarProblem(b, f)
+        p = ScalarProblem(b, f, cost_kind="geometric")  # lm's default cost, for every row
         th0, _ = closed_form_start(p)
         return p, seamag.LMCalibrator()._estimate(p, th0, np.ones(9, bool))
 

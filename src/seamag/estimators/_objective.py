@@ -129,7 +129,7 @@ class ScalarProblem:
     def with_weights(self, weights: NDArray[np.float64] | None) -> ScalarProblem:
         """The same problem (shared arrays) with other sample weights."""
         new = object.__new__(ScalarProblem)
-        new.__dict__.update({k: v for k, v in self.__dict__.items() if k != "_ws"})
+        new.__dict__.update({k: v for k, v in self.__dict__.items() if not k.startswith("_ws")})
         new.weights = None if weights is None else np.ascontiguousarray(weights, dtype=float)
         return new
 
@@ -213,11 +213,12 @@ class ScalarProblem:
         """
         return self._evaluate(np.asarray(theta, dtype=float), idx, with_jacobian=True, out=out)
 
-    def _workspace(self, m: int) -> NDArray[np.float64]:
-        ws = self.__dict__.get("_ws")
+    def _workspace(self, m: int, rows: int = 8) -> NDArray[np.float64]:
+        key = "_ws" if rows == 8 else f"_ws{rows}"
+        ws = self.__dict__.get(key)
         if ws is None or ws.shape[1] != m:
-            ws = np.empty((8, m))
-            self.__dict__["_ws"] = ws
+            ws = np.empty((rows, m))
+            self.__dict__[key] = ws
         return ws
 
     def _evaluate(self, th: NDArray[np.float64], idx, with_jacobian: bool, out=None):
@@ -244,7 +245,7 @@ class ScalarProblem:
         res = np.empty(m) if out is None else out[0]
         np.subtract(norm, self.reference[idx], out=res)
         if self.cost_kind == "geometric":
-            return _geometric(th, (d0, d1, d2), (v0, v1, v2), norm, res, with_jacobian, out)
+            return _geometric(th, (d0, d1, d2), (v0, v1, v2), norm, res, with_jacobian, out, self._workspace(m, 12))
         if not with_jacobian:
             return res, None
         jt = np.empty((N_PARAMS, m)) if out is None else out[1]
@@ -314,40 +315,74 @@ class ScalarProblem:
         return np.einsum("ip,ip->p", res, res)
 
 
-def _geometric(th, d, v, norm, e, with_jacobian, out):
+def _geometric(th, d, v, norm, e, with_jacobian, out, ws):
     """Geometric residual ``e/|Rᵀu|`` and its Jacobian (transposed, (9, m)), from the magnitude terms.
 
-    ``d``, ``v`` are the rows of ``B − h`` and ``R·(B − h)``, ``norm = |v|`` and
-    ``e`` the magnitude residual (overwritten with the geometric one).
+    ``d``, ``v`` are the rows of ``B − h`` and ``R·(B − h)`` (``v`` is overwritten with
+    ``u = v/|v|``), ``norm = |v|`` and ``e`` the magnitude residual (overwritten with the
+    geometric one); ``ws`` is a (12, m) workspace. In place, like the magnitude path: the
+    temporaries would cost more in page faults than the arithmetic.
     """
-    d0, d1, d2 = d
-    inv = 1.0 / np.maximum(norm, 1e-300)
-    u0, u1, u2 = v[0] * inv, v[1] * inv, v[2] * inv
-    q0 = th[0] * u0
-    q1 = th[1] * u0 + th[3] * u1
-    q2 = th[2] * u0 + th[4] * u1 + th[5] * u2
-    g2 = q0 * q0 + q1 * q1 + q2 * q2
-    g = np.sqrt(g2)
-    ginv = 1.0 / np.maximum(g, 1e-300)
+    inv, q0, q1, q2, g2, ginv, a, p0, p1, p2, c1, tmp = ws
+    np.maximum(norm, 1e-300, out=inv)
+    np.divide(1.0, inv, out=inv)
+    u0, u1, u2 = v
+    u0 *= inv
+    u1 *= inv
+    u2 *= inv
+    np.multiply(u0, th[0], out=q0)
+    np.multiply(u0, th[1], out=q1)
+    q1 += np.multiply(u1, th[3], out=tmp)
+    np.multiply(u0, th[2], out=q2)
+    q2 += np.multiply(u1, th[4], out=tmp)
+    q2 += np.multiply(u2, th[5], out=tmp)
+    np.multiply(q0, q0, out=g2)
+    g2 += np.multiply(q1, q1, out=tmp)
+    g2 += np.multiply(q2, q2, out=tmp)
+    np.sqrt(g2, out=ginv)
+    np.maximum(ginv, 1e-300, out=ginv)
+    np.divide(1.0, ginv, out=ginv)
     if not with_jacobian:
-        np.multiply(e, ginv, out=e)
+        e *= ginv
         return e, None
-    a = e * ginv * ginv * ginv
-    np.multiply(e, ginv, out=e)
-    p0 = th[0] * q0 + th[1] * q1 + th[2] * q2
-    p1 = th[3] * q1 + th[4] * q2
-    p2 = th[5] * q2
-    s0 = th[0] * p0
-    s1 = th[1] * p0 + th[3] * p1
-    s2 = th[2] * p0 + th[4] * p1 + th[5] * p2
-    m = norm.shape[0]
-    jt = np.empty((N_PARAMS, m)) if out is None else out[1]
-    an = a * inv
-    u, q, p, dd = (u0, u1, u2), (q0, q1, q2), (p0, p1, p2), (d0, d1, d2)
+    np.multiply(e, ginv, out=a)  # a = e/g³
+    a *= ginv
+    a *= ginv
+    e *= ginv
+    an = inv
+    an *= a  # a/|v|
+    np.multiply(q0, th[0], out=p0)
+    p0 += np.multiply(q1, th[1], out=tmp)
+    p0 += np.multiply(q2, th[2], out=tmp)
+    np.multiply(q1, th[3], out=p1)
+    p1 += np.multiply(q2, th[4], out=tmp)
+    np.multiply(q2, th[5], out=p2)
+    np.multiply(an, g2, out=c1)
+    c1 += ginv  # 1/g + a·g²/|v|
+    jt = np.empty((N_PARAMS, norm.shape[0])) if out is None else out[1]
+    u, q, p = (u0, u1, u2), (q0, q1, q2), (p0, p1, p2)
     for col, (j, k) in enumerate(zip(*UPPER)):
-        jt[col] = u[j] * dd[k] * ginv - a * q[k] * u[j] - an * (p[j] - g2 * u[j]) * dd[k]
-    for k, s_k in enumerate((s0, s1, s2)):
-        jt[6 + k] = -q[k] * ginv + an * (s_k - g2 * q[k])
+        # ∂r/∂R_jk = u_j·(d_k·c1 − a·q_k) − (a/|v|)·p_j·d_k
+        row = jt[col]
+        np.multiply(d[k], c1, out=row)
+        row -= np.multiply(a, q[k], out=tmp)
+        row *= u[j]
+        np.multiply(an, p[j], out=tmp)
+        tmp *= d[k]
+        row -= tmp
+    # s = Rᵀ·p, into the offset rows: ∂r/∂h_k = −q_k/g + (a/|v|)·(s_k − g²·q_k)
+    s_rows = jt[6:9]
+    np.multiply(p0, th[0], out=s_rows[0])
+    np.multiply(p0, th[1], out=s_rows[1])
+    s_rows[1] += np.multiply(p1, th[3], out=tmp)
+    np.multiply(p0, th[2], out=s_rows[2])
+    s_rows[2] += np.multiply(p1, th[4], out=tmp)
+    s_rows[2] += np.multiply(p2, th[5], out=tmp)
+    for k in range(3):
+        row = s_rows[k]
+        row -= np.multiply(g2, q[k], out=tmp)
+        row *= an
+        row -= np.multiply(q[k], ginv, out=tmp)
     return e, jt.T
 
 
