@@ -179,13 +179,19 @@ def test_lm_reaches_the_minimum_of_its_own_cost(case, cost):
 
     theta = problem.from_data_units(scalar_reduction(cal.matrix)[1], cal.offset)
     mine = float(residual(theta) @ residual(theta))
-    best = np.inf
+    best, best_x = np.inf, None
     for start in (theta, problem.from_data_units(scalar_reduction(w_true)[1], h_true)):
         sol = least_squares(
             residual, start, jac=jacobian, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=5000, method="lm"
         )
-        best = min(best, 2 * sol.cost)
-    assert mine <= best * (1 + 1e-6) + 1e-18
+        if 2 * sol.cost < best:
+            best, best_x = 2 * sol.cost, sol.x
+    if problem.is_physical(best_x):
+        assert mine <= best * (1 + 1e-6) + 1e-18
+    else:
+        # The cost's minimum is a run-away (the magnitude cost on a ±3° spin: h_z ≈ 350 000 nT,
+        # R_zz ≈ 0.1): lm must neither follow it out of the physical region nor claim convergence.
+        assert cal.fit["state"] != "converged" and not cal.region_problems()
 
 
 def test_geometric_jacobian_matches_finite_differences():

@@ -345,7 +345,7 @@ class ScalarEstimator:
         # Single-axis data are anchored from the start (their valley has no end); otherwise the
         # residual variance the decision needs is known only after a first fit.
         single_axis = geometry.ratio < SINGLE_AXIS_RATIO
-        self.anchor_ = _anchor(problem, theta0, free) if anchor_wanted and single_axis else None
+        self.anchor_ = _anchor(problem, theta0, free, single_axis=True) if anchor_wanted and single_axis else None
         outcome = self._run(problem, theta0, free, units)
         if anchor_wanted and self.anchor_ is None:
             self.anchor_ = _anchor(problem, outcome.theta, free)
@@ -809,12 +809,13 @@ ANCHOR_SHEAR_DEG = 2.0
 #: Spread across the readings' plane (over their in-plane radius) below which the record is treated as
 #: a single-axis rotation from the start (tilt changes of about half a degree or less).
 SINGLE_AXIS_RATIO = 0.01
-#: Curvature, in units of n·σ², below which a direction's "information" is the noise's own.
-NOISE_CURVATURE = 100.0
+#: At a single-axis start: curvature, in whitened units of n·τ², below which a direction's
+#: "information" is the noise's own.
+NOISE_CURVATURE = 3.0
 
 
 def _anchor(
-    problem: ScalarProblem, theta: NDArray[np.float64], free: NDArray[np.bool_]
+    problem: ScalarProblem, theta: NDArray[np.float64], free: NDArray[np.bool_], single_axis: bool = False
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Anchor for the parameters the data leave undetermined at ``theta``, or None if there are none.
 
@@ -827,7 +828,7 @@ def _anchor(
     restricted to the same subspace). Directions the data determine carry no
     penalty, so nothing they determine is biased.
     """
-    basis, gram = _weak_basis(problem, theta, free)
+    basis, gram = _weak_basis(problem, theta, free, single_axis)
     if basis is None:
         return None
     tau = _anchor_tau()
@@ -847,7 +848,7 @@ def _anchor_tau() -> NDArray[np.float64]:
     return np.array([ANCHOR_SCALE, shear, shear, ANCHOR_SCALE, shear, ANCHOR_SCALE])
 
 
-def _weak_basis(problem, theta, free):
+def _weak_basis(problem, theta, free, single_axis=False):
     """Orthonormal basis (6, m) of the matrix directions the data know less well than the defaults.
 
     The data's information on the matrix, the offset marginalised out (Schur
@@ -874,9 +875,11 @@ def _weak_basis(problem, theta, free):
     tau = _anchor_tau()[free_idx[r_sel]]
     whitened = (tau[:, None] * g_rr * tau[None, :]) / sigma2
     evals, evecs = np.linalg.eigh((whitened + whitened.T) / 2)
-    # Noise alone gives an undetermined direction a curvature of about n·σ² (the Jacobian at noisy
-    # samples): NOISE_CURVATURE times that, in whitened units n·τ², is not information either.
-    floor = NOISE_CURVATURE * problem.n * float(np.mean(tau**2))
+    # At a single-axis start, noise alone gives the plane/axis split of the field a curvature of
+    # about n·τ² in these units (the Jacobian at noisy samples; 0.9 n·τ² measured on exactly level
+    # spins): below NOISE_CURVATURE times that it is not information either. At a fitted point
+    # only the prior comparison counts (a ±3° spin's weakest direction is at 7–9 n·τ², real).
+    floor = NOISE_CURVATURE * problem.n * float(np.mean(tau**2)) if single_axis else 1.0
     weak = evals < max(1.0, floor)
     if not weak.any():
         return None, gram
