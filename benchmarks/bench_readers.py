@@ -93,11 +93,6 @@ READERS: dict[str, tuple[str, ...]] = {
         "s = read_table(path, _engine='numpy')",
         "arr = np.column_stack([s.t_s, s.b, s.attitude])",
     ),
-    "seamag.read_table(pyarrow)": (
-        "import numpy as np; from seamag.io import read_table",
-        "s = read_table(path, _engine='pyarrow')",
-        "arr = np.column_stack([s.t_s, s.b, s.attitude])",
-    ),
 }
 
 CHILD = r"""

@@ -1,10 +1,9 @@
-"""Delimited-text input and output (seamag.io._delimited)."""
+"""Delimited-text input and output (seamag.io: _columns, _cells, _source, _reading, _writing)."""
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -22,13 +21,12 @@ from seamag.io import (
     read_table,
     write_table,
 )
-from seamag.io import _delimited as D
+from seamag.io import _cells as D
+from seamag.io import _reading as R
 
 DATA = Path(__file__).parent / "data" / "ck_explorer_acc_mag_log"
-HAVE_ARROW = importlib.util.find_spec("pyarrow") is not None
-arrow = pytest.mark.skipif(not HAVE_ARROW, reason="pyarrow not installed")
-ENGINES = ["numpy", "python", pytest.param("pyarrow", marks=arrow)]
-FAST_ENGINES = ["numpy", pytest.param("pyarrow", marks=arrow)]
+ENGINES = ["numpy", "python"]
+FAST_ENGINES = ["numpy"]
 
 
 def put(tmp_path: Path, text: str | bytes, name: str = "log.csv") -> Path:
@@ -81,8 +79,6 @@ def assert_same_outcome(a, b) -> None:
 
 def all_engines_agree(path: Path, **kw):
     results = [outcome(path, _engine=e, **kw) for e in ("python", "numpy")]
-    if HAVE_ARROW:
-        results.append(outcome(path, _engine="pyarrow", **kw))
     for r in results[1:]:
         assert_same_outcome(results[0], r)
     return results[0]
@@ -565,7 +561,7 @@ FILES = {
 @pytest.mark.parametrize("small_blocks", [False, True])
 def test_parser_paths_agree_on_files(tmp_path, monkeypatch, name, small_blocks):
     if small_blocks:  # many blocks, and rejected blocks split before the Python parser runs
-        monkeypatch.setattr(D, "_BLOCK_BYTES", 256)
+        monkeypatch.setattr(R, "_BLOCK_BYTES", 256)
         monkeypatch.setattr(D, "_SLOW_LINES", 3)
         monkeypatch.setattr(D, "_SPLIT_PARTS", 3)
     p = put(tmp_path, FILES[name])
@@ -582,8 +578,6 @@ def test_fast_path_really_runs_on_regular_files(tmp_path, monkeypatch, engine, n
 
     monkeypatch.setattr(D, "_parse_python", boom)
     p = put(tmp_path, FILES[name])
-    if engine == "pyarrow" and name == "latin1 in unused":
-        pytest.skip("pyarrow checks UTF-8 of every column")
     read_table(p, _engine=engine)
 
 

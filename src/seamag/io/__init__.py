@@ -1,16 +1,10 @@
 """Readers and writers (one module per format)."""
 
 from ._atomic import atomic_write, check_writable
-from ._delimited import (
-    AppendResult,
-    Survey,
-    append_columns,
-    iter_chunks,
-    parse_columns,
-    read_table,
-    write_table,
-)
+from ._columns import parse_columns
 from ._outputs import plan_outputs
+from ._reading import Survey, iter_chunks, read_table
+from ._writing import AppendResult, append_columns, write_table
 
 __all__ = [
     "atomic_write",

@@ -1,0 +1,228 @@
+"""Opening an input: a file, a compressed file or stdin, read in bounded blocks of lines.
+
+The preamble (``#`` comment and blank lines), the header and the first data rows are read
+here, and the data then come out in blocks of complete lines. Every line is cut at
+``_MAX_LINE_BYTES`` and reading stops at the first NUL byte, so memory stays bounded whatever
+the file holds (a NUL-padded tail after a power loss, a file with no line ends).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import itertools
+import os
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import IO
+
+from ..errors import InputDataError, UsageError
+from ._cells import _engine_choice, _is_float, _parse_datetime, _strip_eol
+from ._columns import _detect_delimiter, _Layout, _normalise_columns, _normalise_delimiter, _resolve_roles
+
+# --------------------------------------------------------------------------------------------
+# Opening a file: preamble, header, layout
+# --------------------------------------------------------------------------------------------
+
+
+#: Longest line the readers accept (bytes). Longer is not a table row: a NUL-padded tail, a
+#: file with no line ends. Reading stops there, so memory stays bounded whatever the file.
+_MAX_LINE_BYTES = 1 << 20
+
+
+class _Source:
+    """An open input file positioned at its first data line."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        columns: Mapping[str, str] | str | None,
+        delimiter: str | None,
+        engine: str | None,
+    ) -> None:
+        self.spec = _normalise_columns(columns)
+        delim = _normalise_delimiter(delimiter)
+        self.engine = _engine_choice(engine)
+        self.path = Path(path)
+        self.name = str(path)
+        try:
+            self.fh: IO[bytes] = open(self.path, "rb")  # noqa: SIM115 - closed by close()
+        except FileNotFoundError:
+            raise UsageError(f"{self.name}: no such file; check the input path") from None
+        except IsADirectoryError:
+            raise UsageError(f"{self.name}: is a folder; name a data file") from None
+        except PermissionError:
+            raise UsageError(f"{self.name}: not readable (permission denied)") from None
+        try:
+            self._read_preamble(delim)
+        except BaseException:
+            self.fh.close()
+            raise
+
+    def __enter__(self) -> _Source:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.fh.close()
+
+    def _read_preamble(self, delim: str | None) -> None:
+        self.hasher = hashlib.sha256()
+        self.preamble: list[bytes] = []
+        self.comments: list[str] = []
+        line_no = 0
+        while True:
+            raw = self.fh.readline(_MAX_LINE_BYTES + 1)
+            if len(raw) > _MAX_LINE_BYTES:
+                raise self._too_long(line_no + 1, raw)
+            if not raw:
+                if not self.comments:
+                    raise InputDataError(
+                        f"{self.name}: line 1: the file is empty; expected a header line, then data rows"
+                    )
+                raise InputDataError(
+                    f"{self.name}: line {line_no}: no header line, only comments; add a header line "
+                    f"naming the columns (e.g. t,x,y,z)"
+                )
+            line_no += 1
+            self.hasher.update(raw)
+            text = raw.decode("utf-8", "replace")
+            if line_no == 1:
+                text = text.removeprefix("\ufeff")
+            body = _strip_eol(text)
+            stripped = body.lstrip(" \t")
+            if not stripped:
+                self.preamble.append(raw)
+                continue
+            if stripped.startswith("#"):
+                self.comments.append(body)
+                self.preamble.append(raw)
+                continue
+            break
+        if "\x00" in body:
+            raise InputDataError(
+                f"{self.name}: line {line_no}: not a text file (NUL bytes); give a delimited text file"
+            )
+        self.header_raw = raw
+        self.header_line = line_no
+        self.data_line0 = line_no + 1
+        delim = _detect_delimiter(body) if delim is None else (None if delim == " " else delim)
+        probe = _Layout(self.name, self.path, delim, 0, [], line_no, {}, {})
+        header = [h.strip() for h in probe.split(body)]
+        roles, units = _resolve_roles(self.name, header, line_no, self.spec)
+        lay = _Layout(self.name, self.path, delim, len(header), header, line_no, roles, units)
+        self._probe_first_rows(lay)
+        num_roles = tuple(r for r in roles if not (r == "t" and lay.time_kind == "datetime"))
+        lay.num_roles = num_roles
+        lay.num_idx = tuple(roles[r] for r in num_roles)
+        self.layout = lay
+
+    def _probe_first_rows(self, lay: _Layout) -> None:
+        """Peek at the first data rows: numeric or ISO time, and which columns look numeric.
+
+        The numeric look only picks the fastest safe parse; it never changes a result.
+        """
+        pos = self.fh.tell()
+        rows: list[list[str]] = []
+        for raw in itertools.islice(self._bounded_lines(), 200):
+            if len(raw) > _MAX_LINE_BYTES:
+                break  # the block readers report it, with its line number
+            body = _strip_eol(raw.decode("utf-8", "replace"))
+            st = body.lstrip(" \t")
+            if st and not st.startswith("#"):
+                rows.append(lay.split(body))
+        self.fh.seek(pos)
+        if "t" in lay.roles:
+            lay.time_kind = "numeric"
+            ti = lay.roles["t"]
+            for fields in rows:
+                cell = fields[ti].strip() if len(fields) > ti else ""
+                if not cell:
+                    continue
+                if not _is_float(cell) and _parse_datetime(cell) is not None:
+                    lay.time_kind = "datetime"
+                break
+        if rows and len(rows[0]) == lay.k:
+            numeric = [_is_float(c.strip()) for c in rows[0]]
+            lay.last_numeric = numeric[-1]
+            lay.all_numeric = all(numeric)
+
+    # --- blocks ------------------------------------------------------------------------------
+
+    def _bounded_lines(self) -> Iterator[bytes]:
+        """The file's lines, each cut at ``_MAX_LINE_BYTES + 1`` bytes; none after the first cut one."""
+        for raw in iter(functools.partial(self.fh.readline, _MAX_LINE_BYTES + 1), b""):
+            yield raw
+            if len(raw) > _MAX_LINE_BYTES:
+                return  # the caller reports it; reading on would fill memory with its pieces
+
+    def _nul_error(self, line: int) -> InputDataError:
+        return InputDataError(
+            f"{self.name}: line {line}: NUL bytes (\\0) where text should be: padding a logger writes after a "
+            f"power loss? keep the lines before it (head -n {line - 1} {self.name} > fixed.csv)"
+        )
+
+    def _too_long(self, line: int, piece: bytes) -> InputDataError:
+        if b"\x00" in piece:
+            return self._nul_error(line)
+        hint = "; are its lines ended by \\r alone? convert them to \\n" if b"\r" in piece else ""
+        return InputDataError(
+            f"{self.name}: line {line} is longer than {_MAX_LINE_BYTES >> 20} MiB without a line end; "
+            f"a delimited text file has one row per line{hint}"
+        )
+
+    def byte_blocks(self, size: int) -> Iterator[bytes]:
+        """Blocks of about ``size`` bytes, each ending at a line end (or the end of file).
+
+        Stops at the first NUL byte and at a line longer than ``_MAX_LINE_BYTES``
+        (:class:`InputDataError`), so memory stays within about two blocks.
+        """
+        carry = b""
+        line = self.data_line0  # line number of the first line in ``carry + data``
+        while True:
+            data = self.fh.read(size)
+            if not data:
+                if carry:
+                    yield carry
+                return
+            self.hasher.update(data)
+            nul = data.find(b"\x00")
+            if nul >= 0:  # ``carry`` holds no line end: count in ``data`` only
+                raise self._nul_error(line + data.count(b"\n", 0, nul))
+            if carry:
+                data = carry + data
+            cut = data.rfind(b"\n") + 1
+            line += data.count(b"\n", 0, cut)
+            if len(data) - cut > _MAX_LINE_BYTES:
+                raise self._too_long(line, data[cut : cut + 4096])
+            if cut == 0:
+                carry = data
+                continue
+            if cut < len(data):
+                carry = data[cut:]
+                yield data[:cut]
+            else:
+                carry = b""
+                yield data
+
+    def line_blocks(self, n_lines: int) -> Iterator[tuple[bytes, list[bytes]]]:
+        """Blocks of at most ``n_lines`` lines, with the lines.
+
+        Stops at the first NUL byte and at a line longer than ``_MAX_LINE_BYTES``
+        (:class:`InputDataError`): memory is bounded by the chunk, not by the file.
+        """
+        lines_in = self._bounded_lines()
+        line = self.data_line0
+        while True:
+            lines = list(itertools.islice(lines_in, n_lines))
+            if not lines:
+                return
+            block = b"".join(lines)
+            if b"\x00" in block or max(map(len, lines)) > _MAX_LINE_BYTES:
+                bad = next(i for i, ln in enumerate(lines) if b"\x00" in ln or len(ln) > _MAX_LINE_BYTES)
+                raise self._too_long(line + bad, lines[bad][:4096])
+            self.hasher.update(block)
+            line += len(lines)
+            yield block, lines

@@ -1,0 +1,383 @@
+"""Writing delimited text: new tables, and input files with columns added.
+
+:func:`write_table` writes named arrays; :func:`append_columns` copies an input line by line
+with new cells appended, streamed chunk by chunk. Outputs are atomic (:mod:`._atomic`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputDataError, UsageError
+from ._atomic import atomic_write
+from ._cells import _Parsed
+from ._columns import _check_units, _normalise_delimiter, _quote
+from ._outputs import plan_outputs
+from ._reading import Survey, _check_chunk_rows, _iter_parsed
+from ._source import _Source
+
+
+@dataclass(frozen=True)
+class AppendResult:
+    """What :func:`append_columns` wrote.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The output file.
+    n_rows_read : int
+        Data rows read from the input (all of them are written).
+    dropped_rows : tuple of int
+        1-based data rows whose new cells were left empty because a used input cell was
+        empty or non-finite (only with ``allow_missing``).
+    new_columns : tuple of str
+        Names of the appended columns, in order.
+    columns : dict of str to str
+        Role to input column name, as in :attr:`Survey.columns`.
+    sha256 : str
+        SHA-256 (hex) of the input file's bytes.
+    """
+
+    path: Path
+    n_rows_read: int
+    dropped_rows: tuple[int, ...]
+    new_columns: tuple[str, ...]
+    columns: dict[str, str]
+    sha256: str
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------------------------
+
+
+def _check_float_format(float_format: str | None) -> str | None:
+    if float_format is None:
+        return None
+    try:
+        out = float_format % 1.5
+    except (TypeError, ValueError):
+        raise UsageError(f"float_format {float_format!r} is not a printf format for one number, e.g. '%.6f'") from None
+    if not isinstance(out, str) or "\n" in out:
+        raise UsageError(f"float_format {float_format!r} is not a printf format for one number, e.g. '%.6f'")
+    return float_format
+
+
+def _format_column(name: str, values: object, n: int | None, float_format: str | None, delim: str) -> list[str]:
+    a = np.asarray(values)
+    if a.ndim != 1:
+        raise UsageError(f"column {name!r}: expected a 1-D array, got shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise UsageError(f"column {name!r}: {a.shape[0]} values, expected {n}")
+    kind = a.dtype.kind
+    if kind == "f":
+        vals = a.astype(np.float64).tolist()
+        return list(map(repr if float_format is None else float_format.__mod__, vals))
+    if kind in "iu":
+        return list(map(str, a.tolist()))
+    if kind == "b":
+        return ["true" if v else "false" for v in a.tolist()]
+    if kind == "M":
+        out = np.datetime_as_string(a).tolist()
+        return ["" if s == "NaT" else s for s in out]
+    if kind in "USO":
+        cells = [v.decode() if isinstance(v, bytes) else str(v) for v in a.tolist()]
+        for c in cells:
+            if "\n" in c or "\r" in c:
+                raise UsageError(f"column {name!r}: text {_quote(c)} holds a line break; remove it")
+        if delim == " ":
+            if any(not c or any(ch.isspace() for ch in c) for c in cells):
+                raise UsageError(
+                    f"column {name!r}: empty text or text with spaces cannot be written whitespace-separated"
+                )
+            return cells
+        return [_csv_cell(c, delim) for c in cells]
+    raise UsageError(f"column {name!r}: cannot write values of type {a.dtype}")
+
+
+def _csv_cell(c: str, delim: str) -> str:
+    if delim in c or '"' in c or c != c.strip():
+        return '"' + c.replace('"', '""') + '"'
+    return c
+
+
+def _check_names(names: Sequence[str], delim: str) -> None:
+    seen = set()
+    for name in names:
+        if not isinstance(name, str) or not name.strip():
+            raise UsageError(f"column names must be non-empty strings, not {name!r}")
+        if name != name.strip() or (delim in name and delim != " ") or any(ch in name for ch in '"\r\n#'):
+            raise UsageError(f"column name {name!r} cannot be written: no surrounding spaces, quotes, '#', "
+                             f"line breaks or delimiter")  # fmt: skip
+        if delim == " " and any(ch.isspace() for ch in name):
+            raise UsageError(f"column name {name!r} holds spaces; it cannot be written whitespace-separated")
+        if name in seen:
+            raise UsageError(f"column {name!r} given twice")
+        seen.add(name)
+
+
+def write_table(
+    path: str | os.PathLike,
+    columns: Mapping[str, np.ndarray],
+    *,
+    overwrite: bool = False,
+    float_format: str | None = None,
+    delimiter: str = ",",
+    comments: Sequence[str] = (),
+) -> Path:
+    r"""Write named 1-D arrays as a delimited text table, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; replaced only when ``overwrite`` is true, and only once complete.
+    columns : mapping of str to array_like
+        Column name to values, all of one length, in the order to write. Floats, integers,
+        booleans, datetime64 (ISO 8601) and text.
+    overwrite : bool
+        Replace an existing file.
+    float_format : str, optional
+        printf format for floats, e.g. ``"%.6f"``. Default None: Python's shortest
+        round-trip representation, so every float64 reads back bit for bit in any unit
+        (nT, µT, gauss, T); NaN is written ``nan``.
+    delimiter : str
+        ``","`` (default), ``";"``, ``"\t"`` or ``"whitespace"``.
+    comments : sequence of str
+        Lines written before the header, each prefixed with ``"# "`` unless it starts with
+        ``#``.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false.
+    UsageError
+        Unequal lengths, unwritable names or values, a bad ``float_format``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "out.csv"
+    >>> _ = write_table(p, {"t": [0.0, 0.1], "x": [1.0, 2.5e4]})
+    >>> print(p.read_text(), end="")
+    t,x
+    0.0,1.0
+    0.1,25000.0
+    """
+    delim = _normalise_delimiter(delimiter) or ","
+    float_format = _check_float_format(float_format)
+    if not isinstance(columns, Mapping) or not columns:
+        raise UsageError("write_table needs a non-empty mapping of column name to values")
+    names = list(columns)
+    _check_names(names, delim)
+    arrays = [np.asarray(columns[k]) for k in names]
+    n = arrays[0].shape[0] if arrays[0].ndim == 1 else None
+    for name, a in zip(names, arrays):
+        if a.ndim != 1 or a.shape[0] != n:
+            raise UsageError(f"column {name!r}: shape {a.shape}; every column must be 1-D of length {n}")
+    sep = "\t" if delim == " " else delim  # whitespace output: one tab between fields
+    with atomic_write(path, overwrite=overwrite, newline="\n") as fh:
+        for c in comments:
+            c = str(c)
+            if "\n" in c or "\r" in c:
+                raise UsageError(f"comment {_quote(c)} holds a line break; give one line per comment")
+            fh.write((c if c.startswith("#") else "# " + c) + "\n")
+        fh.write(sep.join(names) + "\n")
+        step = 65536
+        for i in range(0, n, step):
+            cells = [_format_column(k, a[i : i + step], None, float_format, delim) for k, a in zip(names, arrays)]
+            fh.write("".join(sep.join(row) + "\n" for row in zip(*cells)))
+    return Path(path)
+
+
+def append_columns(
+    src: str | os.PathLike,
+    dst: str | os.PathLike,
+    compute: Callable[[Survey], Mapping[str, np.ndarray]],
+    *,
+    columns: Mapping[str, str] | str | None = None,
+    delimiter: str | None = None,
+    units: str | None = None,
+    overwrite: bool = False,
+    chunk_rows: int = 25_000,
+    allow_missing: bool = False,
+    float_format: str | None = None,
+    _engine: str | None = None,
+) -> AppendResult:
+    """Copy ``src`` to ``dst`` with new columns computed chunk by chunk, in constant memory.
+
+    Every input line is written unchanged (same bytes, delimiter and line ends); the new
+    cells are appended to each data row and the new names to the header line. Comment and
+    blank lines are copied as they are. ``dst`` appears only when everything succeeded.
+
+    Parameters
+    ----------
+    src : path-like
+        Input table (read as :func:`read_table` reads it).
+    dst : path-like
+        Output file; must differ from ``src``.
+    compute : callable
+        ``compute(chunk: Survey) -> dict[str, ndarray]``: for each chunk of kept samples,
+        the new columns, each 1-D of length ``len(chunk)``, with the same names in the same
+        order for every chunk (e.g. ``x_cal, y_cal, z_cal, f_cal`` in the chunk's units).
+        Not called for a chunk with no kept samples.
+    columns, delimiter, units, allow_missing
+        As for :func:`read_table`. With ``allow_missing``, rows with empty or non-finite used
+        cells are still written, with empty new cells (``nan`` in whitespace-separated files,
+        where an empty cell cannot be written).
+    overwrite : bool
+        Replace an existing ``dst``.
+    chunk_rows : int
+        Lines per chunk (memory use grows with this, not with the file).
+    float_format : str, optional
+        As for :func:`write_table` (default: shortest round-trip representation).
+
+    Returns
+    -------
+    AppendResult
+        Rows read, rows dropped (written with empty new cells), new column names, input
+        SHA-256.
+
+    Raises
+    ------
+    InputDataError
+        As :func:`read_table`; also a new column name that is already in the header. Raised
+        before ``dst`` is touched: a failed run leaves no output and no temporary file.
+    OutputExistsError
+        ``dst`` exists and ``overwrite`` is false (checked before reading).
+    UsageError
+        ``dst`` is ``src``; ``compute`` returned something other than equal-length 1-D columns
+        with consistent names.
+    """
+    declared = _check_units(units)
+    chunk_rows = _check_chunk_rows(chunk_rows)
+    float_format = _check_float_format(float_format)
+    plan_outputs(inputs=[src], outputs=[dst], overwrite=overwrite)  # also refuses dst that is (a link to) src
+    with (
+        _Source(src, columns, delimiter, _engine) as source,
+        atomic_write(dst, overwrite=overwrite, mode="wb") as out,
+    ):
+        lay = source.layout
+        sep = ("\t" if b"\t" in source.header_raw else " ") if lay.delim is None else lay.delim
+        out.write(b"".join(source.preamble))
+        names: tuple[str, ...] | None = None
+        pending: list[tuple[list[bytes], _Parsed, np.ndarray, int]] = []
+        n_rows = 0
+        dropped: list[int] = []
+        empty_cell = "nan" if lay.delim is None else ""
+
+        def write_lines(
+            lines: list[bytes], p: _Parsed, keep: np.ndarray, base: int, cells: list[list[str]] | None
+        ) -> None:
+            blank = sep + sep.join([empty_cell] * len(names))
+            local = None if len(p.rows) == len(lines) else (p.lines - base).tolist()
+            out.write(_with_tails(lines, local, keep, cells, sep, blank))
+
+        line_base = source.data_line0
+        for chunk, lines, p, keep in _iter_parsed(source, chunk_rows, allow_missing, declared):
+            n_rows += chunk.n_rows_read
+            dropped.extend(chunk.dropped_rows)
+            cells = None
+            if len(chunk):
+                result = compute(chunk)
+                if not isinstance(result, Mapping) or not result:
+                    raise UsageError("compute must return a non-empty dict of column name to 1-D array")
+                got = tuple(result)
+                if names is None:
+                    _check_names(got, sep if lay.delim is not None else " ")
+                    clash = [c for c in got if c in lay.header]
+                    if clash:
+                        raise InputDataError(
+                            f"{lay.name}: already has a column {clash[0]!r}; rename or remove it before "
+                            f"adding one of that name"
+                        )
+                    names = got
+                    body, eol = _split_eol(source.header_raw)
+                    out.write(body + (sep + sep.join(names)).encode() + eol)
+                    for args in pending:
+                        write_lines(*args, None)
+                    pending.clear()
+                elif got != names:
+                    raise UsageError(f"compute returned columns {list(got)}, expected {list(names)} as before")
+                cells = [_format_column(k, result[k], len(chunk), float_format, sep) for k in names]
+            if names is None:
+                pending.append((lines, p, keep, line_base))
+            else:
+                write_lines(lines, p, keep, line_base, cells)
+            line_base += len(lines)
+        if names is None:
+            raise InputDataError(
+                f"{lay.name}: all {n_rows} rows have empty or non-finite values in a used column; nothing to compute"
+            )
+        sha = source.hasher.hexdigest()
+    return AppendResult(
+        path=Path(dst),
+        n_rows_read=n_rows,
+        dropped_rows=tuple(dropped),
+        new_columns=names,
+        columns={r: lay.header[i] for r, i in lay.roles.items()},
+        sha256=sha,
+    )
+
+
+def _with_tails(
+    lines: list[bytes],
+    local: list[int] | None,
+    keep: np.ndarray,
+    cells: list[list[str]] | None,
+    sep: str,
+    blank: str,
+) -> bytes:
+    """The lines with ``sep + cells`` added to each data row (``blank`` for dropped rows).
+
+    ``local`` holds the index in ``lines`` of each data row, or None when every line is one.
+    """
+    n = len(keep)
+    if cells is None:
+        tails = [blank] * n
+    else:
+        made = list(map(sep.join, zip(itertools.repeat(""), *cells)))  # each starts with sep
+        if len(made) == n:
+            tails = made
+        else:
+            tails = [blank] * n
+            for j, tail in zip(np.flatnonzero(keep).tolist(), made):
+                tails[j] = tail
+    if local is None:
+        block = b"".join(lines)
+        if b"\r" not in block:  # plain "\n" line ends: splice in bulk
+            bodies = block.split(b"\n")
+            last = bodies.pop()  # b"" when the block ends with a line end
+            if last:
+                bodies.append(last)
+            encoded = "\n".join(tails).encode().split(b"\n")
+            return b"\n".join(map(bytes.__add__, bodies, encoded)) + (b"" if last else b"\n")
+        local = range(len(lines))
+    by_line = dict(zip(local, tails))
+    buf = []
+    for i, raw in enumerate(lines):
+        tail = by_line.get(i)
+        if tail is None:
+            buf.append(raw)
+        else:
+            body, eol = _split_eol(raw)
+            buf.append(body + tail.encode() + eol)
+    return b"".join(buf)
+
+
+def _split_eol(raw: bytes) -> tuple[bytes, bytes]:
+    if raw.endswith(b"\r\n"):
+        return raw[:-2], b"\r\n"
+    if raw.endswith(b"\n"):
+        return raw[:-1], b"\n"
+    return raw, b""
