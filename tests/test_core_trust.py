@@ -8,6 +8,7 @@ spin on which the magnitude cost is biased, a huge hard iron, hand-edited matric
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -299,6 +300,10 @@ def test_magnet_on_the_board_lm_agrees_with_the_optical_attitude():
     lm = seamag.calibrate(d["mag"], units="uT")
     assert lm.fit["state"] == "converged" and not lm.region_problems() and not vec.region_problems()
     assert np.allclose(lm.offset, vec.offset, atol=2.0), (lm.offset, vec.offset)  # µT, on |h| ≈ 58 µT
+    # The field's scale gauge (det W = 1) is fixed in the vector fit itself: |m| is the Earth's field
+    # at the lab (≈ 44 µT), not twice it as when it came from a scalar fit that ran away.
+    assert np.linalg.det(vec.matrix) == pytest.approx(1.0, abs=1e-9)
+    assert 35.0 < np.linalg.norm(vec.fit["field_ned"]) < 55.0, vec.fit["field_ned"]
 
 
 def test_method_all_with_every_estimate_refused(tmp_path, monkeypatch):
@@ -349,3 +354,64 @@ def test_cli_cost_option(tmp_path, capsys):
         np.testing.assert_allclose(out[cost]["offset"], api.offset, rtol=1e-9)
     assert out["geometric"]["offset"] != out["magnitude"]["offset"]
     assert main(["calibrate", str(path), "--reference", str(F), "--cost", "magnitude", "--method", "pso"]) == 2
+
+
+# --- vector mode through the same rules ------------------------------------------------------
+@pytest.mark.parametrize("scenario", ["level-spin", "tilted-spin"])
+def test_vector_single_axis_is_anchored_not_singular(scenario):
+    """seamag 0.1 wrote W with a zero third row (det −4e-14) and h ≈ −7e17 nT on a level spin.
+
+    Now W along the rotation axis is anchored (scale 1, no shear) and named, the result is
+    inside the physical region, and its offset σ covers the error over 10 seeds.
+    """
+    from seamag.estimators._vector import VectorCalibrator
+
+    z = []
+    for seed in range(10):
+        sim = seamag.simulate(scenario, seed=seed, duration_s=300)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = VectorCalibrator().fit(sim.b_raw, sim.attitude, field_ned=sim.field_ned).calibration_
+        assert cal.fit["state"] == "converged" and not cal.region_problems()
+        assert cal.fit["anchored"] == ["W_xz", "W_yz", "W_zz"]
+        assert any("single-axis rotation" in w for w in cal.warnings)
+        z.append((cal.offset - np.asarray(sim.truth["h"])) / cal.uncertainty["offset_std"])
+    rms = np.sqrt(np.mean(np.square(z), axis=0))
+    assert np.all(rms < 2.0), rms  # honest σ: the anchor's 5 % scale and 2° shear, not the noise's 0.04 nT
+
+
+def test_vector_single_axis_with_the_field_estimated_is_refused_with_the_remedy():
+    from seamag.errors import InputDataError
+
+    sim = seamag.simulate("level-spin", seed=0, duration_s=120)
+    with pytest.raises(InputDataError, match="one axis only.*--field-ned"):
+        seamag.calibrate(sim.b_raw, method="vector", attitude=sim.attitude, estimate_field=True)
+
+
+def test_vector_outside_the_region_is_refused():
+    """A swapped axis (x and y columns exchanged) needs a mirroring W: refused, never written."""
+    sim = seamag.simulate("tumble", seed=3, duration_s=120)
+    swapped = sim.b_raw[:, [1, 0, 2]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(swapped, method="vector", attitude=sim.attitude, field_ned=sim.field_ned)
+    assert cal.fit["state"] == "refused" and cal.fit["refused"]
+    assert cal.warnings[0].startswith("vector: refused")
+    with pytest.raises(Exception, match="physical region|refused"):
+        cal.apply(swapped)
+
+
+def test_joint_dives_use_the_geometric_cost_and_the_refusal_rule():
+    from seamag._dives import calibrate_dives
+
+    dives = []
+    for seed in (1, 2):
+        sim = seamag.simulate("tumble", seed=seed, duration_s=120)
+        dives.append((sim.b_raw, sim.reference))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        joint = calibrate_dives(dives)
+    for cal in joint.calibrations:
+        assert cal.fit["cost"] == "geometric" and cal.fit["state"] == "converged" and not cal.fit["refused"]
+        assert "relative_error_after" in cal.metrics  # the same metrics as every other fit
+    assert joint.consistency["p_value"] > 0.001  # one sensor: the dives agree

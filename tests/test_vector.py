@@ -115,13 +115,18 @@ def test_estimate_field_with_known_magnitude(sim, truth):
     assert abs(u @ cov[12:, 12:] @ u) < 1e-12 * np.trace(cov[12:, 12:])  # |m| is the gauge: fixed
 
 
-def test_estimate_field_gauge_from_scalar_magnitude(sim, truth):
-    """Without a magnitude, |m| is that of the scalar calibration (det R = 1): W and m scale together."""
+def test_estimate_field_gauge_det_w_one(sim, truth):
+    """Without a magnitude the gauge is det W = 1 (the scalar fits' convention), fixed in the vector fit itself.
+
+    On a well-determined tumble that is the scalar calibration's magnitude to rounding, but it no
+    longer depends on that fit converging (a run-away scalar fit once set |m| to twice the field).
+    """
     w_true, h_true = truth
     m_true = sim.field_ned[0]
     c = calibrate_vector(sim.b_raw, sim.attitude, estimate_field=True)
+    assert np.linalg.det(c.matrix) == pytest.approx(1.0, abs=1e-12)
     f_scalar = seamag.calibrate(sim.b_raw, None).reference["total"]
-    assert c.reference["total"] == pytest.approx(f_scalar, rel=1e-9)
+    assert c.reference["total"] == pytest.approx(f_scalar, rel=1e-5)
     alpha = f_scalar / np.linalg.norm(m_true)
     assert abs(alpha - 1.0) > 0.01  # the gauge really differs from the truth here
     _within(c.matrix / alpha, w_true, c.matrix_std / alpha)

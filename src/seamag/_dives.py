@@ -20,7 +20,14 @@ from ._calibrate import calibrate
 from ._calibration import Calibration, _jsonable
 from ._identifiability import analyse_information
 from .errors import UsageError
-from .estimators._base import validate_readings, validate_reference
+from .estimators._base import (
+    SPIKE_SIGMAS,
+    region_state,
+    spike_rows,
+    total_field_metrics,
+    validate_readings,
+    validate_reference,
+)
 from .estimators._lm import levenberg_marquardt
 from .estimators._objective import PARAM_NAMES, UPPER, JointProblem
 
@@ -128,7 +135,8 @@ def calibrate_dives(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         separate = [calibrate(b, r, units=units) for b, r in checked]
-    problem = JointProblem(checked)
+    # lm's default residual (geometric: unbiased under per-axis noise), as for one dive.
+    problem = JointProblem(checked, cost_kind="geometric")
     s = problem.scale
     theta0 = np.concatenate([np.mean([c.matrix[UPPER] for c in separate], axis=0)] + [c.offset / s for c in separate])
     res = levenberg_marquardt(problem, theta0, max_iterations=max_iterations)
@@ -151,9 +159,16 @@ def calibrate_dives(
         std = np.sqrt(np.diag(cov))
         matrix_std = np.zeros((3, 3))
         matrix_std[UPPER] = std[:6]
-        before = np.linalg.norm(b, axis=1) - r
-        after = np.linalg.norm((b - h) @ r_mat.T, axis=1) - r
+        after_vec = (b - h) @ r_mat.T
         sep = separate[d]
+        warn_list = [f"joint fit: {w}" for w in info.weak_directions]
+        spikes = spike_rows(np.linalg.norm(after_vec, axis=1) - r, float(np.mean(r)))
+        if spikes.size:
+            warn_list.append(
+                f"{name}: {spikes.size} samples (first: sample {spikes[0] + 1}) are off the joint fit by more than "
+                f"{SPIKE_SIGMAS:g}× the robust spread of the others: spikes? remove them"
+            )
+        state, refused = region_state("lm-joint", r_mat, h, float(np.mean(r)), units, int(res.status), False, warn_list)
         cals.append(
             Calibration(
                 matrix=r_mat,
@@ -164,14 +179,7 @@ def calibrate_dives(
                     "kind": "constant" if np.ptp(r) == 0 else "per-sample",
                     "total": float(np.mean(r)),
                 },
-                metrics={
-                    "n_samples": int(b.shape[0]),
-                    "rmse_before": float(np.sqrt(np.mean(before**2))),
-                    "rmse_after": float(np.sqrt(np.mean(after**2))),
-                    "max_abs_error_before": float(np.max(np.abs(before))),
-                    "max_abs_error_after": float(np.max(np.abs(after))),
-                    "rmse_after_separate_fit": sep.rmse_after,
-                },
+                metrics={**total_field_metrics(b, after_vec, r), "rmse_after_separate_fit": sep.rmse_after},
                 uncertainty={
                     "offset_std": std[6:],
                     "matrix_std": matrix_std,
@@ -180,16 +188,25 @@ def calibrate_dives(
                     "method": "joint linearised covariance (shared R, this dive's h)",
                 },
                 identifiability=info.to_dict(),
-                warnings=tuple(f"joint fit: {w}" for w in info.weak_directions),
+                warnings=tuple(warn_list),
                 provenance={"dive": name, "n_dives": len(dives)},
-                fit={"status": res.status, "success": res.success, "message": res.message, "nit": res.nit},
+                fit={
+                    "status": res.status,
+                    "state": state,
+                    "success": bool(res.success) and not refused,
+                    "refused": refused or None,
+                    "message": res.message,
+                    "nit": res.nit,
+                    "cost": problem.cost_kind,
+                },
             )
         )
     s_joint = float(np.sum((res.residual * s) ** 2))
+    # The separate fits' residuals on the same (joint) cost and scale, so that the test compares like with like.
     s_sep = float(
         sum(
-            np.sum((np.linalg.norm((b - c.offset) @ c.matrix.T, axis=1) - r) ** 2)
-            for (b, r), c in zip(checked, separate)
+            np.sum((p.residual(p.from_data_units(c.matrix, c.offset)) * s) ** 2)
+            for p, c in zip(problem.problems, separate)
         )
     )
     n_total = problem.n

@@ -658,15 +658,9 @@ class ScalarEstimator:
             wsum = problem.n if problem.weights is None else float(problem.weights.sum())
             hist["rmse"] = (np.sqrt(c / wsum) * s).tolist()
             hist["relative_error"] = (np.sqrt(c / wsum) * s / float(np.mean(ref_used))).tolist()
-        refused = region_problems(matrix, h, float(np.mean(ref_used)), units)
-        state = fit_state(outcome.status, self.budget_only, bool(refused))
-        if refused:
-            warn_list.insert(
-                0,
-                f"{self.method}: refused — the estimate is outside the physical region ("
-                + "; ".join(refused)
-                + "); no calibration is written or applied",
-            )
+        state, refused = region_state(
+            self.method, matrix, h, float(np.mean(ref_used)), units, outcome.status, self.budget_only, warn_list
+        )
         fit = {
             "status": int(outcome.status),
             "state": state,
@@ -791,6 +785,57 @@ STATES = {
     "failed": "the method could not produce an estimate from these data",
     "refused": "the estimate is outside the physical region: no calibration is written or applied",
 }
+
+
+def region_state(
+    method: str,
+    matrix: NDArray[np.float64],
+    offset: NDArray[np.float64],
+    field_total: float | None,
+    units: str,
+    status: int,
+    budget_only: bool,
+    warn_list: list[str],
+) -> tuple[str, list[str]]:
+    """The fit's state word and the physical-region problems of ``(W, h)``: the one refusal rule.
+
+    Every estimator (scalar, vector, several dives) finishes through here: an
+    estimate outside :mod:`seamag._region` is ``"refused"`` and its first
+    warning says why (the reason is inserted at the front of ``warn_list``).
+
+    Parameters
+    ----------
+    method : str
+        Method name, for the message.
+    matrix, offset : ndarray
+        ``W`` (3×3) and ``h`` (3,) in ``units``.
+    field_total : float or None
+        Reference total field (``units``) that bounds ``|h|``.
+    units : str
+        Unit of ``offset`` and ``field_total``.
+    status : int
+        Optimiser status (scipy's convention: > 0 success).
+    budget_only : bool
+        Whether the method stops on a budget (stochastic searches).
+    warn_list : list of str
+        The result's warnings; changed in place.
+
+    Returns
+    -------
+    state : str
+        A word of :data:`STATES`.
+    refused : list of str
+        Why the estimate is outside the region (empty: inside).
+    """
+    refused = region_problems(matrix, offset, field_total, units)
+    if refused:
+        warn_list.insert(
+            0,
+            f"{method}: refused — the estimate is outside the physical region ("
+            + "; ".join(refused)
+            + "); no calibration is written or applied",
+        )
+    return fit_state(status, budget_only, bool(refused)), refused
 
 
 def fit_state(status: int, budget_only: bool, refused: bool) -> str:

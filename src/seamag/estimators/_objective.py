@@ -37,6 +37,9 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "COSTS",
+    "StateProblem",
+    "in_data_units",
+    "remove_terms",
     "JointProblem",
     "N_PARAMS",
     "PARAM_NAMES",
@@ -128,7 +131,7 @@ class ScalarProblem:
 
     def with_weights(self, weights: NDArray[np.float64] | None) -> ScalarProblem:
         """The same problem (shared arrays) with other sample weights."""
-        new = object.__new__(ScalarProblem)
+        new = object.__new__(type(self))
         new.__dict__.update({k: v for k, v in self.__dict__.items() if not k.startswith("_ws")})
         new.weights = None if weights is None else np.ascontiguousarray(weights, dtype=float)
         return new
@@ -148,6 +151,8 @@ class ScalarProblem:
 
     #: Number of parameters (θ's length).
     n_params = N_PARAMS
+    #: Names of θ's entries (:class:`StateProblem` appends its terms').
+    param_names = PARAM_NAMES
 
     @staticmethod
     def is_physical(theta: NDArray[np.float64]) -> bool:
@@ -222,10 +227,14 @@ class ScalarProblem:
         return ws
 
     def _evaluate(self, th: NDArray[np.float64], idx, with_jacobian: bool, out=None):
+        bt = self._bt if isinstance(idx, slice) and idx == slice(None) else self._bt[:, idx]
+        return self._evaluate_rows(th, bt, self.reference[idx], with_jacobian, out)
+
+    def _evaluate_rows(self, th: NDArray[np.float64], bt, reference, with_jacobian: bool, out=None):
         # Component-wise on the (3, n) layout: R is upper triangular, so v = R·d is
         # five multiply-adds on contiguous rows instead of an (n,3)·(3,3) product.
-        # Intermediates live in a per-problem workspace (never returned).
-        bt = self._bt if isinstance(idx, slice) and idx == slice(None) else self._bt[:, idx]
+        # Intermediates live in a per-problem workspace (never returned). ``bt`` are the
+        # readings' rows (3, m), ``reference`` their reference (m,).
         m = bt.shape[1]
         ws = self._workspace(m)
         d0, d1, d2, v0, v1, v2, norm, tmp = ws
@@ -243,7 +252,7 @@ class ScalarProblem:
         norm += np.multiply(v2, v2, out=tmp)
         np.sqrt(norm, out=norm)
         res = np.empty(m) if out is None else out[0]
-        np.subtract(norm, self.reference[idx], out=res)
+        np.subtract(norm, reference, out=res)
         if self.cost_kind == "geometric":
             return _geometric(th, (d0, d1, d2), (v0, v1, v2), norm, res, with_jacobian, out, self._workspace(m, 12))
         if not with_jacobian:
@@ -397,14 +406,17 @@ class JointProblem:
     ----------
     dives : sequence of (b, reference)
         Raw readings (n_d, 3) and reference magnitude(s) per dive, one unit.
+    cost_kind : {"magnitude", "geometric"}
+        The residual of every dive (:class:`ScalarProblem`).
     """
 
-    def __init__(self, dives) -> None:
+    def __init__(self, dives, cost_kind: str = "magnitude") -> None:
         refs = [np.broadcast_to(np.asarray(f, dtype=float), (np.asarray(b).shape[0],)) for b, f in dives]
         scale = float(np.mean(np.concatenate(refs)))
+        self.cost_kind = cost_kind
         self.problems = []
         for (b, _), f in zip(dives, refs):
-            p = ScalarProblem(np.asarray(b, dtype=float), f)
+            p = ScalarProblem(np.asarray(b, dtype=float), f, cost_kind=cost_kind)
             # Re-express in the common scale so that R and h mean the same in every dive.
             p.b = p.b * (p.scale / scale)
             p._bt = np.ascontiguousarray(p.b.T)
@@ -590,3 +602,234 @@ class VectorProblem:
                 raise ValueError(f"unknown parameter block {blk!r}; choose from {', '.join(VECTOR_BLOCKS)}")
             cols.append(jb.reshape(3 * self.n, -1))
         return res, np.hstack(cols)
+
+
+# --------------------------------------------------------------------------------------------
+# The field that moves: state (currents, throttles) and temperature terms on the scalar cost
+# --------------------------------------------------------------------------------------------
+
+
+def in_data_units(name: str) -> bool:
+    """Whether a parameter of :attr:`ScalarProblem.param_names` is in the data's unit (offsets, state terms).
+
+    The others (``R``, the temperature scale ``s_T``) are dimensionless; in normalised θ the
+    data-unit ones are divided by the problem's ``scale``.
+    """
+    return name.startswith(("h_", "c_"))
+
+
+def remove_terms(
+    bt: NDArray[np.float64],
+    h0: NDArray[np.float64],
+    c: NDArray[np.float64],
+    u: NDArray[np.float64],
+    h_t: NDArray[np.float64],
+    s_t: NDArray[np.float64],
+    dt: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """The effective readings ``d = D(T)⁻¹·(m − h_0 − Σ_p h_{T,p}·ΔT^p − Σ_j c_j·u_j)``: the one formula.
+
+    Used by :class:`StateProblem` (fitting) and by ``Calibration.apply`` (correcting), in
+    any consistent unit. ``B_cal = W·d``.
+
+    Parameters
+    ----------
+    bt : ndarray, shape (3, m)
+        Raw readings, one row per sensor axis.
+    h0 : ndarray, shape (3,)
+        Static offset.
+    c : ndarray, shape (k, 3)
+        State coefficients (per regressor unit).
+    u : ndarray, shape (k, m)
+        State regressors.
+    h_t, s_t : ndarray, shape (order, 3)
+        Offset drift per °C (°C²) and scale drift per °C (°C²); order 0 without temperature.
+    dt : ndarray, shape (m,), or None
+        ``T − T₀`` (°C).
+
+    Returns
+    -------
+    d : ndarray, shape (3, m)
+    scale : ndarray, shape (3, m), or None
+        ``D(T)`` (None without temperature terms).
+    """
+    e = bt - np.asarray(h0, dtype=float)[:, None]
+    if c.shape[0]:
+        e -= c.T @ u
+    if dt is None or h_t.shape[0] == 0:
+        return e, None
+    dmat = np.ones_like(e)
+    power = np.ones_like(dt)
+    for p in range(h_t.shape[0]):
+        power = power * dt
+        e -= h_t[p][:, None] * power
+        dmat += s_t[p][:, None] * power
+    e /= dmat
+    return e, dmat
+
+
+class StateProblem(ScalarProblem):
+    r"""The scalar problem with terms that move with the vehicle's state and the sensor's temperature.
+
+    The forward model (``docs/moving_field.md``; the simulator's ``state_forward_model``) is
+
+    .. math:: m = D(T)·W^{-1}·B + h_0 + h_1·ΔT + Σ_j c_j·u_j,\qquad D(T) = \mathrm{diag}(1 + s_1·ΔT)
+
+    with ``ΔT = T − T₀`` (quadratic: ``+ h_2·ΔT²`` and ``s_2·ΔT²`` in ``D``). The correction
+    applies its inverse to the *effective reading*
+
+    .. math:: d = D(T)^{-1}·(m − h_0 − h_1·ΔT − Σ_j c_j·u_j),\qquad B = R·d
+
+    and the residual is the base problem's (magnitude or geometric) with ``d`` in place of
+    ``B − h``. θ appends to the 9 base parameters, in this order: ``c_j`` (3 per regressor,
+    sensor axes, data units per regressor unit), ``h_T`` (and ``h_T2``: data units per °C, °C²)
+    and ``s_T`` (and ``s_T2``: per °C, °C²). In normalised θ the data-unit terms are divided by
+    ``scale`` like ``h``.
+
+    Parameters
+    ----------
+    base : ScalarProblem
+        The readings, reference, weights and cost (its normalisation is kept).
+    regressors : array_like, shape (k, n), optional
+        State regressors ``u_j`` (any unit; currents in A, throttle, RPM ...).
+    names : sequence of str, length k
+        Their names (the survey file's column names).
+    delta_t : array_like, shape (n,), optional
+        ``T − T₀`` per sample (°C).
+    temperature_order : {1, 2}
+        Linear or quadratic temperature terms.
+
+    Notes
+    -----
+    With ``g = ∂r/∂h`` of the base kernel evaluated on ``d`` (so ``∂r/∂d = −g``):
+    ``∂r/∂h_0 = g/D``, ``∂r/∂c_jk = g_k·u_j/D_k``, ``∂r/∂h_{T,k} = g_k·ΔT/D_k`` and
+    ``∂r/∂s_{T,k} = g_k·d_k·ΔT/D_k`` (powers of ΔT for the quadratic terms). The geometric
+    residual is that of the effective reading (its sensitivity ``|Rᵀu|`` to ``d``), which
+    differs from the sensitivity to the raw reading by the factor ``D`` (a per-mille of the
+    weight), not in its bias.
+    """
+
+    def __init__(
+        self,
+        base: ScalarProblem,
+        regressors: ArrayLike | None = None,
+        names: tuple[str, ...] | list[str] = (),
+        delta_t: ArrayLike | None = None,
+        temperature_order: int = 1,
+    ) -> None:
+        self.__dict__.update({k: v for k, v in base.__dict__.items() if not k.startswith("_ws")})
+        n = base.n
+        u = np.zeros((0, n)) if regressors is None else np.ascontiguousarray(np.atleast_2d(regressors), dtype=float)
+        if u.shape[1] != n or u.shape[0] != len(names):
+            raise ValueError(f"regressors: expected ({len(names)}, {n}), got {u.shape}")
+        self.u = u
+        self.state_names = tuple(names)
+        self.delta_t = None if delta_t is None else np.ascontiguousarray(delta_t, dtype=float)
+        if self.delta_t is not None and self.delta_t.shape != (n,):
+            raise ValueError(f"delta_t: expected ({n},), got {self.delta_t.shape}")
+        if temperature_order not in (1, 2):
+            raise ValueError("temperature_order: 1 (linear) or 2 (quadratic)")
+        self.temperature_order = int(temperature_order) if self.delta_t is not None else 0
+        names_out = list(PARAM_NAMES)
+        for nm in self.state_names:
+            names_out += [f"c_{a}[{nm}]" for a in "xyz"]
+        powers = ("", "2")[: self.temperature_order]
+        for p in powers:
+            names_out += [f"h_T{p}_{a}" for a in "xyz"]
+        for p in powers:
+            names_out += [f"s_T{p}_{a}" for a in "xyz"]
+        self.param_names = tuple(names_out)
+        self.n_params = len(names_out)
+
+    # --- layout ----------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """Number of state regressors."""
+        return self.u.shape[0]
+
+    def blocks(self, theta: ArrayLike) -> dict:
+        """θ's term blocks (normalised units): ``c`` (k, 3), ``h_t`` (order, 3), ``s_t`` (order, 3)."""
+        th = np.asarray(theta, dtype=float)
+        k, o = self.k, self.temperature_order
+        c = th[9 : 9 + 3 * k].reshape(k, 3)
+        h_t = th[9 + 3 * k : 9 + 3 * k + 3 * o].reshape(o, 3)
+        s_t = th[9 + 3 * k + 3 * o : 9 + 3 * k + 6 * o].reshape(o, 3)
+        return {"c": c, "h_t": h_t, "s_t": s_t}
+
+    def extend(self, theta9: ArrayLike) -> NDArray[np.float64]:
+        """θ of this problem from a 9-parameter θ (the terms start at zero)."""
+        out = np.zeros(self.n_params)
+        out[:9] = np.asarray(theta9, dtype=float)[:9]
+        return out
+
+    def subset(self, idx: NDArray[np.intp]) -> StateProblem:
+        """The same problem on the samples ``idx`` (same normalisation, same θ)."""
+        sub = object.__new__(StateProblem)
+        sub.__dict__.update({k: v for k, v in self.__dict__.items() if not k.startswith("_ws")})
+        sub.b = np.ascontiguousarray(self.b[idx])
+        sub._bt = np.ascontiguousarray(self._bt[:, idx])
+        sub.reference = np.ascontiguousarray(self.reference[idx])
+        sub.weights = None if self.weights is None else np.ascontiguousarray(self.weights[idx])
+        sub._design = None
+        sub.u = np.ascontiguousarray(self.u[:, idx])
+        sub.delta_t = None if self.delta_t is None else np.ascontiguousarray(self.delta_t[idx])
+        return sub
+
+    # --- the one formula, with terms ----------------------------------------------------------
+    def effective(self, theta: ArrayLike, idx: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
+        """The effective readings ``d = D⁻¹·(m − h_0 − h_1ΔT − Σ c_j u_j)`` (normalised), shape (3, m)."""
+        th = np.asarray(theta, dtype=float)
+        d, _, _ = self._effective_rows(th, idx)
+        return d
+
+    def _effective_rows(self, th, idx):
+        blk = self.blocks(th)
+        whole = isinstance(idx, slice) and idx == slice(None)
+        bt = self._bt if whole else self._bt[:, idx]
+        u = self.u if whole else self.u[:, idx]
+        dt = None if self.delta_t is None else self.delta_t[idx]
+        d, dmat = remove_terms(bt, th[6:9], blk["c"], u, blk["h_t"], blk["s_t"], dt)
+        return d, dmat, (u, dt)
+
+    def corrected(self, theta: ArrayLike, idx: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
+        """``v_i = R·d_i`` (normalised units), shape (n, 3)."""
+        r, _ = unpack(theta)
+        return self.effective(theta, idx).T @ r.T
+
+    def _evaluate(self, th: NDArray[np.float64], idx, with_jacobian: bool, out=None):
+        d, dmat, (u, dt) = self._effective_rows(th, idx)
+        base_th = th[:9].copy()
+        base_th[6:9] = 0.0
+        m = d.shape[1]
+        jt = np.empty((self.n_params, m)) if out is None else out[1]
+        res_buf = np.empty(m) if out is None else out[0]
+        res, _ = self._evaluate_rows(base_th, d, self.reference[idx], with_jacobian, (res_buf, jt[:N_PARAMS]))
+        if not with_jacobian:
+            return res, None
+        g = jt[6:9]  # ∂r/∂h at h = 0, i.e. −∂r/∂d
+        if dmat is not None:
+            g /= dmat
+        row = N_PARAMS
+        for j in range(self.k):
+            np.multiply(g, u[j], out=jt[row : row + 3])
+            row += 3
+        if dt is not None:
+            powers = [dt] if self.temperature_order == 1 else [dt, dt * dt]
+            for p in powers:
+                np.multiply(g, p, out=jt[row : row + 3])
+                row += 3
+            for p in powers:
+                np.multiply(g, d, out=jt[row : row + 3])
+                jt[row : row + 3] *= p
+                row += 3
+        return res, jt.T
+
+    # --- data units --------------------------------------------------------------------------
+    def terms_in_data_units(self, theta: ArrayLike) -> dict:
+        """The term blocks in data units: ``c`` (k, 3) per regressor unit, ``h_t`` per °C(²), ``s_t`` per °C(²)."""
+        blk = self.blocks(theta)
+        return {"c": blk["c"] * self.scale, "h_t": blk["h_t"] * self.scale, "s_t": blk["s_t"].copy()}
+
+    def effective_data(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """``d`` in data units, shape (n, 3): ``B_cal = W·d`` (``B − h`` of the static model)."""
+        return self.effective(theta).T * self.scale

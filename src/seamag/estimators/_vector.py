@@ -51,11 +51,16 @@ from scipy.spatial.transform import Rotation
 
 from .._attitude import body_to_ned
 from .._calibration import Calibration
-from .._identifiability import analyse_information
+from .._identifiability import analyse_gram, analyse_information
 from .._model import decompose_correction
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
 from ._base import (
+    ANCHOR_SCALE,
+    ANCHOR_SHEAR_DEG,
+    NOISE_CURVATURE,
+    SPIKE_SIGMAS,
     _plain,
+    region_state,
     spike_rows,
     total_field_metrics,
     validate_matrix,
@@ -65,6 +70,7 @@ from ._base import (
 )
 from ._lm import LOSSES, LMCalibrator, _robust_weights
 from ._objective import VectorProblem
+from ._roots import plane_of
 
 __all__ = ["VectorCalibrator", "calibrate_vector", "validate_attitude"]
 
@@ -161,23 +167,113 @@ def _from_linear(p: NDArray[np.float64], scale: float) -> tuple[NDArray[np.float
 
 
 def solve_matrix(
-    problem: VectorProblem, m: ArrayLike, weights: NDArray[np.float64] | None = None
+    problem: VectorProblem,
+    m: ArrayLike,
+    weights: NDArray[np.float64] | None = None,
+    anchor_normal: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Least-squares ``(W, h)`` for a given NED field ``m`` (closed form).
 
     Solves ``[B_iᵀ, 1]·[Wᵀ; cᵀ] = (C_nb,iᵀ·m)ᵀ`` with ``c = −W·h``.
+
+    ``anchor_normal`` (unit 3-vector ``n``): the readings hardly leave the plane
+    normal to ``n`` (a single-axis rotation), so ``W·n`` and ``c`` are not
+    separable; ``W·n`` is anchored at the orthogonal completion of the in-plane
+    columns (``g ∝ W·u₁ × W·u₂`` with the nominal scale 1: the axis a sensor
+    with no shear would have) and the rest is solved with it, iterated to a
+    fixed point (:func:`_completion`).
     """
     s = float(np.mean(np.linalg.norm(problem.b, axis=1)))
-    x, sw = _design(problem, weights, s)
     y = problem.reference_body(m)
+    if anchor_normal is not None:
+        return _solve_anchored(problem, y, weights, anchor_normal, s)
+    x, sw = _design(problem, weights, s)
     p = np.linalg.lstsq(x, y if sw is None else y * sw[:, None], rcond=None)[0]
     return _from_linear(p, s)
 
 
+def _completion(wu1: NDArray[np.float64], wu2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``W·n`` of a sensor without shear whose in-plane columns are ``W·u₁``, ``W·u₂`` (``n = u₁ × u₂``).
+
+    Its length is the nominal scale 1 (the scalar fits' anchor) when the
+    in-plane columns' mean scale is a plausible sensor scale (0.5–2), else that
+    mean (readings in another unit than the field).
+    """
+    axis = np.cross(wu1, wu2)
+    mean_scale = math.sqrt(float(np.linalg.norm(wu1) * np.linalg.norm(wu2)))
+    return axis / np.linalg.norm(axis) * (1.0 if 0.5 <= mean_scale <= 2.0 else mean_scale)
+
+
+def _solve_anchored(problem, y, weights, normal, s, iterations: int = 5):
+    """``(W, h)`` with ``W·n`` anchored at the completion of the in-plane columns (see :func:`solve_matrix`)."""
+    e1 = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    t = problem.b @ normal / s
+    x = np.column_stack([problem.b @ e1 / s, problem.b @ e2 / s, np.ones(problem.n)])
+    sw = None if weights is None else np.sqrt(weights)[:, None]
+    xw = x if sw is None else x * sw
+    g = np.zeros(3)
+    for _ in range(iterations):
+        rhs = y - np.outer(t, g)
+        p = np.linalg.lstsq(xw, rhs if sw is None else rhs * sw, rcond=None)[0]
+        g_new = _completion(p[0] / s, p[1] / s) * s  # p and g carry the design's scale s
+        done = np.max(np.abs(g_new - g)) < 1e-12 * np.max(np.abs(g_new))
+        g = g_new
+        if done:
+            break
+    rhs = y - np.outer(t, g)
+    p = np.linalg.lstsq(xw, rhs if sw is None else rhs * sw, rcond=None)[0]
+    w = (np.outer(p[0], e1) + np.outer(p[1], e2) + np.outer(g, normal)) / s
+    return w, -np.linalg.solve(w, p[2])
+
+
+def single_axis_normal(
+    problem: VectorProblem, m: NDArray[np.float64] | None, weights: NDArray[np.float64] | None = None
+) -> NDArray[np.float64] | None:
+    """The rotation axis ``n`` (sensor frame) when the data know ``W·n`` less well than the anchor, else None.
+
+    The information about ``W·n`` is the spread of ``B·n`` (beyond what the
+    noise alone gives) over the residual variance of the ordinary fit; the anchor's is ``1/(ANCHOR_SCALE·a)²`` (the
+    scale default of the scalar fits, ``a`` the in-plane column length).
+    A record with no spread across its plane at all is always anchored; with
+    the field unknown (``m`` None) a planar record is.
+    """
+    geometry = plane_of(problem.b)
+    if not geometry.planar:
+        return None
+    normal = geometry.normal
+    wt = np.ones(problem.n) if weights is None else weights
+    t = problem.b @ normal
+    spread2 = float(np.sum(wt * (t - np.average(t, weights=wt)) ** 2))
+    s = float(np.mean(np.linalg.norm(problem.b, axis=1)))
+    x, sw = _design(problem, weights, s)
+    if m is None:
+        return normal
+    y = problem.reference_body(m)
+    yw = y if sw is None else y * sw[:, None]
+    p, *_ = np.linalg.lstsq(x, yw, rcond=None)
+    resid = yw - x @ p
+    sigma2 = float(np.sum(resid**2)) / max(3 * (float(np.sum(wt)) - 4), 1.0)
+    e1, e2, *_ = geometry.in_plane(problem.b)
+    a = math.sqrt(float(np.linalg.norm(p[:3].T @ e1) * np.linalg.norm(p[:3].T @ e2))) / s
+    if a == 0 or not np.isfinite(a):
+        return normal
+    # The noise alone spreads B·n by about σ/a per sample (errors in the regressor carry no information):
+    # only the spread beyond NOISE_CURVATURE times that counts, as at the scalar fits' single-axis start.
+    signal = spread2 - NOISE_CURVATURE * float(np.sum(wt)) * sigma2 / a**2
+    data_info = max(signal, 0.0) / max(sigma2, 1e-300)
+    prior_info = 1.0 / (ANCHOR_SCALE * a) ** 2
+    return normal if data_info < prior_info else None
+
+
 def solve_matrix_and_field(
-    problem: VectorProblem, magnitude: float, weights: NDArray[np.float64] | None = None
+    problem: VectorProblem, magnitude: float | None, weights: NDArray[np.float64] | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Least-squares ``(W, h, m)`` with a constant NED field of magnitude ``|m| = magnitude``.
+
+    ``magnitude=None`` fixes the scale gauge by ``det W = 1`` instead (the
+    scalar fits' convention without a reference): ``W`` and ``m`` scale together.
 
     For each NED basis vector ``e_k`` the body-frame reference is ``Y_k =
     C_nbᵀ·e_k`` and the fit leaves ``E_k = Y_k − X·P_k``; the cost of ``m``
@@ -196,11 +292,15 @@ def solve_matrix_and_field(
     e_k = [e[:, 3 * k : 3 * k + 3] for k in range(3)]
     mm = np.array([[np.sum(e_k[k] * e_k[j]) for j in range(3)] for k in range(3)])
     _, vecs = np.linalg.eigh(mm)
-    m = vecs[:, 0] * magnitude
+    m = vecs[:, 0] * (1.0 if magnitude is None else magnitude)
     p = sum(m[k] * p_all[:, 3 * k : 3 * k + 3] for k in range(3))
     if np.linalg.det(p[:3]) < 0:
         m, p = -m, -p
     w, h = _from_linear(p, s)
+    if magnitude is None:
+        det = float(np.linalg.det(w))
+        alpha = det ** (-1.0 / 3.0) if det > 0 else 1.0
+        w, m = w * alpha, m * alpha
     return w, h, m
 
 
@@ -327,6 +427,24 @@ class _Solution:
     q: NDArray[np.float64]
     nit: int = 0
     converged: bool = True
+
+
+def _anchor_precision(w: NDArray[np.float64], axis: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Prior precision (9×9, ``W`` row by row) of the anchor on ``g = W·n``.
+
+    1σ :data:`ANCHOR_SCALE`·|g| along ``g`` (scale) and
+    :data:`ANCHOR_SHEAR_DEG`·|g| across it (direction), as for the scalar fits.
+    """
+    g = w @ axis
+    size = float(np.linalg.norm(g))
+    u = g / size
+    sig_scale = ANCHOR_SCALE * size
+    sig_dir = math.radians(ANCHOR_SHEAR_DEG) * size
+    d = np.outer(u, u) / sig_scale**2 + (np.eye(3) - np.outer(u, u)) / sig_dir**2
+    lmat = np.zeros((3, 9))
+    for i in range(3):
+        lmat[i, 3 * i : 3 * i + 3] = axis  # g_i = Σ_j W_ij n_j
+    return lmat.T @ d @ lmat
 
 
 def _tangent(m: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -490,24 +608,40 @@ class VectorCalibrator:
             extra["scalar_calibration"] = {"matrix": scalar.matrix.tolist(), "offset": scalar.offset.tolist()}
             notes.append("attitude offset on top of the scalar calibration: R and h are kept from method 'lm'")
         elif estimate and fixed_w is None and magnitude is None:
-            scalar = self._scalar(arr, None, w_base, units)
-            magnitude = float(scalar.reference["total"])
             notes.append(
-                f"field estimated: the scale gauge is fixed by |m| = {magnitude:.6g} {units}, the magnitude of "
-                "the scalar calibration (det R = 1); give reference=F to use a known magnitude"
+                "field estimated: the scale gauge is fixed by det W = 1 (the scale of W and of the field are "
+                "not separable without a known magnitude); give reference=F (--reference) to use a known one"
             )
         elif estimate and fixed_w is None:
             notes.append(f"field estimated: the scale gauge is fixed by |m| = {magnitude:.6g} {units} (reference)")
         mode_kind = (
             "free" if fixed_w is None else ("scalar" if scalar is not None and self.attitude_offset else "fixed")
         )
+        # A single-axis rotation leaves W·n (n its axis) and the offset inseparable.
+        axis = single_axis_normal(problem, m_given, w_base) if mode_kind == "free" else None
+        if axis is not None and estimate:
+            raise InputDataError(
+                "vector: the readings turn about one axis only (a level spin), so with the field estimated and W "
+                "free neither W along that axis nor the offset and the field's vertical part are determined: give "
+                "the field (--field-ned or --site/--date), fix the matrix (--fix-matrix) or tilt the vehicle"
+            )
+        if axis is not None:
+            extra["anchored_axis"] = axis.tolist()
+            notes.append(
+                "single-axis rotation about the sensor axis ["
+                + ", ".join(f"{v:.3f}" for v in axis)
+                + "]: W along that axis is not determined by the data and is anchored at the completion of the "
+                f"in-plane columns (no shear, scale 1; 1σ {ANCHOR_SCALE:g} in scale, {ANCHOR_SHEAR_DEG:g}° "
+                "in direction), which the uncertainties include — tilt the vehicle during the calibration to "
+                "determine it"
+            )
 
         def solve(wts):
             if mode_kind == "free":
                 if estimate:
                     w, h, m = solve_matrix_and_field(problem, magnitude, wts)
                 else:
-                    w, h = solve_matrix(problem, m_given, wts)
+                    w, h = solve_matrix(problem, m_given, wts, anchor_normal=axis)
                     m = m_given
                 return _Solution(w, h, m, np.eye(3))
             h0 = h_fixed if mode_kind == "scalar" else np.zeros(3)
@@ -639,6 +773,25 @@ class VectorCalibrator:
         else:
             info = analyse_information(jac, res, names, weights=row_w)
             cov = info.covariance
+            axis = run["extra"].get("anchored_axis")
+            if axis is not None:
+                # Posterior covariance with the anchor's prior on W·n; identifiability stays the data's.
+                # The noise's own spread of B·n shows as information along the anchored directions: remove
+                # it (Schur complement on those directions), then the anchor's prior is all that is known there.
+                ax = np.asarray(axis)
+                gram = (jac * row_w[:, None]).T @ jac / info.sigma**2
+                t_bar = float(np.average(arr @ ax, weights=fit_weights))
+                w_inv = np.linalg.inv(w)
+                vdir = np.zeros((len(names), 3))
+                for k in range(3):
+                    vdir[3 * k : 3 * k + 3, k] = ax  # δW = e_k·nᵀ
+                    vdir[9:12, k] = w_inv[:, k] * (t_bar - float(ax @ h))  # the offset that keeps W·(B − h)
+                gv = gram @ vdir
+                gram = gram - gv @ np.linalg.pinv(vdir.T @ gv) @ gv.T
+                prior = np.zeros_like(gram)
+                prior[:9, :9] = _anchor_precision(w, ax)
+                post = analyse_gram(gram + prior, float(len(res) - len(names)), len(res), names)
+                cov = post.covariance
         std = np.sqrt(np.diag(cov))
         by_name = dict(zip(names, std))
         matrix_std = np.zeros((3, 3))
@@ -667,19 +820,38 @@ class VectorCalibrator:
         if rotate:
             uncertainty["attitude_offset_std_deg"] = np.rad2deg([by_name[k] for k in ("q_x", "q_y", "q_z")])
         warn_list = list(run["notes"])
-        if info.weak_directions:
+        if info.weak_directions and "anchored_axis" not in run["extra"]:
             msg = "weakly determined by this manoeuvre: " + "; ".join(info.weak_directions)
             warn_list.append(msg)
             warnings.warn(msg, IdentifiabilityWarning, stacklevel=3)
+        if self.loss == "linear":
+            spikes = spike_rows(np.linalg.norm(comp_after, axis=1), float(np.mean(total_ref)))
+            if spikes.size:
+                warn_list.append(
+                    f"{spikes.size} samples (first: sample {spikes[0] + 1}) are off the fit by more than "
+                    f"{SPIKE_SIGMAS:g}× the robust spread of the others: spikes? use a robust loss (--loss huber) "
+                    "or remove them"
+                )
+        status = 1 if sol.converged else 0
+        state, refused = region_state(
+            self.method, w, h, float(np.mean(total_ref)), run["units"], status, False, warn_list
+        )
 
         try:
             terms = decompose_correction(w).to_dict()
         except (np.linalg.LinAlgError, ValueError, FloatingPointError):
             terms = None
         m_out = np.asarray(m, dtype=float)
+        anchored = None
+        if "anchored_axis" in run["extra"]:
+            ax = np.asarray(run["extra"]["anchored_axis"])
+            anchored = [f"W_{r}{c}" for r in "xyz" for c, nc in zip("xyz", ax) if abs(nc) >= 0.25]
         fit: dict[str, Any] = {
-            "status": 1 if sol.converged else 0,
-            "success": bool(sol.converged),
+            "status": status,
+            "state": state,
+            "success": bool(sol.converged) and not refused,
+            "refused": refused or None,
+            "anchored": anchored,
             "message": "closed-form linear least squares"
             + (" (Gauss–Newton for rotation and field, to tolerance)" if rotate and estimate else "")
             + ("" if sol.converged else ": iteration limit reached"),
