@@ -13,8 +13,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,8 @@ from ._calibrate import calibrate
 from ._calibration import Calibration
 from ._igrf import igrf_reference
 from ._simulate import PAPER_DATE, PAPER_SITE, simulate
+from ._tables import format_comparison, format_summary
+from ._workflow import accepted_settings, corrected_columns
 from .estimators import METHODS
 from .estimators._base import _rms
 from .io import append_columns, atomic_write, plan_outputs, read_table, write_table
@@ -33,13 +37,22 @@ __all__ = ["run_demo", "DEMO_METHODS"]
 DEMO_METHODS = ("lm", "ellipsoid", "ellipsoid-segmented", "pso", "ga", "psoga")
 
 
-def _accepted(cls) -> set[str]:
-    import inspect
-
-    return set(inspect.signature(cls.__init__).parameters)
+def _no_step(message: str):
+    return contextlib.nullcontext()
 
 
-def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
+def _no_progress(method: str, units: str, total: int | None):
+    return contextlib.nullcontext(None)
+
+
+def run_demo(
+    out_dir: Path,
+    *,
+    seed: int = 0,
+    overwrite: bool = False,
+    progress: Callable | None = None,
+    step: Callable[[str], contextlib.AbstractContextManager] | None = None,
+) -> str:
     """Run the demo into ``out_dir`` and return the summary text.
 
     Parameters
@@ -47,12 +60,18 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
     out_dir : Path
         Folder for the outputs (created if missing).
     seed : int
-        Seed of the simulations.
+        Seed of the simulations and of the stochastic methods.
     overwrite : bool
         Replace files from an earlier run.
+    progress : callable, optional
+        ``progress(method, units, total)`` → context manager yielding an estimator callback
+        (:func:`seamag.cli._progress.progress_factory`): progress of each fit.
+    step : callable, optional
+        ``step(message)`` → context manager around each other long step (simulating,
+        writing, rendering the report).
     """
-    from .cli._commands import _format_comparison, _format_summary
-
+    progress = progress or _no_progress
+    step = step or _no_step
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = {
@@ -67,8 +86,9 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
     }
     plan_outputs(inputs=[], outputs=names.values(), overwrite=overwrite)  # distinct files, none replaced unasked
 
-    spin = simulate("paper-spin", seed=seed)
-    write_table(names["spin"], spin.columns, overwrite=overwrite)
+    with step("simulating the paper's dive (one hour at 10 Hz)"):
+        spin = simulate("paper-spin", seed=seed)
+        write_table(names["spin"], spin.columns, overwrite=overwrite)
     with atomic_write(names["truth"], overwrite=overwrite) as fh:
         fh.write(json.dumps(spin.truth, indent=2) + "\n")
 
@@ -85,22 +105,28 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
         for method in DEMO_METHODS:
             if method not in METHODS:
                 continue
-            settings = {"seed": seed} if "seed" in _accepted(METHODS[method]) else {}
-            c = calibrate(survey_in.b, reference=total, method=method, provenance=provenance, **settings)
+            accepted = accepted_settings(METHODS[method])
+            settings = {"seed": seed} if "seed" in accepted else {}
+            total_it = 200 if "iterations" in accepted else None
+            with progress(method, "nT", total_it) as callback:
+                if callback is not None and "callback" in accepted:
+                    settings["callback"] = callback
+                c = calibrate(survey_in.b, reference=total, method=method, provenance=provenance, **settings)
             results.append(c.with_updates(reference={**c.reference, **ref_info}))
     cal = results[0]
     cal.save(names["cal"], overwrite=overwrite)
 
     def compute(chunk):
-        c = cal.apply(chunk.b)
-        return {"x_cal": c[:, 0], "y_cal": c[:, 1], "z_cal": c[:, 2], "f_cal": np.linalg.norm(c, axis=1)}
+        return corrected_columns(cal, chunk.b)
 
-    append_columns(names["spin"], names["spin_cor"], compute, overwrite=overwrite)
+    with step("writing the corrected dive"):
+        append_columns(names["spin"], names["spin_cor"], compute, overwrite=overwrite)
 
     # Held-out check on tilted survey lines.
-    survey = simulate("survey", seed=seed + 1)
-    write_table(names["survey"], survey.columns, overwrite=overwrite)
-    append_columns(names["survey"], names["survey_cor"], compute, overwrite=overwrite)
+    with step("simulating and correcting the survey lines"):
+        survey = simulate("survey", seed=seed + 1)
+        write_table(names["survey"], survey.columns, overwrite=overwrite)
+        append_columns(names["survey"], names["survey_cor"], compute, overwrite=overwrite)
     truth_cal = Calibration(matrix=np.array(spin.truth["W"]), offset=np.array(spin.truth["h"]))
     ref = survey.reference
     raw_err = np.linalg.norm(survey.b_raw, axis=1) - ref
@@ -108,15 +134,16 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
     true_err = np.linalg.norm(truth_cal.apply(survey.b_raw), axis=1) - ref
     noise_floor = spin.truth["noise_nt"]
 
-    lines = [_format_summary(cal, names["spin"].name), ""]
+    lines = [format_summary(cal, names["spin"].name), ""]
     if len(results) > 1:
-        lines += [_format_comparison(results, names["spin"].name), ""]
+        lines += [format_comparison(results, names["spin"].name), ""]
     lines.append("held-out check on simulated survey lines (pitch ±6°, roll ±4°, 8 headings)")
     lines.append(f"  rmse |B|-F raw               {_rms(raw_err):10.2f} nT")
     lines.append(f"  rmse |B|-F this calibration  {_rms(cal_err):10.2f} nT")
     lines.append(f"  rmse |B|-F true correction   {_rms(true_err):10.2f} nT  (noise {noise_floor:g} nT per axis)")
     # The same calibration at attitudes far outside the spin's (a tumble): what the warnings mean.
-    tumble = simulate("tumble", seed=seed + 2)
+    with step("checking at large tilts (simulated tumble)"):
+        tumble = simulate("tumble", seed=seed + 2)
     tumble_err = np.linalg.norm(cal.apply(tumble.b_raw), axis=1) - tumble.reference
     tumble_true = np.linalg.norm(truth_cal.apply(tumble.b_raw), axis=1) - tumble.reference
     lines.append("held-out check at large tilts (simulated tumble, pitch ±85°, roll ±180°)")
@@ -131,17 +158,18 @@ def run_demo(out_dir: Path, *, seed: int = 0, overwrite: bool = False) -> str:
     lines.append("files: " + ", ".join(p.name for p in names.values()))
     from .report import write_report
 
-    write_report(
-        names["report"],
-        b_raw=survey_in.b,
-        calibrations=results,
-        reference=total,
-        t_s=survey_in.t_s,
-        attitude=survey_in.attitude,
-        title="seamag demo — the paper's dive (simulated paper-spin)",
-        input_name=names["spin"].name,
-        overwrite=overwrite,
-    )
+    with step("rendering the report"):
+        write_report(
+            names["report"],
+            b_raw=survey_in.b,
+            calibrations=results,
+            reference=total,
+            t_s=survey_in.t_s,
+            attitude=survey_in.attitude,
+            title="seamag demo — the paper's dive (simulated paper-spin)",
+            input_name=names["spin"].name,
+            overwrite=overwrite,
+        )
     text = "\n".join(lines)
     with atomic_write(names["summary"], overwrite=overwrite) as fh:
         fh.write(text + "\n")

@@ -8,7 +8,8 @@ import sys
 
 import click
 
-from ._app import cli, json_option, overwrite_option, quiet_from
+from ._app import cli
+from ._options import json_option, overwrite_option, quiet_from, reference_options
 
 log = logging.getLogger("seamag")
 
@@ -77,9 +78,7 @@ def _rich_view(s):
     help="Append every raw byte received to this file (convert it later with seamag convert).",
 )
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None, help=_CONFIG_HELP)
-@click.option("--reference", type=float, default=None, help="Reference total field, nT.")
-@click.option("--site", metavar="LAT,LON,DEPTH_M", default=None, help="Site for the IGRF-14 reference.")
-@click.option("--date", metavar="YYYY-MM-DD", default=None, help="Date for the IGRF-14 reference.")
+@reference_options
 @click.option(
     "--duration",
     type=click.FloatRange(min=0, min_open=True),
@@ -138,18 +137,18 @@ def live(
 
     Example: seamag live --port /dev/ttyUSB0 --record dive3.bin --reference 36141 -o dive3.cal.json
     """
+    from .._workflow import reference_from_options
     from ..acquisition import load_sensor_config
     from ..acquisition._live import LiveCalibration, StopRule, format_status, run_live
     from ..errors import InputDataError, UsageError
     from ..io import plan_outputs
-    from ._commands import _reference_from_options
 
     try:
         import serial
     except ImportError:
         raise UsageError("seamag live needs pyserial: pip install 'seamag[serial]'") from None
     plan_outputs(inputs=[config_path, port], outputs=[record, output], overwrite=overwrite)
-    ref_value, ref_info = _reference_from_options(reference, site, date)
+    ref_value, ref_info = reference_from_options(reference, site, date)
     cfg = load_sensor_config(config_path)
     rule = StopRule(coverage=coverage_target, stable_nt=stable_nt)
     session = LiveCalibration(cfg, reference=ref_value, rule=rule)

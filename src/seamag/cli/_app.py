@@ -1,4 +1,8 @@
-"""The click group and the options shared by several commands (defined once)."""
+"""The click group (``seamag``). Commands live one per module and register themselves on it.
+
+This module imports no command (no cycle): :mod:`seamag.cli` imports the command modules.
+Options shared by several commands are in :mod:`seamag.cli._options`.
+"""
 
 from __future__ import annotations
 
@@ -52,40 +56,3 @@ def cli(ctx: click.Context, verbose: int, quiet: bool) -> None:
     ctx.obj["quiet"] = quiet
     level = logging.ERROR if quiet else (logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
     logging.basicConfig(level=level, format="seamag: %(message)s")
-
-
-# Options shared by several commands -------------------------------------------------
-def overwrite_option(f):
-    """``--overwrite``: allow replacing existing outputs."""
-    return click.option("--overwrite", is_flag=True, help="Replace output files that exist.")(f)
-
-
-def json_option(f):
-    """``--json``: one JSON object on stdout."""
-    return click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")(f)
-
-
-def columns_option(f):
-    """``--columns x=COL,y=COL,...``: override column matching."""
-    return click.option(
-        "--columns",
-        metavar="ROLE=COL,...",
-        default=None,
-        help="Column names for roles x,y,z,t,roll,pitch,heading,lat,lon,depth "
-        "(e.g. 'x=Bx,y=By,z=Bz,t=time'). Default: matched by name.",
-    )(f)
-
-
-def seed_option(f):
-    """``--seed``."""
-    return click.option("--seed", type=int, default=None, help="Random seed (identical results run to run).")(f)
-
-
-def quiet_from(ctx: click.Context) -> bool:
-    """Whether ``-q`` was given on the group."""
-    root = ctx.find_root()
-    return bool(root.obj and root.obj.get("quiet"))
-
-
-# Register the commands (each module adds its own to ``cli``).
-from . import _acquisition, _batch, _commands, _report  # noqa: E402,F401

@@ -6,8 +6,8 @@ import logging
 
 import click
 
-from ._app import cli, columns_option, overwrite_option, quiet_from
-from ._commands import units_option
+from ._app import cli
+from ._options import columns_option, overwrite_option, quiet_from, units_option
 
 log = logging.getLogger("seamag")
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import click
 
-__all__ = ["progress", "status", "progress_enabled"]
+__all__ = ["progress", "status", "progress_enabled", "progress_factory"]
 
 Callback = Callable[[int, dict], None]
 
@@ -50,7 +50,7 @@ def progress_enabled(quiet: bool | click.Context | None = None, stream: Any = No
     if quiet is None:
         quiet = click.get_current_context(silent=True)
     if isinstance(quiet, click.Context):
-        from ._app import quiet_from
+        from ._options import quiet_from
 
         quiet = quiet_from(quiet)
     stream = sys.stderr if stream is None else stream
@@ -128,3 +128,12 @@ def status(quiet: bool | click.Context | None, message: str, *, stream: Any = No
     console = Console(file=sys.stderr if stream is None else stream)
     with console.status(message):
         yield
+
+
+def progress_factory(ctx: click.Context) -> Callable[[str, str, int | None], Any]:
+    """``factory(method, units, total)`` → :func:`progress` for ``ctx`` (what ``seamag._workflow.fit_file`` takes)."""
+
+    def factory(description: str, units: str, total: int | None):
+        return progress(ctx, description, units=units, total=total)
+
+    return factory

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from ._app import cli, columns_option, overwrite_option
-from ._commands import units_option
+from ._app import cli
+from ._options import columns_option, overwrite_option, units_option
 from ._progress import status
 
 log = logging.getLogger("seamag")

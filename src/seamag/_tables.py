@@ -1,0 +1,179 @@
+"""Plain-text tables the commands print (pasteable; warnings wrapped to the terminal's width)."""
+
+from __future__ import annotations
+
+import shutil
+import textwrap
+
+import numpy as np
+
+from ._workflow import decimals
+
+__all__ = [
+    "format_summary",
+    "format_comparison",
+    "format_table1",
+    "format_joint",
+    "status_word",
+    "summary_of",
+    "table1",
+    "wrap",
+    "width",
+]
+
+
+def width() -> int:
+    """Columns of the terminal (80 when not a terminal, at most 120)."""
+    return max(60, min(120, shutil.get_terminal_size((80, 24)).columns))
+
+
+def wrap(text: str, prefix: str = "warning: ") -> str:
+    """``text`` wrapped to the terminal, continuation lines indented under the first word after ``prefix``."""
+    return textwrap.fill(
+        text,
+        width=width(),
+        initial_indent=prefix,
+        subsequent_indent=" " * len(prefix),
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
+
+
+def _fmt_vec(v) -> str:
+    return "?" if v is None else "[" + ", ".join(f"{x:.1f}" for x in v) + "]"
+
+
+def _reference_words(cal, dec: int) -> str:
+    ref, u = cal.reference, cal.units
+    total = ref.get("total", float("nan"))
+    return {
+        "igrf": f"IGRF-14 total field {total:.{dec}f} {u}",
+        "igrf-track": f"IGRF-14 along the track, mean {total:.{dec}f} {u}",
+        "constant": f"constant {total:.{dec}f} {u}",
+        "per-sample": f"per-sample, mean {total:.{dec}f} {u}",
+        "estimated": f"estimated {total:.{dec}f} {u} (no reference given)",
+        "vector": f"field vector NED {_fmt_vec(ref.get('field_ned'))} {u}",
+        "vector-per-sample": f"field vector per sample, mean |F| {total:.{dec}f} {u}",
+        "vector-estimated": f"field vector estimated, NED {_fmt_vec(ref.get('field_ned'))} {u} "
+        f"(|F| fixed at {total:.{dec}f})",
+    }.get(ref.get("kind"), str(ref))
+
+
+def format_summary(cal, label: str = "") -> str:
+    """The before/after table printed by calibrate and demo."""
+    m, u, dec = cal.metrics, cal.units, decimals(cal)
+    head = f"seamag calibration ({cal.method}, {cal.mode} mode){' — ' + label if label else ''}"
+    lines = [head, "-" * len(head)]
+    lines.append(f"samples            {m.get('n_samples')}")
+    lines.append(f"reference          {_reference_words(cal, dec)}")
+    lines.append(f"                   {'before':>12} {'after':>12}")
+    lines.append(f"rmse |B|-F         {m['rmse_before']:12.{dec}f} {m['rmse_after']:12.{dec}f}  {u}")
+    lines.append(f"max |B|-F          {m['max_abs_error_before']:12.{dec}f} {m['max_abs_error_after']:12.{dec}f}  {u}")
+    red = 100.0 * (1.0 - m["rmse_after"] / m["rmse_before"]) if m["rmse_before"] > 0 else float("nan")
+    lines.append(f"reduction          {red:11.1f} %")
+    lines.append("offset h           " + "  ".join(f"{v:10.{dec}f}" for v in cal.offset) + f"  {u}")
+    std = cal.offset_std
+    cells = [f"{v:10.{dec}f}" if np.isfinite(v) else "  undeterm." for v in std]
+    lines.append("  ± (1σ)           " + "  ".join(cells) + (f"  {u}" if np.all(np.isfinite(std)) else ""))
+    for i, row in enumerate(cal.matrix):
+        lines.append(("matrix W           " if i == 0 else " " * 19) + "  ".join(f"{v:10.6f}" for v in row))
+    fit = cal.fit
+    lines.append(
+        f"fit                {fit.get('message', '')} ({fit.get('nit', 0)} iterations, "
+        f"{fit.get('elapsed_s', 0.0) * 1e3:.0f} ms)"
+    )
+    seed = (cal.provenance.get("settings") or {}).get("seed")
+    if seed is not None:
+        drawn = cal.provenance.get("seed_drawn") is not None
+        lines.append(
+            f"seed               {seed}" + (" (drawn: no --seed given; --seed reproduces it)" if drawn else "")
+        )
+    ident = cal.identifiability
+    if ident:
+        lines.append(
+            f"identifiability    rank {ident.get('rank')}/{ident.get('n_parameters')}, "
+            f"condition number {ident.get('condition_number', float('nan')):.3g}"
+        )
+    lines += [wrap(w) for w in cal.warnings]
+    return "\n".join(lines)
+
+
+def status_word(cal) -> str:
+    """The fit's state (``docs/methods.md``, "Status vocabulary"), with its reason in full."""
+    state = cal.fit.get("state") or ("converged" if cal.fit.get("status", 1) > 0 else "failed")
+    if state == "converged":
+        return "ok"
+    if state == "budget-spent":
+        return "budget spent"
+    reason = "; ".join(cal.fit.get("refused") or []) if state == "refused" else str(cal.fit.get("message", ""))
+    return f"{state}: {reason}"
+
+
+def format_comparison(results, label: str) -> str:
+    """One line per method (``--method all``); the status wraps under its column, never cut mid-word."""
+    u, d = results[0].units, decimals(results[0])
+    lines = [f"method comparison — {label} (rmse of |B| − F, {u})"]
+    lines.append(
+        f"{'method':<22}{'rmse before':>12}{'rmse after':>12}{'reduction':>11}{'max |err| after':>17}"
+        f"{'time [s]':>10}  status"
+    )
+    indent = 22 + 12 + 12 + 11 + 17 + 10 + 2
+    for c in results:
+        m = c.metrics
+        red = 100 * (1 - m["rmse_after"] / m["rmse_before"]) if m["rmse_before"] > 0 else float("nan")
+        cells = (
+            f"{c.method:<22}{m['rmse_before']:12.{d}f}{m['rmse_after']:12.{d}f}{red:10.1f}%"
+            f"{m['max_abs_error_after']:17.{d}f}{c.fit.get('elapsed_s', 0.0):10.2f}  "
+        )
+        status = textwrap.wrap(status_word(c), width=max(20, width() - indent), break_long_words=False) or [""]
+        lines.append(cells + status[0])
+        lines += [" " * indent + more for more in status[1:]]
+    return "\n".join(lines)
+
+
+def table1(b, results, reference, t_s, interval_s: float = 10.0) -> list[dict]:
+    """Table-1 style sample (the report's rule: every ``interval_s`` s of record time)."""
+    from .report._analysis import prepare, table1_sample
+
+    view = prepare(b, results, reference, t_s=t_s)
+    return table1_sample(view, interval_s)[0]
+
+
+def format_table1(rows, units: str, decimals_: int = 1) -> str:
+    """The paper's Table 1 (|error| per method at sampled positions) as text."""
+    methods = [k[len("abs_error_") :] for k in rows[0] if k.startswith("abs_error_") and k != "abs_error_before"]
+    widths = [max(14, len(m) + 2) for m in methods]
+    d = decimals_
+    head = f"{'pos':>4}{'t [s]':>9}{'total before':>14}{'|err| before':>14}" + "".join(
+        f"{m:>{w}}" for m, w in zip(methods, widths)
+    )
+    lines = [f"Table-1 style sample (|error| in {units})", head]
+    for r in rows:
+        t = "" if r["t_s"] is None else f"{r['t_s']:.0f}"
+        lines.append(
+            f"{r['position']:>4}{t:>9}{r['total_before']:14.{d}f}{r['abs_error_before']:14.{d}f}"
+            + "".join(f"{r['abs_error_' + m]:{w}.{d}f}" for m, w in zip(methods, widths))
+        )
+    return "\n".join(lines)
+
+
+def format_joint(joint, units: str) -> str:
+    """The joint (several dives) table: one offset per dive under one matrix."""
+    lines = [f"joint calibration of {len(joint.names)} dives (shared sensor matrix, one offset per dive)"]
+    lines.append(f"{'dive':<28}{'rmse before':>12}{'rmse after':>12}{'  offset h (' + units + ')':>40}")
+    for n, c in zip(joint.names, joint.calibrations):
+        d = decimals(c) if c.reference.get("total") else 2  # 2 in nT, 5 in µT, 7 in gauss
+        off = "  ".join(f"{v:10.{d}f}" for v in c.offset)
+        lines.append(f"{n:<28}{c.rmse_before:12.{d}f}{c.rmse_after:12.{d}f}  {off}")
+    for i, row in enumerate(joint.matrix):
+        lines.append(("matrix W   " if i == 0 else "           ") + "  ".join(f"{v:10.6f}" for v in row))
+    lines.append(wrap(joint.consistency["verdict"], "consistency: "))
+    return "\n".join(lines)
+
+
+def summary_of(cal) -> dict:
+    """``cal.summary()`` with the held-out scores (``--holdout``) as a top-level ``holdout`` object."""
+    out = cal.summary()
+    if "holdout" in out.get("metrics", {}):
+        out["holdout"] = out["metrics"].pop("holdout")
+    return out

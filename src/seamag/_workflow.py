@@ -1,0 +1,883 @@
+"""The workflow layer between the library and every command (calibrate, batch, demo, report, live).
+
+One place for what each command used to write for itself:
+
+- the reference from options (``--reference`` / ``--site --date`` / ``--igrf-track``) and its
+  record, converted to the data's unit;
+- the settings a method accepts (``--population`` on lm is refused by name, not ignored);
+- the checks of every option before any work (:func:`prepare`: a bad ``--method`` is a usage
+  error, exit 2, before a file is read), a default seed drawn and recorded for stochastic
+  methods, so that every result can be reproduced;
+- fitting one file with every method asked for (:func:`fit_file`), with the survey-attitude
+  check and held-out scores;
+- the trust rule (:func:`judge`, built on :mod:`seamag._trust`): what ``--strict`` refuses
+  and what may be written;
+- the products: corrected ``x_cal, y_cal, z_cal, f_cal`` columns (:func:`corrected_columns`)
+  and the provenance record (:func:`provenance_of`).
+
+Commands parse their options into :class:`CalibrateOptions`, call these functions and print.
+Nothing here imports click.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import inspect
+import json
+import logging
+import math
+import secrets
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import CalibrationFileError, InputDataError, UsageError
+
+log = logging.getLogger("seamag")
+
+__all__ = [
+    "CalibrateOptions",
+    "Plan",
+    "FileFit",
+    "Verdict",
+    "prepare",
+    "fit_file",
+    "fit_joint",
+    "judge",
+    "corrected_columns",
+    "provenance_of",
+    "reference_from_options",
+    "accepted_settings",
+    "method_path",
+]
+
+#: Settings a stochastic method takes from the options (``--population`` …); refused by name elsewhere.
+STOCHASTIC = ("population", "iterations", "seed", "polish", "variant", "preset", "bounds")
+
+
+@dataclass(frozen=True)
+class CalibrateOptions:
+    """Every option of ``seamag calibrate`` that ``seamag batch`` shares (one source for both).
+
+    Text options are kept as the user typed them (``site="-37.65,50.40,3000"``,
+    ``fix_matrix="cal.json"``); :func:`prepare` parses and checks them once. Units: the
+    data's (``reference``, ``field_ned``, ``f_scale``); angles in degrees.
+    """
+
+    method: str = "lm"
+    reference: float | None = None
+    site: str | None = None
+    date: str | None = None
+    igrf_track: bool = False
+    field_ned: str | Sequence[float] | None = None
+    survey_attitudes: str | None = None
+    population: int | None = None
+    iterations: int | None = None
+    seed: int | None = None
+    polish: bool = False
+    variant: str | None = None
+    preset: str | None = None
+    bounds: str | None = None
+    n_seeds: int = 1
+    columns: str | dict | None = None
+    units: str | None = None
+    fix_matrix: str | None = None
+    model: str = "full"
+    prior: str | None = None
+    tolerances: str | None = None
+    loss: str = "linear"
+    cost: str | None = None
+    f_scale: float | None = None
+    windows: str | None = None
+    holdout: int | None = None
+    drop_missing: bool = False
+    strict: bool = False
+
+    @classmethod
+    def from_mapping(cls, values: dict) -> CalibrateOptions:
+        """The options present in ``values`` (a click ``params`` dict); other keys are ignored."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+    def given(self) -> dict:
+        """Options that differ from the defaults (what a batch's done-marker keys on)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value != f.default:
+                out[f.name] = value if not isinstance(value, (list, tuple)) else list(value)
+        return out
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The checked options: what :func:`fit_file` runs (picklable, for batch workers)."""
+
+    options: CalibrateOptions
+    methods: tuple[str, ...]
+    #: Keyword settings per method, the accepted-settings lookup applied.
+    settings: dict
+    reference: float | None
+    reference_info: dict
+    field_ned: np.ndarray | None
+    attitudes: tuple[float, float] | None
+    #: Seed drawn because none was given (recorded in the calibration's settings), else None.
+    drawn_seed: int | None = None
+
+    @property
+    def joint(self) -> bool:
+        """Whether several inputs are calibrated together (one matrix, one offset per dive)."""
+        return self.methods == ("lm-joint",)
+
+
+@dataclass
+class FileFit:
+    """What :func:`fit_file` found for one input file."""
+
+    path: str
+    survey: Any
+    keep: np.ndarray
+    reference: float | np.ndarray | None
+    results: list
+    holdout_text: list[str] = field(default_factory=list)
+
+    @property
+    def b(self) -> np.ndarray:
+        """The readings used (inside ``--windows``), data units."""
+        return self.survey.b[self.keep]
+
+    @property
+    def t_s(self) -> np.ndarray | None:
+        """Their time, s (None without a time column)."""
+        return None if self.survey.t_s is None else self.survey.t_s[self.keep]
+
+    @property
+    def attitude(self) -> np.ndarray | None:
+        """Their roll, pitch, heading, degrees (None without attitude columns)."""
+        return None if self.survey.attitude is None else self.survey.attitude[self.keep]
+
+    @property
+    def table_reference(self) -> float | np.ndarray:
+        """The reference the report and Table 1 compare with (the estimated one when none was given)."""
+        return self.reference if self.reference is not None else self.results[0].reference.get("total")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The trust rule applied to a command's results (:func:`judge`)."""
+
+    #: Results that may be written and applied (inside the physical region).
+    applicable: tuple
+    #: Why the command fails (exit 4): ``--strict`` problems, or every estimate refused.
+    problems: tuple[str, ...]
+    #: Whether the calibration files may be written (nothing is written that failed ``--strict``).
+    writable: bool
+    strict: bool
+
+    @property
+    def message(self) -> str:
+        """One line for :class:`~seamag.errors.NotTrustworthyError` (empty when trustworthy)."""
+        if not self.problems:
+            return ""
+        why = "not trustworthy under --strict" if self.strict else "refused (outside the physical region)"
+        return f"calibration {why}: " + "; ".join(self.problems)
+
+
+# --------------------------------------------------------------------------------------------
+# Option parsing (text → values), shared by the CLI, batch manifests and Python callers
+# --------------------------------------------------------------------------------------------
+
+
+def reference_from_options(reference: float | None, site: str | None, date: str | None) -> tuple[float | None, dict]:
+    """The reference field from ``--reference`` or ``--site``/``--date`` (nT for IGRF).
+
+    Returns
+    -------
+    value : float or None
+        Total field (the option's unit, or nT from IGRF-14); None: estimated.
+    info : dict
+        The reference record (``kind``: ``constant``, ``igrf`` or ``estimated``; ``total``…).
+    """
+    if reference is not None and site is not None:
+        raise UsageError("give either --reference or --site/--date, not both")
+    if reference is not None:
+        try:
+            value = float(reference)
+        except (TypeError, ValueError):
+            raise UsageError(f"--reference: {reference!r} is not a number") from None
+        if not 0 < value < math.inf:  # also refuses nan and inf
+            raise UsageError("--reference: the field magnitude must be a positive number")
+        return value, {"kind": "constant", "total": value, "source": "--reference"}
+    if site is not None:
+        if date is None:
+            raise UsageError("--site needs --date YYYY-MM-DD (the IGRF changes by tens of nT a year)")
+        from ._igrf import igrf_reference, parse_date, parse_site
+
+        lat, lon, depth = parse_site(site)
+        return igrf_reference(lat, lon, depth, parse_date(date))
+    if date is not None:
+        raise UsageError("--date goes with --site LAT,LON,DEPTH_M")
+    return None, {"kind": "estimated"}
+
+
+def parse_matrix(text: str) -> np.ndarray:
+    """``--fix-matrix``: W from a calibration file (single-matrix modes) or a JSON 3×3 list."""
+    stripped = str(text).strip()
+    if stripped.startswith("["):
+        try:
+            m = np.array(json.loads(stripped), dtype=float)
+        except (json.JSONDecodeError, TypeError, ValueError):
+            raise UsageError(
+                f"--fix-matrix: {text!r} is not a JSON 3×3 list like '[[1,0,0],[0,1,0],[0,0,1]]'"
+            ) from None
+        if m.shape != (3, 3):
+            raise UsageError(f"--fix-matrix: need a 3×3 list, got shape {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise UsageError("--fix-matrix: the matrix must be finite")
+        return m
+    from ._calibration import load_calibration
+
+    return np.asarray(load_calibration(stripped).matrix, dtype=float)
+
+
+def parse_pair(text: str, name: str) -> tuple[float, float]:
+    """``PITCH,ROLL`` (degrees) for ``--survey-attitudes``."""
+    try:
+        a, b = (float(v) for v in str(text).split(","))
+    except ValueError:
+        raise UsageError(f"{name}: expected two numbers 'PITCH,ROLL' in degrees, got {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise UsageError(f"{name}: the angles must be finite, got {text!r}")
+    return a, b
+
+
+def parse_triple(text: str | Sequence[float], name: str) -> np.ndarray:
+    """``N,E,D`` (data units) for ``--field-ned``."""
+    try:
+        parts = str(text).split(",") if isinstance(text, str) else list(text)
+        v = np.array([float(x) for x in parts])
+    except (TypeError, ValueError):
+        v = np.array([])
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise UsageError(f"{name}: expected three finite numbers N,E,D, got {text!r}")
+    return v
+
+
+def parse_tolerances(text: str, option: str = "--tolerances") -> dict:
+    """``scale=S,nonorthogonality_deg=A,offset=H`` as a dict of floats."""
+    out = {}
+    for part in filter(None, (p.strip() for p in str(text).split(","))):
+        key, _, value = part.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise UsageError(
+                f"{option}: {part!r} is not KEY=NUMBER (keys: scale, nonorthogonality_deg, offset)"
+            ) from None
+    return out
+
+
+def decimals(cal) -> int:
+    """Decimals that resolve ~3e-7 of the field whatever the unit (2 for nT, 5 for µT, 7 for gauss)."""
+    total = cal.reference.get("total")
+    try:
+        total = abs(float(total))
+    except (TypeError, ValueError):
+        return 2
+    if not math.isfinite(total) or total == 0:
+        return 2
+    return int(min(9, max(0, 6 - math.floor(math.log10(total)))))
+
+
+def accepted_settings(cls) -> set[str]:
+    """Keyword settings an estimator class takes (its ``__init__``'s parameters)."""
+    return set(inspect.signature(cls.__init__).parameters) - {"self"}
+
+
+def method_path(output: str, method: str) -> str:
+    """``cal.json`` → ``cal.<method>.json`` (one file per method under ``--method all``)."""
+    p = Path(output)
+    return str(p.with_name(f"{p.stem}.{method}{p.suffix or '.json'}"))
+
+
+# --------------------------------------------------------------------------------------------
+# prepare: every option checked before any work
+# --------------------------------------------------------------------------------------------
+
+
+def _positive_int(value: Any, option: str) -> int | None:
+    import operator
+
+    if value is None:
+        return None
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise UsageError(f"{option}: need a whole number, not {value!r}") from None
+    if n < 1:
+        raise UsageError(f"{option}: need at least 1, got {n}")
+    return n
+
+
+def _refuse_for_joint(opts: CalibrateOptions) -> None:
+    """Options a joint fit (several inputs) cannot honour are refused by name, never ignored."""
+    unsupported = {
+        "--method": opts.method not in ("lm",),
+        "--igrf-track": opts.igrf_track,
+        "--population": opts.population is not None,
+        "--iterations": opts.iterations is not None,
+        "--seed": opts.seed is not None,
+        "--polish": opts.polish,
+        "--variant": opts.variant is not None,
+        "--preset": opts.preset is not None,
+        "--bounds": opts.bounds is not None,
+        "--seeds": opts.n_seeds != 1,
+        "--fix-matrix": opts.fix_matrix is not None,
+        "--model": opts.model != "full",
+        "--prior": opts.prior is not None,
+        "--tolerances": opts.tolerances is not None,
+        "--loss": opts.loss != "linear",
+        "--cost": opts.cost is not None,
+        "--f-scale": opts.f_scale is not None,
+        "--field-ned": opts.field_ned is not None,
+        "--survey-attitudes": opts.survey_attitudes is not None,
+        "--holdout": opts.holdout is not None,
+    }
+    bad = [name for name, used in unsupported.items() if used]
+    if bad:
+        what = f"--method {opts.method}" if bad == ["--method"] else ", ".join(bad)
+        raise UsageError(
+            f"{what}: not available for a joint calibration of several inputs (one shared matrix by lm, one "
+            "offset per dive); calibrate the files one at a time, or use seamag batch"
+        )
+    if opts.reference is None and opts.site is None:
+        raise UsageError("several inputs are calibrated jointly and need --reference or --site/--date")
+
+
+def prepare(opts: CalibrateOptions, *, n_inputs: int = 1) -> Plan:
+    """Check every option and turn it into values, before any file is read.
+
+    Parameters
+    ----------
+    opts : CalibrateOptions
+    n_inputs : int
+        Number of input files given together: more than one is a joint calibration.
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    UsageError
+        An unknown method, a setting the method does not take, a malformed value, or
+        options that contradict each other.
+    CalibrationFileError
+        ``--fix-matrix`` or ``--prior`` names a file that is not a usable calibration.
+    """
+    from .estimators import METHODS
+
+    method = str(opts.method)
+    if method != "all" and method not in METHODS:
+        raise UsageError(f"--method: unknown method {method!r}; choose one of {', '.join(METHODS)} or all")
+    population = _positive_int(opts.population, "--population")
+    iterations = _positive_int(opts.iterations, "--iterations")
+    n_seeds = _positive_int(opts.n_seeds, "--seeds") or 1
+    if opts.holdout is not None and _positive_int(opts.holdout, "--holdout") < 2:
+        raise UsageError(f"--holdout: need at least 2 time blocks, got {opts.holdout}")
+    if opts.f_scale is not None and not (isinstance(opts.f_scale, (int, float)) and 0 < opts.f_scale < math.inf):
+        raise UsageError(f"--f-scale: need a positive number (data units), got {opts.f_scale!r}")
+    if n_inputs > 1:
+        _refuse_for_joint(opts)
+        ref_value, ref_info = reference_from_options(opts.reference, opts.site, opts.date)
+        return Plan(opts, ("lm-joint",), {}, ref_value, ref_info, None, None)
+
+    if opts.igrf_track:
+        if opts.reference is not None or opts.site is not None:
+            raise UsageError("--igrf-track takes the reference from the file: give no --reference or --site")
+        ref_value, ref_info = None, {"kind": "igrf-track", "model": "IGRF-14", "units": "nT"}
+    else:
+        ref_value, ref_info = reference_from_options(opts.reference, opts.site, opts.date)
+    field_vec = parse_triple(opts.field_ned, "--field-ned") if opts.field_ned is not None else None
+    attitudes = parse_pair(opts.survey_attitudes, "--survey-attitudes") if opts.survey_attitudes else None
+    if attitudes is not None and field_vec is None and ref_info.get("field_ned") is None:
+        raise UsageError("--survey-attitudes needs the field vector: give --site/--date or --field-ned")
+
+    common: dict[str, Any] = {}
+    if opts.fix_matrix is not None:
+        common["fix_matrix"] = parse_matrix(opts.fix_matrix)
+    if opts.model != "full":
+        common["model"] = opts.model
+    if opts.prior is not None:
+        from ._calibration import load_calibration
+
+        load_calibration(opts.prior)  # a missing or damaged prior fails here, before any work
+        common["prior"] = opts.prior
+    if opts.tolerances is not None:
+        common["tolerances"] = parse_tolerances(opts.tolerances)
+    if opts.loss != "linear":
+        common["loss"] = opts.loss
+    if opts.f_scale is not None:
+        common["f_scale"] = float(opts.f_scale)
+    if opts.cost is not None:
+        common["cost"] = opts.cost
+
+    methods = tuple(m for m in METHODS if m != "vector") if method == "all" else (method,)
+    stochastic = {
+        "population": population,
+        "iterations": iterations,
+        "seed": opts.seed,
+        "polish": opts.polish or None,
+        "variant": opts.variant,
+        "preset": opts.preset,
+        "bounds": None if opts.bounds is None else parse_tolerances(opts.bounds, "--bounds"),
+    }
+    drawn = None
+    if opts.seed is None and any("seed" in accepted_settings(METHODS[m]) for m in methods):
+        # A stochastic run without --seed still gets one, recorded in the file: it can be reproduced.
+        drawn = secrets.randbelow(2**31)
+        stochastic["seed"] = drawn
+    settings: dict[str, dict] = {}
+    for name in methods:
+        accepted = accepted_settings(METHODS[name])
+        if n_seeds > 1 and "seed" not in accepted and len(methods) == 1:
+            raise UsageError(f"--seeds: method {name!r} is not stochastic (pso, ga, psoga are)")
+        kwargs = dict(common)
+        for key, value in stochastic.items():
+            if value is None:
+                continue
+            if key in accepted:
+                kwargs[key] = value
+            elif len(methods) == 1 and not (key == "seed" and drawn is not None):
+                raise UsageError(f"--{key}: method {name!r} takes no {key}")
+        if name == "vector":  # the settings calibrate_vector takes
+            extra = sorted(set(kwargs) - {"fix_matrix", "loss", "f_scale"})
+            if extra and len(methods) == 1:
+                raise UsageError(f"--{extra[0].replace('_', '-')}: method 'vector' takes no {extra[0]}")
+            kwargs = {k: v for k, v in kwargs.items() if k in ("fix_matrix", "loss", "f_scale")}
+        elif len(methods) > 1:
+            kwargs = {k: v for k, v in kwargs.items() if k in accepted}
+        else:
+            unknown = sorted(k for k in kwargs if k not in accepted and k not in _PIPELINE_SETTINGS)
+            if unknown:
+                raise UsageError(f"--{unknown[0].replace('_', '-')}: method {name!r} takes no {unknown[0]}")
+        settings[name] = kwargs
+    return Plan(opts, methods, settings, ref_value, ref_info, field_vec, attitudes, drawn)
+
+
+#: Settings the shared pipeline (``seamag.calibrate``) handles for every method.
+_PIPELINE_SETTINGS = frozenset({"fix_matrix", "model", "prior", "tolerances", "loss", "f_scale", "cost"})
+
+
+# --------------------------------------------------------------------------------------------
+# Reading one input
+# --------------------------------------------------------------------------------------------
+
+
+def data_units(inputs: Sequence[str], surveys: Sequence[Any]) -> str:
+    """The readings' unit, the same for every input (declared, or from the column names)."""
+    from ._units import same_unit
+
+    first = surveys[0]
+    for p, sv in zip(inputs[1:], surveys[1:]):
+        if not same_unit(sv.units, first.units):
+            raise UsageError(
+                f"{inputs[0]} is in {first.units} but {p} is in {sv.units} (--units, else the column names' "
+                "unit, else nT); calibrate files in one unit together"
+            )
+    return first.units
+
+
+def reference_in_units(ref_value, ref_info: dict, units: str, where: str) -> tuple[float | None, dict]:
+    """The reference value and record converted to the data's unit (IGRF: nT → ``units``)."""
+    from ._units import reference_in_units as convert
+
+    try:
+        value, info = convert(ref_value, ref_info, units)
+    except UsageError as exc:  # name the file whose unit (option or column names) it is
+        raise UsageError(f"{where}: {exc}") from None
+    return (float(value) if value is not None else None), info
+
+
+def read_input(path: str, opts: CalibrateOptions):
+    """Read one calibration record (``--columns``, ``--units``, ``--drop-missing``), warning about time."""
+    from .io import read_table
+
+    survey = read_table(path, columns=opts.columns, units=opts.units, allow_missing=opts.drop_missing)
+    if survey.dropped_rows:
+        rows = survey.dropped_rows
+        log.warning(
+            "%s: dropped %d rows with missing values (rows %s%s)",
+            path, len(rows), ", ".join(map(str, rows[:10])), ", ..." if len(rows) > 10 else "",
+        )  # fmt: skip
+    check_time(path, survey)
+    return survey
+
+
+def check_time(path: str, survey) -> None:
+    """Warn about time that goes backwards, repeats or has gaps (calibrating needs none of it).
+
+    The samples are kept as recorded: the calibration uses the readings, not their order.
+    Time windows and the Table-1 sample do need increasing time (see :func:`select_windows`).
+    """
+    t = survey.t_s
+    if t is None or t.size < 2:
+        return
+    dt = np.diff(t)
+    rows = survey.row_numbers
+    for mask, words in ((dt < 0, "goes backwards"), (dt == 0, "repeats")):
+        hits = np.flatnonzero(mask)
+        if hits.size:
+            log.warning(
+                "%s: time %s at %d row(s) (first row %d); the samples are kept as recorded",
+                path, words, hits.size, rows[hits[0] + 1],
+            )  # fmt: skip
+    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 0.0
+    gaps = np.flatnonzero(dt > 10 * step) if step > 0 else np.array([], int)
+    if gaps.size:
+        worst = gaps[np.argmax(dt[gaps])]
+        log.warning(
+            "%s: %d gap(s) in time longer than 10 × the median step of %.3g s (longest %.3g s, before row %d); "
+            "kept: the calibration does not need continuous data",
+            path, gaps.size, step, dt[worst], rows[worst + 1],
+        )  # fmt: skip
+
+
+def select_windows(path: str, survey, windows: str | None) -> np.ndarray:
+    """Rows inside ``--windows`` (all rows without it)."""
+    from .io._windows import read_windows, window_mask
+
+    n = survey.b.shape[0]
+    if windows is None:
+        return np.ones(n, bool)
+    if survey.t_s is None:
+        raise UsageError(f"--windows: {path} has no time column to match windows against (see --columns t=COL)")
+    back = np.flatnonzero(np.diff(survey.t_s) < 0)
+    if back.size:
+        raise InputDataError(
+            f"{path}: row {survey.row_numbers[back[0] + 1]}: time goes backwards, so time windows would match "
+            f"several parts of the record; fix or sort the time column, or leave --windows out"
+        )
+    keep = window_mask(survey.t_s, read_windows(windows))
+    if keep.sum() == 0:
+        raise InputDataError(f"{path}: the windows in {windows} leave no samples")
+    log.info("%s: %d of %d samples inside the windows", path, int(keep.sum()), n)
+    return keep
+
+
+def track_reference(path: str, survey, date: str | None) -> np.ndarray:
+    """IGRF-14 total field per sample from the file's position and time columns, in ``survey.units``."""
+    from ._igrf import igrf_track, parse_date
+    from ._units import nt_per_unit
+
+    nt_per_unit(survey.units, what=f"{path}: the IGRF-14 reference (--igrf-track)")  # refuse counts, V early
+    if survey.position is None:
+        raise UsageError(f"{path}: --igrf-track needs lat, lon and depth columns (see --columns)")
+    if survey.time is not None:
+        times = survey.time
+    elif survey.t_s is not None and date is not None:
+        start = np.datetime64(parse_date(date).isoformat(), "ns")
+        times = start + (np.asarray(survey.t_s) * 1e9).astype("timedelta64[ns]")
+    else:
+        raise UsageError(f"{path}: --igrf-track needs absolute timestamps, or --date for a time column in seconds")
+    lat, lon, depth = survey.position.T
+    total_nt = np.asarray(igrf_track(lat, lon, depth, times).total, dtype=float)
+    return total_nt / nt_per_unit(survey.units)
+
+
+def check_prior_units(prior: str, survey, path: str) -> None:
+    """A ``--prior`` calibration must be in the data's unit (its offset and sigmas are in it)."""
+    from ._calibration import load_calibration
+    from ._units import check_same_units, declared_by
+
+    check_same_units(
+        load_calibration(prior).units,
+        survey.units,
+        calibration=f"--prior {prior}",
+        data=str(path),
+        declared_by=declared_by(survey),
+    )
+
+
+def provenance_of(path: str, survey, keep: np.ndarray, *, windows: str | None = None, command: str | None = None):
+    """The provenance record of a calibration of ``path`` (file, hash, rows used, command line)."""
+    if command is None:
+        command = "seamag " + " ".join(sys.argv[1:]) if sys.argv else "seamag calibrate"
+    return {
+        "input": {
+            "path": str(path),
+            "name": Path(path).name,
+            "sha256": survey.sha256,
+            "rows": survey.n_rows_read,
+            "samples_used": int(np.count_nonzero(keep)),
+            "dropped_rows": list(survey.dropped_rows),
+            "columns": survey.columns,
+            "windows": str(windows) if windows else None,
+        },
+        "command": command,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Fitting
+# --------------------------------------------------------------------------------------------
+
+#: ``progress(method, units, total)``: a context manager yielding a ``callback`` or None.
+ProgressFactory = Callable[[str, str, "int | None"], Any]
+
+
+def _no_progress(method: str, units: str, total: int | None):
+    return contextlib.nullcontext(None)
+
+
+def fit_file(
+    plan: Plan,
+    path: str,
+    *,
+    progress: ProgressFactory | None = None,
+    command: str | None = None,
+    quiet_warnings: bool = True,
+) -> FileFit:
+    """Read ``path`` and fit every method of ``plan`` to it.
+
+    Parameters
+    ----------
+    plan : Plan
+        From :func:`prepare`.
+    path : str
+        The calibration record.
+    progress : callable, optional
+        ``progress(method, units, total)`` → context manager yielding a callback (or None).
+    command : str, optional
+        Recorded as ``provenance["command"]`` (default: this process's command line).
+    quiet_warnings : bool
+        Silence Python warnings during the fit (their text is in each result's ``warnings``).
+
+    Returns
+    -------
+    FileFit
+    """
+    from ._calibrate import calibrate as run_calibration
+    from .estimators import METHODS
+
+    opts = plan.options
+    survey = read_input(path, opts)
+    units = survey.units
+    ref_value, ref_info = reference_in_units(plan.reference, dict(plan.reference_info), units, where=path)
+    field_vec = plan.field_ned
+    if field_vec is None and ref_info.get("field_ned") is not None:
+        field_vec = np.array(ref_info["field_ned"], dtype=float)
+    keep = select_windows(path, survey, opts.windows)
+    b = survey.b[keep]
+    _check_magnitudes(path, b)
+    if opts.igrf_track:
+        ref_value = track_reference(path, survey, opts.date)[keep]
+        ref_info.update(total=float(np.mean(ref_value)), units=units, converted_from="nT")
+    if opts.prior is not None:
+        check_prior_units(opts.prior, survey, path)
+    prov = provenance_of(path, survey, keep, windows=opts.windows, command=command)
+    if plan.drawn_seed is not None:
+        prov["seed_drawn"] = plan.drawn_seed  # no --seed was given: this one reproduces the run
+    attitude = None if survey.attitude is None else survey.attitude[keep]
+    fit = FileFit(str(path), survey, keep, ref_value, [])
+    progress = progress or _no_progress
+    for name in plan.methods:
+        kwargs = dict(plan.settings[name])
+        accepted = accepted_settings(METHODS[name])
+        if name == "vector":
+            cal = _fit_vector(path, survey, keep, field_vec, ref_value, units, prov, kwargs)
+        else:
+            total = kwargs.get("iterations", 200) if "iterations" in accepted else None
+            with _silenced(quiet_warnings), progress(name, units, total) as callback:
+                if callback is not None and "callback" in accepted:
+                    kwargs["callback"] = callback
+                run = _guarded(path, run_calibration)
+                common = dict(reference=ref_value, method=name, units=units, provenance=prov, field_ned=field_vec)
+                cal = run(b, attitude=attitude, **common, **kwargs)
+                if opts.n_seeds > 1 and "seed" in accepted:
+                    again = functools.partial(run, b, attitude=attitude, **common)
+                    cal = _over_seeds(cal, opts.n_seeds, kwargs, again)
+        if ref_info["kind"] != "estimated":
+            cal = cal.with_updates(reference={**cal.reference, **ref_info})
+        if plan.attitudes is not None:
+            from ._uncertainty import attitude_uncertainty
+
+            check = attitude_uncertainty(cal, field_vec, pitch_deg=plan.attitudes[0], roll_deg=plan.attitudes[1])
+            cal = cal.with_updates(uncertainty={**cal.uncertainty, "survey_attitudes": check})
+        if opts.holdout is not None:
+            cal, text = _with_holdout(cal, name, fit, ref_value, kwargs, field_vec, units, opts.holdout)
+            fit.holdout_text.append(text if len(plan.methods) == 1 else f"{name}: {text}")
+        fit.results.append(cal)
+    return fit
+
+
+def _check_magnitudes(path: str, b: np.ndarray) -> None:
+    """Readings so large that their squares overflow (1e300) cannot be calibrated: a data error, not a crash."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        big = np.flatnonzero(~np.isfinite(np.einsum("ij,ij->i", b, b)) | np.any(np.abs(b) > 1e150, axis=1))
+    if big.size:
+        raise InputDataError(
+            f"{path}: {big.size} reading(s) have magnitudes near the floating-point limit (first at sample "
+            f"{big[0] + 1}: {np.abs(b[big[0]]).max():.3g}); check the unit and the column choice (--columns), or "
+            "remove those rows"
+        )
+
+
+@contextlib.contextmanager
+def _silenced(quiet: bool):
+    import threading
+    import warnings
+
+    if quiet and threading.current_thread() is threading.main_thread():  # catch_warnings is not thread-safe
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the same cautions are in cal.warnings
+            yield
+    else:
+        yield
+
+
+def _guarded(path: str, run: Callable) -> Callable:
+    """``run`` with the library's data errors naming the file, and numerical breakdowns as data errors."""
+
+    def wrapped(*args, **kwargs):
+        try:
+            return run(*args, **kwargs)
+        except CalibrationFileError:
+            raise
+        except InputDataError as exc:  # name the file: the library only knows the arrays
+            raise type(exc)(f"{path}: {exc}") from None
+        except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+            raise InputDataError(
+                f"{path}: the fit broke down numerically ({type(exc).__name__}: {exc}); check the readings' "
+                "unit and range, and that the record turns through several headings"
+            ) from None
+
+    return wrapped
+
+
+def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwargs):
+    from .estimators._vector import calibrate_vector
+
+    if survey.attitude is None:
+        raise UsageError(f"{path}: --method vector needs roll, pitch and heading columns (see --columns)")
+    run = _guarded(path, calibrate_vector)
+    return run(
+        survey.b[keep],
+        survey.attitude[keep],
+        field_ned=field_vec,
+        estimate_field=field_vec is None,
+        reference=ref_value if field_vec is None else None,
+        units=units,
+        provenance=provenance,
+        **{k: v for k, v in kwargs.items() if k in ("fix_matrix", "loss", "f_scale")},
+    )
+
+
+def _over_seeds(cal, n_seeds: int, kwargs: dict, run: Callable):
+    """``cal`` with the histories of ``n_seeds`` runs (its seed and the next ones) for Fig. 10/11 over seeds."""
+    from .estimators._swarm import seed_histories
+
+    first = int(kwargs["seed"])
+    log.info(
+        "%s: %d more seeds (%d … %d) for the convergence figures",
+        cal.method,
+        n_seeds - 1,
+        first + 1,
+        first + n_seeds - 1,
+    )
+    others = [run(**{**kwargs, "seed": first + k, "callback": None}) for k in range(1, n_seeds)]
+    history = {**(cal.fit.get("history") or {}), "over_seeds": seed_histories([cal, *others])}
+    return cal.with_updates(fit={**cal.fit, "history": history})
+
+
+def _with_holdout(cal, name, fit: FileFit, ref_value, kwargs, field_vec, units, blocks):
+    """``--holdout K``: seamag.holdout_check for this method, recorded in ``cal.metrics["holdout"]``."""
+    from ._holdout import holdout_check
+
+    settings = {k: v for k, v in kwargs.items() if k != "callback"}
+    if name == "vector":
+        settings["estimate_field"] = field_vec is None
+    try:
+        res = holdout_check(
+            fit.b, ref_value, method=name, blocks=blocks, attitude=fit.attitude, field_ned=field_vec, units=units,
+            **settings,
+        )  # fmt: skip
+    except UsageError as exc:
+        raise UsageError(f"--holdout: {exc}") from None
+    except InputDataError as exc:
+        raise type(exc)(f"{fit.path}: {exc}") from None
+    return cal.with_updates(metrics={**cal.metrics, "holdout": res.to_dict()}), res.describe(decimals(cal))
+
+
+def fit_joint(plan: Plan, paths: Sequence[str]):
+    """Several inputs, one sensor: :func:`seamag.calibrate_dives` on every file's windows.
+
+    Returns
+    -------
+    JointCalibration
+        With each dive's provenance (file, hash, rows used) and the reference record.
+    """
+    from ._dives import calibrate_dives
+
+    opts = plan.options
+    surveys = [read_input(p, opts) for p in paths]
+    units = data_units(list(paths), surveys)
+    ref_value, ref_info = reference_in_units(plan.reference, dict(plan.reference_info), units, where=paths[0])
+    selections = [select_windows(p, sv, opts.windows) for p, sv in zip(paths, surveys)]
+    for p, sv, k in zip(paths, surveys, selections):
+        _check_magnitudes(p, sv.b[k])
+    names = [Path(p).name for p in paths]
+    run = _guarded(paths[0], calibrate_dives)
+    joint = run([(sv.b[k], ref_value) for sv, k in zip(surveys, selections)], names=names, units=units)
+    dives = []
+    for p, sv, k, cal in zip(paths, surveys, selections, joint.calibrations):
+        prov = {**cal.provenance, **provenance_of(p, sv, k, windows=opts.windows)}
+        dives.append(cal.with_updates(reference={**cal.reference, **ref_info}, provenance=prov))
+    return replace(joint, calibrations=tuple(dives))
+
+
+# --------------------------------------------------------------------------------------------
+# The trust rule and the products
+# --------------------------------------------------------------------------------------------
+
+
+def judge(results: Sequence[Any], *, strict: bool) -> Verdict:
+    """Apply the trust rule (:mod:`seamag._trust`) to a command's results.
+
+    A refused estimate (outside the physical region) is never written; alone it fails the
+    command. Under ``strict`` any problem of :func:`seamag._trust.trust_problems` fails the
+    command (exit 4) and nothing is written.
+    """
+    from ._trust import refusal, trust_problems
+
+    several = len(results) > 1
+    problems: list[str] = []
+    if strict:
+        for cal in results:
+            for problem in trust_problems(cal, cal.uncertainty.get("survey_attitudes")):
+                problems.append(f"{cal.method}: {problem}" if several else problem)
+    applicable = tuple(cal for cal in results if not refusal(cal))
+    writable = not problems
+    if not applicable and not problems:
+        problems = [f"{cal.method}: " + "; ".join(refusal(cal)) for cal in results]
+    return Verdict(applicable, tuple(problems), writable, strict)
+
+
+def corrected_columns(cal, b: np.ndarray, **context: Any) -> dict[str, np.ndarray]:
+    """``x_cal, y_cal, z_cal, f_cal`` of raw readings ``b`` (n, 3), in the data's units.
+
+    ``context`` passes what a piecewise calibration needs to choose its piece
+    (``t_s``: time of each reading, s; ``dive``: the record's name).
+    """
+    corrected = cal.apply(b, **context) if context else cal.apply(b)
+    return {
+        "x_cal": corrected[:, 0],
+        "y_cal": corrected[:, 1],
+        "z_cal": corrected[:, 2],
+        "f_cal": np.linalg.norm(corrected, axis=1),
+    }

@@ -1,0 +1,52 @@
+"""``seamag apply``: a calibration file applied to a record, streamed in chunks."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+from ._app import cli
+from ._options import columns_option, overwrite_option, units_option, verbosity_options
+
+log = logging.getLogger("seamag")
+
+
+@cli.command()
+@click.argument("calibration", type=click.Path(dir_okay=False))
+@click.argument("input", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Corrected CSV to write.")
+@columns_option
+@click.option(
+    "--drop-missing", is_flag=True, help="Keep rows with missing values, leaving their corrected cells empty."
+)
+@units_option
+@overwrite_option
+@verbosity_options
+def apply(calibration, input, output, columns, drop_missing, units, overwrite):
+    """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
+
+    Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
+    else its column names, else nT) must be the calibration's: another unit is refused (exit 3).
+    """
+    from .._calibration import load_calibration
+    from .._units import check_data_units
+    from .._workflow import corrected_columns
+    from ..io import append_columns, plan_outputs
+
+    plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
+    cal = load_calibration(calibration)
+    checked = []
+
+    def compute(chunk):
+        if not checked:  # the first chunk: before anything is written
+            check_data_units(
+                cal.units, chunk, reference_total=cal.reference.get("total"), calibration=calibration, data=input
+            )
+            checked.append(True)
+        return corrected_columns(cal, chunk.b)
+
+    append_columns(
+        input, output, compute, columns=columns, units=units, overwrite=overwrite, allow_missing=drop_missing
+    )
+    log.info("wrote %s", output)

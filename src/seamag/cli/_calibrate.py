@@ -1,0 +1,197 @@
+"""``seamag calibrate``: parse the options, call the workflow (:mod:`seamag._workflow`), print."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import click
+
+from ._app import cli
+from ._options import calibrate_options, json_option, overwrite_option, verbosity_options
+
+log = logging.getLogger("seamag")
+
+
+@cli.command()
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@calibrate_options
+@click.option(
+    "--seeds",
+    "n_seeds",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Run pso, ga, psoga with N seeds (--seed, +1, ...): the report draws Fig. 10/11 as median and IQR "
+    "band; the calibration kept is the first seed's.",
+)
+@click.option(
+    "--convergence-axis",
+    type=click.Choice(["iterations", "evaluations"]),
+    default="iterations",
+    show_default=True,
+    help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
+)
+@click.option(
+    "--holdout",
+    type=click.IntRange(min=2),
+    default=None,
+    metavar="K",
+    help="Also score the method on K contiguous time blocks, each fitted on the others "
+    "(|B| error and, with attitude columns, the vector residual); recorded as metrics.holdout.",
+)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="Write the calibration file here.")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None, help="Write an HTML report.")
+@click.option("--table1", "show_table1", is_flag=True, help="With --method all: also print the Table-1 sample.")
+@json_option
+@overwrite_option
+@verbosity_options
+@click.pass_context
+def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, as_json, overwrite, **options):
+    """Estimate a correction from a calibration manoeuvre in INPUT (CSV/text with a header).
+
+    Several INPUT files are calibrated jointly: one sensor matrix, one hard-iron offset per dive,
+    written as one per-dive calibration file that apply and report read (--dive picks the offset).
+
+    Example: seamag calibrate dive3.csv --site -37.65,50.40,3000 --date 2019-01-01 -o dive3.cal.json
+    """
+    from .._workflow import CalibrateOptions, fit_file, judge, prepare
+    from ..errors import NotTrustworthyError
+    from ._progress import progress_factory
+
+    opts = CalibrateOptions.from_mapping(options)
+    plan = prepare(opts, n_inputs=len(inputs))
+    outputs = _plan(plan, inputs, output, report_path, overwrite)
+    if plan.joint:
+        return _calibrate_joint(plan, inputs, output, overwrite, as_json)
+    fit = fit_file(plan, inputs[0], progress=progress_factory(ctx))
+    verdict = judge(fit.results, strict=opts.strict)
+    written = _write_calibrations(fit.results, outputs, verdict, overwrite)
+    if report_path and verdict.applicable:
+        _write_report(report_path, fit, verdict.applicable, overwrite, convergence_axis)
+    elif report_path:
+        log.warning("%s not written: every estimate was refused", report_path)
+    _print(fit, verdict, as_json, show_table1)
+    if not as_json:
+        if output is None:
+            click.echo("(no calibration file written: add -o CAL.json to keep it)")
+        elif not written:
+            click.echo(f"(no calibration file written: {verdict.message or 'every estimate was refused'})")
+    if verdict.problems:
+        raise NotTrustworthyError(f"{inputs[0]}: {verdict.message}")
+
+
+def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
+    """Every output checked against every input before any work (:func:`seamag.io.plan_outputs`)."""
+    from .._workflow import method_path
+    from ..errors import UsageError
+    from ..io import plan_outputs
+
+    opts = plan.options
+    if plan.joint and report_path is not None:
+        raise UsageError(
+            "--report: a report shows one record; for several inputs report each dive on its own "
+            "(seamag report CAL.json DIVE.csv)"
+        )
+    outputs = []
+    if output is not None:
+        outputs = [output] if len(plan.methods) == 1 else [method_path(output, m) for m in plan.methods]
+    matrix_file = opts.fix_matrix if opts.fix_matrix and not opts.fix_matrix.strip().startswith("[") else None
+    plan_outputs(
+        inputs=[*inputs, opts.windows, opts.prior, matrix_file], outputs=[*outputs, report_path], overwrite=overwrite
+    )
+    return outputs
+
+
+def _write_calibrations(results, outputs, verdict, overwrite) -> list[str]:
+    """The calibration files that the trust rule lets through (none under a failed --strict)."""
+    from .._trust import refusal
+
+    if not verdict.writable:
+        if outputs:  # scripts must not pick up a calibration that failed --strict
+            log.warning("calibration file(s) not written: not trustworthy under --strict")
+        return []
+    written = []
+    for cal, path in zip(results, outputs):
+        if refusal(cal):
+            log.warning("%s not written: the %s estimate is outside the physical region", path, cal.method)
+            continue
+        cal.save(path, overwrite=overwrite)
+        log.info("wrote %s", path)
+        written.append(path)
+    return written
+
+
+def _write_report(path, fit, calibrations, overwrite, convergence_axis) -> None:
+    from ..report import write_report
+
+    write_report(
+        path,
+        b_raw=fit.b,
+        calibrations=list(calibrations),
+        reference=fit.table_reference,
+        t_s=fit.t_s,
+        attitude=fit.attitude,
+        input_name=Path(fit.path).name,
+        overwrite=overwrite,
+        convergence_axis=convergence_axis,
+    )
+    log.info("wrote %s", path)
+
+
+def _print(fit, verdict, as_json: bool, show_table1: bool) -> None:
+    """The results on stdout: one summary, or the method comparison (and Table 1 on request)."""
+    from .._tables import format_comparison, format_summary, format_table1, summary_of, table1
+    from .._workflow import decimals
+    from ._options import echo_json
+
+    results, label, applicable = fit.results, Path(fit.path).name, verdict.applicable
+    if as_json:
+        if len(results) == 1:
+            echo_json(summary_of(results[0]))
+        else:
+            rows = table1(fit.b, list(applicable), fit.table_reference, fit.t_s) if applicable else []
+            echo_json({"results": [summary_of(c) for c in results], "table1": rows})
+        return
+    if len(results) == 1:
+        click.echo(format_summary(results[0], label))
+    else:
+        click.echo(format_comparison(results, label))
+        if show_table1 and applicable:
+            rows = table1(fit.b, list(applicable), fit.table_reference, fit.t_s)
+            click.echo("\n" + format_table1(rows, results[0].units, max(1, decimals(results[0]) - 1)))
+        elif show_table1:
+            click.echo("\n(no Table 1: every estimate was refused)")
+        elif applicable:
+            click.echo("(--table1 prints the Table-1 sample; --report draws the figures)")
+    for text in fit.holdout_text:
+        click.echo(text)
+
+
+def _calibrate_joint(plan, inputs, output, overwrite, as_json) -> None:
+    """Several dives, one sensor: one matrix, one offset per dive."""
+    import json
+
+    from .._tables import format_joint
+    from .._workflow import fit_joint
+    from ..errors import NotTrustworthyError
+    from ..io import atomic_write
+    from ._options import echo_json
+
+    joint = fit_joint(plan, inputs)
+    doc = joint.summary()
+    problems = []
+    if plan.options.strict and joint.consistency["p_value"] < 0.01:
+        problems.append(joint.consistency["verdict"])
+    if output is not None and not problems:
+        with atomic_write(output, overwrite=overwrite) as fh:
+            fh.write(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        log.info("wrote %s", output)
+    elif output is not None:
+        log.warning("%s not written: not trustworthy under --strict", output)
+    if as_json:
+        echo_json(doc)
+    else:
+        click.echo(format_joint(joint, joint.calibrations[0].units))
+    if problems:
+        raise NotTrustworthyError(f"{inputs[0]}...: not trustworthy under --strict: " + "; ".join(problems))

@@ -1,0 +1,37 @@
+"""``seamag demo``: the paper's dive end to end, on simulated data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ._app import cli
+from ._options import overwrite_option, seed_option, verbosity_options
+
+
+@cli.command()
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default="seamag-demo",
+    show_default=True,
+    help="Folder for the demo's files.",
+)
+@seed_option
+@overwrite_option
+@verbosity_options
+@click.pass_context
+def demo(ctx, out_dir, seed, overwrite):
+    """Simulate the paper's dive, calibrate it, check it on a survey, and write the files to --out."""
+    from .._demo import run_demo
+    from ._progress import progress_factory, status
+
+    def step(message: str):
+        return status(ctx, message)
+
+    text = run_demo(
+        Path(out_dir), seed=0 if seed is None else seed, overwrite=overwrite, progress=progress_factory(ctx), step=step
+    )
+    click.echo(text)

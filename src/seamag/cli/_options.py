@@ -1,0 +1,270 @@
+"""Options and click types shared by several commands: defined once, used by every command.
+
+Each ``*_option`` is a decorator; ``calibrate_options`` is the whole set that
+``seamag calibrate`` and ``seamag batch`` share (batch = calibrate over many files).
+Values are checked where click can (ranges, choices: exit 2 before any work); the rest
+by :func:`seamag._workflow.prepare`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import click
+
+__all__ = [
+    "overwrite_option",
+    "json_option",
+    "columns_option",
+    "seed_option",
+    "units_option",
+    "reference_options",
+    "calibrate_options",
+    "verbosity_options",
+    "quiet_from",
+    "echo_json",
+    "FINITE",
+    "POSITIVE",
+    "COUNT",
+]
+
+
+class _Finite(click.ParamType):
+    """A float that is finite (``nan``/``inf`` are usage errors), optionally > 0."""
+
+    name = "number"
+
+    def __init__(self, positive: bool = False) -> None:
+        self.positive = positive
+
+    def convert(self, value, param, ctx):  # noqa: D102 - click's own method
+        if isinstance(value, float):
+            number = value
+        else:
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                self.fail(f"{value!r} is not a number", param, ctx)
+        if self.positive and not (0 < number < math.inf):  # nan fails the comparison too
+            self.fail(f"need a positive number, not {value!r}", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return number
+
+
+#: A finite float; a positive finite float; a whole number ≥ 1.
+FINITE = _Finite()
+POSITIVE = _Finite(positive=True)
+COUNT = click.IntRange(min=1)
+
+
+def overwrite_option(f):
+    """``--overwrite``: allow replacing existing outputs."""
+    return click.option("--overwrite", is_flag=True, help="Replace output files that exist.")(f)
+
+
+def json_option(f):
+    """``--json``: one JSON object on stdout."""
+    return click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")(f)
+
+
+def columns_option(f):
+    """``--columns x=COL,y=COL,...``: override column matching."""
+    return click.option(
+        "--columns",
+        metavar="ROLE=COL,...",
+        default=None,
+        help="Column names for roles x,y,z,t,roll,pitch,heading,lat,lon,depth "
+        "(e.g. 'x=Bx,y=By,z=Bz,t=time'). Default: matched by name.",
+    )(f)
+
+
+def seed_option(f):
+    """``--seed``."""
+    return click.option(
+        "--seed",
+        type=click.IntRange(min=0),
+        default=None,
+        help="Random seed (identical results run to run). Stochastic methods without it draw one and record it.",
+    )(f)
+
+
+def units_option(f):
+    """``--units``: unit of the readings (shared by calibrate, apply, report, batch)."""
+    return click.option(
+        "--units",
+        default=None,
+        metavar="UNIT",
+        help="Unit of the readings and of --reference/--field-ned: nT, uT (µT), mT, T, gauss (G), mG, or a raw "
+        "unit such as counts. Default: the unit in the x/y/z column names (mag_x (uT), Bx_gauss), else nT. "
+        "The IGRF reference is converted to it.",
+    )(f)
+
+
+def reference_options(f):
+    """``--reference F`` | ``--site LAT,LON,DEPTH_M --date YYYY-MM-DD`` (one definition for every command)."""
+    f = click.option("--date", metavar="YYYY-MM-DD", default=None, help="Date for the IGRF-14 reference.")(f)
+    f = click.option("--site", metavar="LAT,LON,DEPTH_M", default=None, help="Site for the IGRF-14 reference.")(f)
+    return click.option(
+        "--reference", type=POSITIVE, default=None, help="Reference total field (data units, e.g. nT)."
+    )(f)
+
+
+def verbosity_options(f):
+    """``-v``/``-q`` after the sub-command too (``seamag calibrate d.csv -v``), as before it."""
+
+    def more(ctx, param, value):
+        if value:
+            root = ctx.find_root()
+            root.ensure_object(dict)
+            root.obj["verbose"] = root.obj.get("verbose", 0) + value
+            _set_level(root.obj)
+        return value
+
+    def less(ctx, param, value):
+        if value:
+            root = ctx.find_root()
+            root.ensure_object(dict)
+            root.obj["quiet"] = True
+            _set_level(root.obj)
+        return value
+
+    f = click.option(
+        "-q", "--quiet", "quiet_", is_flag=True, expose_value=False, callback=less, help="Only errors on stderr."
+    )(f)
+    return click.option(
+        "-v", "--verbose", "verbose_", count=True, expose_value=False, callback=more, help="More detail on stderr."
+    )(f)
+
+
+def _set_level(obj: dict) -> None:
+    import logging
+
+    quiet, verbose = obj.get("quiet"), obj.get("verbose", 0)
+    level = logging.ERROR if quiet else (logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
+    logging.getLogger().setLevel(level)
+
+
+def calibrate_options(f):
+    """The options ``seamag calibrate`` and ``seamag batch`` share (:class:`seamag._workflow.CalibrateOptions`)."""
+    options = [
+        click.option(
+            "--method",
+            default="lm",
+            show_default=True,
+            help="Estimator: lm, ellipsoid, ellipsoid-segmented, pso, ga, psoga, vector, or all.",
+        ),
+        click.option(
+            "--population", type=COUNT, default=None, help="Population size (stochastic methods; paper: 100)."
+        ),
+        click.option("--iterations", type=COUNT, default=None, help="Iterations (stochastic methods; paper: 200)."),
+        click.option("--polish", is_flag=True, help="Finish stochastic methods with the lm step."),
+        click.option(
+            "--variant",
+            default=None,
+            metavar="NAME",
+            help="psoga's reading of the paper's §3.4: better-half (default), better-half-always, worse-half "
+            "(seamag 0.1), catastrophe.",
+        ),
+        click.option(
+            "--preset",
+            type=click.Choice(["seamag", "paper"]),
+            default=None,
+            help="Constants the paper leaves unstated (pso, ga, psoga): seamag (tuned; default) or paper "
+            "(a reconstruction of the text's literal operators).",
+        ),
+        click.option(
+            "--bounds",
+            default=None,
+            metavar="scale=S,nonorthogonality_deg=A,offset=H",
+            help="Search box of pso, ga, psoga from datasheet worst cases (offset in data units) around a sphere fit.",
+        ),
+        seed_option,
+        columns_option,
+        units_option,
+        click.option(
+            "--fix-matrix",
+            default=None,
+            metavar="CAL.json|'[[..],[..],[..]]'",
+            help="Keep the matrix from a calibration file or a 3×3 JSON list; estimate the offset only.",
+        ),
+        click.option(
+            "--model",
+            type=click.Choice(["full", "diagonal", "offset"]),
+            default="full",
+            show_default=True,
+            help="Reduced models: per-axis scale only (diagonal), or offset only with W = I.",
+        ),
+        click.option(
+            "--prior", default=None, metavar="CAL.json", help="A previous calibration as a Gaussian prior (lm: MAP)."
+        ),
+        click.option(
+            "--tolerances",
+            default=None,
+            metavar="scale=S,nonorthogonality_deg=A,offset=H",
+            help="Datasheet-style 1σ tolerances as a prior (lm).",
+        ),
+        click.option(
+            "--loss",
+            type=click.Choice(["linear", "huber", "soft_l1"]),
+            default="linear",
+            show_default=True,
+            help="Robust loss against spikes (lm).",
+        ),
+        click.option("--f-scale", type=POSITIVE, default=None, help="Residual scale of the robust loss (data units)."),
+        click.option(
+            "--cost",
+            type=click.Choice(["geometric", "magnitude"]),
+            default=None,
+            help="lm's residual: geometric (default; unbiased for per-axis sensor noise) or magnitude "
+            "(the paper's eq. 22).",
+        ),
+        click.option(
+            "--windows", default=None, metavar="FILE", help="Time windows to include/exclude (start,end[,action])."
+        ),
+        click.option(
+            "--field-ned",
+            default=None,
+            metavar="N,E,D",
+            help="Reference field vector, data units (vector method, survey check).",
+        ),
+        click.option(
+            "--igrf-track",
+            is_flag=True,
+            help="Reference: IGRF-14 per sample along the file's lat/lon/depth and time columns "
+            "(time as timestamps, or seconds from --date).",
+        ),
+        click.option(
+            "--survey-attitudes",
+            default=None,
+            metavar="PITCH,ROLL",
+            help="Predict the uncertainty at survey attitudes (±pitch, ±roll, deg); used by --strict.",
+        ),
+        click.option(
+            "--drop-missing",
+            is_flag=True,
+            help="Drop rows with empty/NaN values (they are listed) instead of stopping.",
+        ),
+        click.option(
+            "--strict",
+            is_flag=True,
+            help="Exit 4 when the calibration cannot be trusted (undetermined parameters that matter, no "
+            "convergence); nothing is written then.",
+        ),
+        reference_options,
+    ]
+    for option in reversed(options):
+        f = option(f)
+    return f
+
+
+def quiet_from(ctx: click.Context) -> bool:
+    """Whether ``-q`` was given (on the group or after the sub-command)."""
+    root = ctx.find_root()
+    return bool(root.obj and root.obj.get("quiet"))
+
+
+def echo_json(obj) -> None:
+    """One JSON document on stdout (NaN refused: the contract is plain JSON)."""
+    click.echo(json.dumps(obj, indent=2, allow_nan=False))

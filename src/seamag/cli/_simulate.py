@@ -1,0 +1,63 @@
+"""``seamag simulate``: a calibration manoeuvre with known truth."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import click
+
+from ._app import cli
+from ._options import POSITIVE, overwrite_option, seed_option, verbosity_options
+
+log = logging.getLogger("seamag")
+
+
+@cli.command()
+@click.argument("scenario", type=click.Choice(["paper-spin", "tumble", "survey", "level-spin", "tilted-spin"]))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write.")
+@seed_option
+@click.option("--duration", type=POSITIVE, default=None, help="Record length, s (default per scenario).")
+@click.option("--rate", type=POSITIVE, default=10.0, show_default=True, help="Sample rate, Hz.")
+@click.option(
+    "--truth",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the truth (W, h, R, field) as JSON.",
+)
+@click.option(
+    "--frames",
+    "frames_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the record as an MCU frame stream (ADS1256 codes; docs/acquisition.md).",
+)
+@click.option(
+    "--corrupt",
+    type=click.FloatRange(0, 1),
+    default=0.0,
+    show_default=True,
+    help="With --frames: fraction of frames to damage (flipped, dropped or inserted bytes).",
+)
+@overwrite_option
+@verbosity_options
+def simulate(scenario, output, seed, duration, rate, truth, frames_path, corrupt, overwrite):
+    """Simulate a calibration manoeuvre with known truth (paper-spin, tumble, survey, level-spin, tilted-spin)."""
+    from .._simulate import simulate as run_simulation
+    from ..errors import UsageError
+    from ..io import atomic_write, plan_outputs, write_table
+
+    plan_outputs(inputs=[], outputs=[output, truth, frames_path], overwrite=overwrite)
+    if frames_path is None and corrupt:
+        raise UsageError("--corrupt goes with --frames FILE")
+    sim = run_simulation(scenario, seed=0 if seed is None else seed, duration_s=duration, rate_hz=rate)
+    write_table(output, sim.columns, overwrite=overwrite)
+    if truth is not None:
+        with atomic_write(truth, overwrite=overwrite) as fh:
+            fh.write(json.dumps(sim.truth, indent=2) + "\n")
+    if frames_path is not None:
+        from ..acquisition import write_frames_for_simulation
+
+        info = write_frames_for_simulation(frames_path, sim.columns, corrupt=corrupt, seed=seed, overwrite=overwrite)
+        log.info("wrote %s (%d frames, %d damaged)", frames_path, info["frames"], info["corrupted"])
+    log.info("wrote %s (%d samples)", output, sim.b_raw.shape[0])
