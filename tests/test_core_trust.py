@@ -415,3 +415,15 @@ def test_joint_dives_use_the_geometric_cost_and_the_refusal_rule():
         assert cal.fit["cost"] == "geometric" and cal.fit["state"] == "converged" and not cal.fit["refused"]
         assert "relative_error_after" in cal.metrics  # the same metrics as every other fit
     assert joint.consistency["p_value"] > 0.001  # one sensor: the dives agree
+
+
+@pytest.mark.parametrize("method", ["ga", "psoga"])
+def test_stochastic_search_is_unit_invariant(method):
+    """The GA's fitness 1/(1 + f) is not scale-invariant: f is taken in nT² whatever the data's unit."""
+    sim = seamag.simulate("tumble", seed=2, duration_s=60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        nt = seamag.calibrate(sim.b_raw, sim.reference, method=method, seed=3, iterations=40)
+        ut = seamag.calibrate(sim.b_raw / 1000, sim.reference / 1000, method=method, seed=3, iterations=40, units="uT")
+    np.testing.assert_allclose(ut.offset * 1000, nt.offset, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(ut.matrix, nt.matrix, rtol=0, atol=1e-12)

@@ -326,6 +326,7 @@ class ScalarEstimator:
         start_time = time.perf_counter()
         arr, ref, w, notes = self._validate(b, reference, weights)
         n = arr.shape[0]
+        self.units_ = units  # a search whose rule depends on the unit (GA's fitness) reads it
         ref_info: dict[str, Any]
         if ref is None:
             ref_info = {"kind": "estimated"}

@@ -244,8 +244,18 @@ def pso_velocity(
 
 
 # --- GA: eq. (23), selection, crossover, mutation, adaptive Pc/Pm ---------------------------
+def _nt_size(units: str) -> float:
+    """One data unit in nT, or 1 for a raw unit (counts, volts) that has no size in nT."""
+    from .._units import nt_per_unit
+
+    try:
+        return float(nt_per_unit(units))
+    except UsageError:
+        return 1.0
+
+
 def fitness(cost: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Eq. (23): ``G = 1/(1 + f)``; the GA passes ``f`` in data units², the paper's (``docs/methods_stochastic.md``)."""
+    """Eq. (23): ``G = 1/(1 + f)``; the GA passes ``f`` in nT², the paper's (``docs/methods_stochastic.md``)."""
     return 1.0 / (1.0 + np.asarray(cost, dtype=float))
 
 
@@ -607,8 +617,13 @@ class _PopulationCalibrator(ScalarEstimator):
         return EstimateOutcome(theta, 1, message, cfg.iterations, nfev, history, extra)
 
     def _data_cost(self, ev: _Evaluator, costs: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Normalised costs → the paper's unit, data units² (for the fitness G of eq. 23)."""
-        return costs * ev.problem.scale**2
+        """Normalised costs → the paper's unit, nT² (for the fitness G of eq. 23).
+
+        ``G = 1/(1 + f)`` is not scale-invariant, so ``f`` is taken in nT² whatever
+        the data's unit (the paper's): the same record in µT or gauss gives the same
+        search. Raw units (counts, volts) have no nT size: their own unit² is used.
+        """
+        return costs * (ev.problem.scale * _nt_size(getattr(self, "units_", "nT"))) ** 2
 
     # --- the two halves of the hybrid, shared with PSO and GA -----------------------------------------
     def _pso_init(self, rng, space, ev, best, cfg):
@@ -792,7 +807,7 @@ class GACalibrator(_PopulationCalibrator):
 
     Chromosome: the 9 parameters as real genes, initialised uniformly in the
     search box. Each generation: fitness ``G = 1/(1 + f)`` (eq. 23, ``f`` in
-    data units²); stochastic universal sampling of a mating pool; arithmetic
+    nT² whatever the data's unit); stochastic universal sampling of a mating pool; arithmetic
     (extended-line) crossover of random pairs with the adaptive ``Pc``; ±Δ mutation with the
     adaptive ``Pm``; with elitism, the best individual so far replaces the
     worst offspring when no offspring beats it.
