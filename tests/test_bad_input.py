@@ -256,7 +256,8 @@ def test_reference_far_from_the_data(capsys, tmp_path, good_csv):
 @pytest.mark.parametrize("value", ["nan", "inf", "-5", "0"])
 def test_reference_not_a_positive_number(capsys, good_csv, value):
     code, _, err = run(capsys, "calibrate", good_csv, "--reference", value)
-    assert_refused(code, err, 2, "--reference", "positive number")
+    assert_refused(code, err, 2, "--reference")
+    assert "positive number" in err or "finite number" in err, err
 
 
 def test_api_reference_of_wrong_length():

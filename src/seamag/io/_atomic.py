@@ -11,14 +11,23 @@ never replaced unless the caller says so.
   temporary file still open (the registry of live temporary files).
 - A symbolic link is written *through*: the file it points to is replaced and the
   link stays a link. Replacing an existing file keeps its permission bits.
+- ``"-"`` is stdout: written as it comes (a pipe cannot be renamed into place), and never
+  "exists".
+- With ``compress=True`` a name ending ``.gz``, ``.bz2`` or ``.xz`` is written compressed
+  (gzip with no time stamp, so the same table gives the same bytes).
 """
 
 from __future__ import annotations
 
 import atexit
+import bz2
 import contextlib
+import gzip
+import io
+import lzma
 import os
 import signal
+import sys
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -85,6 +94,8 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool) -> Path:
         ``path`` is a folder; its folder does not exist or is not writable.
     """
     p = Path(path)
+    if os.fspath(path) == "-":
+        return p  # stdout
     if p.is_dir():
         raise UsageError(f"{p}: is a folder, not a file; name an output file")
     if p.exists() and not overwrite:
@@ -214,9 +225,54 @@ def _file_mode(existing: Path | None) -> int:
     return 0o666 & ~umask
 
 
+#: Output name endings written compressed by ``atomic_write(..., compress=True)``.
+_COMPRESSORS = {
+    ".gz": lambda fh: gzip.GzipFile(filename="", fileobj=fh, mode="wb", mtime=0),
+    ".bz2": lambda fh: bz2.BZ2File(fh, mode="wb"),
+    ".xz": lambda fh: lzma.LZMAFile(fh, mode="wb"),
+}
+
+
+@contextlib.contextmanager
+def _to_stdout(mode: str, newline: str | None) -> Iterator[IO]:
+    sys.stdout.flush()
+    out = sys.stdout.buffer
+    if "b" in mode:
+        yield out
+        out.flush()
+        return
+    text = io.TextIOWrapper(out, encoding="utf-8", newline=newline, write_through=True)
+    try:
+        yield text
+        text.flush()
+    finally:
+        text.detach()  # leave stdout open
+
+
+@contextlib.contextmanager
+def _layers(raw: IO[bytes], mode: str, newline: str | None, packer) -> Iterator[IO]:
+    """``raw`` wrapped in the compressor (if any) and a UTF-8 text layer (text mode)."""
+    packed = packer(raw) if packer is not None else None
+    inner = packed if packed is not None else raw
+    if "b" in mode:
+        yield inner
+    else:
+        text = io.TextIOWrapper(inner, encoding="utf-8", newline=newline)
+        yield text
+        text.flush()
+        text.detach()
+    if packed is not None:
+        packed.close()  # writes the trailer; leaves ``raw`` open
+
+
 @contextlib.contextmanager
 def atomic_write(
-    path: str | os.PathLike, *, overwrite: bool = False, mode: str = "w", newline: str | None = ""
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    mode: str = "w",
+    newline: str | None = "",
+    compress: bool = False,
 ) -> Iterator[IO]:
     """Open a temporary file for writing that replaces ``path`` only on success.
 
@@ -231,6 +287,8 @@ def atomic_write(
         Text or binary.
     newline : str or None
         Passed to :func:`open` in text mode (``""``: write line ends as given).
+    compress : bool
+        Write gzip, bzip2 or xz when the name ends ``.gz``, ``.bz2`` or ``.xz``.
 
     Raises
     ------
@@ -248,8 +306,13 @@ def atomic_write(
     >>> (d / "a.txt").read_text()
     'hello'
     """
+    if os.fspath(path) == "-":
+        with _to_stdout(mode, newline) as fh:
+            yield fh
+        return
     p = check_writable(path, overwrite=overwrite)
     target = write_target(p)
+    packer = _COMPRESSORS.get(p.suffix.lower()) if compress else None
     folder = target.parent if str(target.parent) else Path(".")
     # A signal between creating the file and registering it would leak it: hold them off meanwhile.
     held = _hold_signals()
@@ -261,11 +324,11 @@ def atomic_write(
         raise
     try:
         _release_signals(held)  # a signal that waited is raised here, where the cleanup below catches it
-        kwargs = {} if "b" in mode else {"encoding": "utf-8", "newline": newline}
-        with os.fdopen(fd, mode, **kwargs) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
+        with os.fdopen(fd, "wb") as raw:
+            with _layers(raw, mode, newline, packer) as fh:
+                yield fh
+            raw.flush()
+            os.fsync(raw.fileno())
         existed = target.exists()
         if existed and not overwrite:  # appeared while we worked
             raise OutputExistsError(f"{p}: output appeared while writing; pass --overwrite to replace it")

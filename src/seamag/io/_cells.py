@@ -36,6 +36,19 @@ def _strip_eol(text: str) -> str:
     return text
 
 
+#: Cells that mean "no value" in a used column (compared ignoring case), besides an empty cell:
+#: what R, pandas and spreadsheets write. They count as missing like an empty cell, ``nan`` or
+#: ``inf``: an error naming the rows, or dropped with ``allow_missing`` (``--drop-missing``).
+MISSING_TOKENS = frozenset({"na", "n/a", "nan"})
+
+_DECIMAL_COMMA = re.compile(r"^[+-]?\d*,\d+(?:[eE][+-]?\d+)?$")
+
+
+def _is_missing(cell: str) -> bool:
+    """Whether a stripped cell is empty or one of :data:`MISSING_TOKENS`."""
+    return not cell or (len(cell) <= 3 and cell.lower() in MISSING_TOKENS)
+
+
 def _is_float(cell: str) -> bool:
     try:
         float(cell)
@@ -54,7 +67,7 @@ def _parse_datetime(cell: str) -> np.datetime64 | None:
     np.datetime64('2024-05-01T10:00:00.500000000')
     """
     s = cell.strip()
-    if not s:
+    if _is_missing(s):
         return np.datetime64("NaT", "ns")
     offset = np.timedelta64(0, "m")
     m = _TZ.match(s) if ("T" in s or " " in s) else None
@@ -137,6 +150,8 @@ def _parse_block(block: bytes, line0: int, row0: int, lay: _Layout, engine: str)
     ``line0`` is the file line of the block's first line, ``row0`` the number of data rows
     before it.
     """
+    if lay.decimal == "," and b"," in block:
+        block = block.replace(b",", b".")  # the delimiter is not a comma (checked when opening)
     if engine != "python":
         idx = _line_index(block)
         n = idx.n
@@ -291,6 +306,17 @@ def _fast_numpy(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[np.ndarray
     return np.ascontiguousarray(values), times
 
 
+def _bad_number(lay: _Layout, line_no: int, row: int, idx: int, role: str, cell: str) -> InputDataError:
+    what = "a number (seconds)" if role == "t" else "a number"
+    hint = "fix or delete the row"
+    if _DECIMAL_COMMA.match(cell) and lay.delim != ",":
+        hint = "it looks like a decimal comma: pass --decimal , (decimal=',' in Python)"
+    return InputDataError(
+        f"{lay.name}: line {line_no} (row {row}), column {lay.header[idx]!r}: cannot read "
+        f"{_quote(cell)} as {what}; {hint}"
+    )
+
+
 def _parse_python(block: bytes, line0: int, row0: int, lay: _Layout) -> _Parsed:
     """Parse with the reference parser, which defines every cell and writes every parse error."""
     text = block.decode("utf-8", "replace")
@@ -322,17 +348,13 @@ def _parse_python(block: bytes, line0: int, row0: int, lay: _Layout) -> _Parsed:
         vals = [0.0] * q
         for j, idx in enumerate(lay.num_idx):
             cell = fields[idx].strip()
-            if not cell:
+            if _is_missing(cell):
                 vals[j] = np.nan
                 continue
             try:
                 vals[j] = float(cell)
             except ValueError:
-                what = "a number (seconds)" if lay.num_roles[j] == "t" else "a number"
-                raise InputDataError(
-                    f"{lay.name}: line {line_no} (row {row}), column {lay.header[idx]!r}: cannot read "
-                    f"{_quote(cell)} as {what}; fix or delete the row"
-                ) from None
+                raise _bad_number(lay, line_no, row, idx, lay.num_roles[j], cell) from None
         if ti is not None:
             value = _parse_datetime(fields[ti])
             if value is None:

@@ -192,11 +192,25 @@ def _normalise_columns(columns: Mapping[str, str] | str | None) -> dict[str, str
     return spec
 
 
+_DECIMAL_NAMES = {".": ".", "point": ".", "dot": ".", ",": ",", "comma": ","}
+
+
+def _normalise_decimal(decimal: str | None) -> str:
+    """``"."`` or ``","`` (also ``point``/``dot``, ``comma``); None is ``"."``."""
+    if decimal is None:
+        return "."
+    d = _DECIMAL_NAMES.get(str(decimal).strip().lower()) if isinstance(decimal, str) else None
+    if d is None:
+        raise UsageError(f"decimal {decimal!r} is not a decimal mark; give '.' (the default) or ','")
+    return d
+
+
 _DELIM_NAMES = {
     "comma": ",",
     "tab": "\t",
     "\\t": "\t",
     "semicolon": ";",
+    "pipe": "|",
     "space": " ",
     "whitespace": " ",
     "ws": " ",
@@ -249,6 +263,7 @@ class _Layout:
     num_idx: tuple[int, ...] = ()
     last_numeric: bool = False
     all_numeric: bool = False
+    decimal: str = "."  # "," for decimal commas (then the delimiter is not a comma)
 
     @property
     def delimiter(self) -> str:
@@ -392,4 +407,41 @@ def _resolve_units(lay: _Layout, declared: str | None) -> tuple[str, str]:
 def _header_only(lay: _Layout) -> InputDataError:
     return InputDataError(
         f"{lay.name}: line {lay.header_line}: header only, no data rows after it; give a file with data"
+    )
+
+
+_ROLE_WORDS = {"t": "time", "roll": "roll", "pitch": "pitch", "heading": "heading", "lat": "latitude",
+               "lon": "longitude", "depth": "depth"}  # fmt: skip
+
+
+def _describe(lay: _Layout, units: tuple[str, str]) -> str:
+    """One line saying which header column became which role, with units (for ``-v``).
+
+    ``units``: the readings' unit and where it came from (see :func:`_resolve_units`).
+    """
+    where = {"option": "--units", "columns": "from the column names", "default": "the default"}[units[1]]
+    parts = ["x, y, z = " + ", ".join(repr(lay.col(r)) for r in "xyz") + f" in {units[0]} ({where})"]
+    for role in lay.roles:
+        if role in "xyz":
+            continue
+        unit = lay.column_units.get(role)
+        if role == "t":
+            kind = "ISO 8601 date-times" if lay.time_kind == "datetime" else f"seconds{'' if unit else ', assumed'}"
+            parts.append(f"time = {lay.col(role)!r} ({kind})")
+        else:
+            assumed = "" if unit else ", assumed"
+            unit_word = {"depth": "m"}.get(role, "degrees")
+            parts.append(f"{_ROLE_WORDS[role]} = {lay.col(role)!r} ({unit or unit_word}{assumed})")
+    used = set(lay.roles.values())
+    unused = [h for i, h in enumerate(lay.header) if i not in used]
+    missing = [g for g, rs in _GROUPS.items() if g != "vector" and not all(r in lay.roles for r in rs)]
+    if "t" not in lay.roles:
+        missing.insert(0, "time")
+    tail = f"; not used: {_header_list(unused)}" if unused else ""
+    tail += f"; none found for: {', '.join(missing)}" if missing else ""
+    decimal = ", decimal commas" if lay.decimal == "," else ""
+    return (
+        f"{lay.name}: {lay.describe_delim()}-separated{decimal}, header line {lay.header_line}; "
+        + "; ".join(parts)
+        + tail
     )

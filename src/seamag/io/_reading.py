@@ -7,6 +7,7 @@ yields chunks of lines in constant memory. Both give the same values, row number
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -16,10 +17,12 @@ import numpy as np
 
 from ..errors import InputDataError, UsageError
 from ._cells import _missing, _MissingLog, _parse_block, _Parsed
-from ._columns import _GROUPS, _check_units, _Layout, _resolve_units
+from ._columns import _GROUPS, _check_units, _describe, _Layout, _resolve_units
 from ._source import _Source
 
 _BLOCK_BYTES = 8 << 20  # read_table: bytes per block
+
+_log = logging.getLogger("seamag")
 
 # --------------------------------------------------------------------------------------------
 # Public data types
@@ -203,6 +206,7 @@ def read_table(
     delimiter: str | None = None,
     units: str | None = None,
     allow_missing: bool = False,
+    decimal: str = ".",
     _engine: str | None = None,
 ) -> Survey:
     r"""Read a delimited text file with one header line into a :class:`Survey`.
@@ -210,9 +214,11 @@ def read_table(
     Parameters
     ----------
     path : path-like
-        The file. UTF-8 (a byte-order mark is allowed); ``#`` comment lines and blank lines
-        may precede the header and are skipped (comments are kept in
-        :attr:`Survey.comments`); blank and ``#`` lines among the data are skipped too.
+        The file, or ``"-"`` for stdin; gzip, bzip2 and xz files (``.gz``, ``.bz2``, ``.xz``)
+        are decompressed on the fly (recognised by their first bytes). UTF-8 (a byte-order
+        mark is allowed); ``#`` comment lines and blank lines may precede the header and are
+        skipped (comments are kept in :attr:`Survey.comments`); blank and ``#`` lines among
+        the data are skipped too.
     columns : dict or str, optional
         Role to column name, overriding the header matching for those roles: a dict
         ``{"x": "Bx", ...}`` or the ``--columns`` text ``"x=Bx,y=By,z=Bz,t=time"``. ``x``,
@@ -228,8 +234,12 @@ def read_table(
         Default: the unit written in the x/y/z column names (``mag_x (µT)``, ``Bx_gauss``),
         else ``"nT"``.
     allow_missing : bool
-        Drop rows with an empty or non-finite (NaN, inf) cell in a used column and list them
-        in :attr:`Survey.dropped_rows`, instead of raising.
+        Drop rows with a missing or non-finite cell in a used column and list them in
+        :attr:`Survey.dropped_rows`, instead of raising. Missing: an empty cell or ``NA``,
+        ``N/A``, ``NaN`` (any case); non-finite: ``inf``, ``-inf``.
+    decimal : {".", ","}
+        Decimal mark of the numbers. ``","`` reads ``1,5`` as 1.5 (the delimiter must then be
+        another character, e.g. ``;``). Without it, a decimal comma is refused with that hint.
 
     Returns
     -------
@@ -245,8 +255,9 @@ def read_table(
         ``allow_missing``), no row left, x/y/z column names that name different units. The
         message names the file, line, row and column.
     UsageError
-        A bad ``columns`` or ``delimiter`` value, a named column missing from the file, the
-        file missing or unreadable, ``units`` that contradicts a unit in a column name.
+        A bad ``columns``, ``delimiter`` or ``decimal`` value (``decimal=","`` in a
+        comma-separated file), a named column missing from the file, the file missing or
+        unreadable, ``units`` that contradicts a unit in a column name.
 
     Notes
     -----
@@ -270,9 +281,10 @@ def read_table(
     ([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], [0.0, 0.5], 'Bx (nT)', ['# dive 3'])
     """
     declared = _check_units(units)
-    with _Source(path, columns, delimiter, _engine) as src:
+    with _Source(path, columns, delimiter, _engine, decimal) as src:
         lay = src.layout
         units = _resolve_units(lay, declared)
+        _log.info("%s", _describe(lay, units))
         parts: list[_Parsed] = []
         line0, row0 = src.data_line0, 0
         for block in src.byte_blocks(_BLOCK_BYTES):
@@ -310,6 +322,7 @@ def _iter_parsed(
 ) -> Iterator[tuple[Survey, list[bytes], _Parsed, np.ndarray]]:
     lay = src.layout
     units = _resolve_units(lay, declared)
+    _log.info("%s", _describe(lay, units))
     line0, row0 = src.data_line0, 0
     log = _MissingLog(lay)
     t_ref = None
@@ -348,13 +361,14 @@ def iter_chunks(
     delimiter: str | None = None,
     units: str | None = None,
     allow_missing: bool = False,
+    decimal: str = ".",
     _engine: str | None = None,
 ) -> Iterator[Survey]:
     """Read a delimited text file as a sequence of :class:`Survey` chunks, in constant memory.
 
     Parameters
     ----------
-    path, columns, delimiter, units, allow_missing
+    path, columns, delimiter, units, allow_missing, decimal
         As for :func:`read_table`.
     chunk_rows : int
         At most this many lines (data rows) per chunk.
@@ -375,6 +389,6 @@ def iter_chunks(
     """
     declared = _check_units(units)
     chunk_rows = _check_chunk_rows(chunk_rows)
-    with _Source(path, columns, delimiter, _engine) as src:
+    with _Source(path, columns, delimiter, _engine, decimal) as src:
         for survey, *_ in _iter_parsed(src, chunk_rows, allow_missing, declared):
             yield survey

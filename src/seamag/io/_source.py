@@ -4,21 +4,38 @@ The preamble (``#`` comment and blank lines), the header and the first data rows
 here, and the data then come out in blocks of complete lines. Every line is cut at
 ``_MAX_LINE_BYTES`` and reading stops at the first NUL byte, so memory stays bounded whatever
 the file holds (a NUL-padded tail after a power loss, a file with no line ends).
+
+gzip, bzip2 and xz files are decompressed on the fly, recognised by their first bytes (not by
+their name); ``"-"`` reads stdin. Nothing seeks, so a pipe works as well as a file. The SHA-256
+is of the bytes as stored (the compressed bytes of a ``.gz``), what ``sha256sum`` prints.
 """
 
 from __future__ import annotations
 
+import bz2
 import functools
+import gzip
 import hashlib
+import io
 import itertools
+import lzma
 import os
-from collections.abc import Iterator, Mapping
+import sys
+import zlib
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO
 
 from ..errors import InputDataError, UsageError
-from ._cells import _engine_choice, _is_float, _parse_datetime, _strip_eol
-from ._columns import _detect_delimiter, _Layout, _normalise_columns, _normalise_delimiter, _resolve_roles
+from ._cells import _engine_choice, _is_float, _is_missing, _parse_datetime, _strip_eol
+from ._columns import (
+    _detect_delimiter,
+    _Layout,
+    _normalise_columns,
+    _normalise_decimal,
+    _normalise_delimiter,
+    _resolve_roles,
+)
 
 # --------------------------------------------------------------------------------------------
 # Opening a file: preamble, header, layout
@@ -30,8 +47,105 @@ from ._columns import _detect_delimiter, _Layout, _normalise_columns, _normalise
 _MAX_LINE_BYTES = 1 << 20
 
 
+#: First bytes of the compressed formats read transparently, and how to open each.
+_MAGIC = (
+    (b"\x1f\x8b", "gzip", lambda fh: gzip.GzipFile(fileobj=fh, mode="rb")),
+    (b"BZh", "bzip2", lambda fh: bz2.BZ2File(fh, mode="rb")),
+    (b"\xfd7zXZ\x00", "xz", lambda fh: lzma.LZMAFile(fh, mode="rb")),
+)
+_UNPACK = {"gzip": "zcat", "bzip2": "bzcat", "xz": "xzcat"}
+
+
+class _Hashing(io.RawIOBase):
+    """A raw binary stream that feeds every byte read to a hash (of the bytes as stored)."""
+
+    def __init__(self, raw: IO[bytes], hasher: hashlib._Hash, owned: bool) -> None:
+        self._raw, self._hasher, self._owned = raw, hasher, owned
+
+    def readable(self) -> bool:  # noqa: D102 - io's own method
+        return True
+
+    def readinto(self, b) -> int:  # noqa: D102 - io's own method
+        n = self._raw.readinto(b)
+        if n:
+            self._hasher.update(memoryview(b)[:n])
+        return n
+
+    def close(self) -> None:  # noqa: D102 - io's own method
+        if self._owned and not self.closed:
+            self._raw.close()
+        super().close()
+
+
+class _Stream:
+    """The decompressed input with a push-back buffer (so the header probe needs no seek)."""
+
+    def __init__(self, fh: IO[bytes], name: str, packed: str | None) -> None:
+        self.fh, self.name, self.packed = fh, name, packed
+        self.pending = b""
+
+    def _call(self, fn: Callable[[int], bytes], n: int) -> bytes:
+        try:
+            return fn(n)
+        except (EOFError, zlib.error, lzma.LZMAError, OSError) as exc:
+            if self.packed is None:
+                raise InputDataError(f"{self.name}: cannot be read ({exc}); check the file") from None
+            raise InputDataError(
+                f"{self.name}: the {self.packed} data are damaged or cut short ({exc}); "
+                f"keep what {_UNPACK[self.packed]} recovers ({_UNPACK[self.packed]} {self.name} > fixed.csv)"
+            ) from None
+
+    def readline(self, limit: int) -> bytes:
+        if not self.pending:
+            return self._call(self.fh.readline, limit)
+        end = self.pending.find(b"\n", 0, limit)
+        if end >= 0 or len(self.pending) >= limit:
+            cut = end + 1 if end >= 0 else limit
+            out, self.pending = self.pending[:cut], self.pending[cut:]
+            return out
+        out, self.pending = self.pending, b""
+        return out + self._call(self.fh.readline, limit - len(out))
+
+    def read(self, size: int) -> bytes:
+        if not self.pending:
+            return self._call(self.fh.read, size)
+        out, self.pending = self.pending[:size], self.pending[size:]
+        return out
+
+    def unread(self, data: bytes) -> None:
+        self.pending = data + self.pending
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+def _open(path: str | os.PathLike, name: str, hasher: hashlib._Hash) -> _Stream:
+    """Open ``path`` (``"-"``: stdin), decompressing gzip, bzip2 or xz by their first bytes."""
+    if os.fspath(path) == "-":
+        raw, owned = sys.stdin.buffer, False
+    else:
+        try:
+            raw, owned = open(path, "rb", buffering=0), True  # noqa: SIM115 - closed by _Stream.close
+        except FileNotFoundError:
+            raise UsageError(f"{name}: no such file; check the input path") from None
+        except IsADirectoryError:
+            raise UsageError(f"{name}: is a folder; name a data file") from None
+        except PermissionError:
+            raise UsageError(f"{name}: not readable (permission denied)") from None
+    buffered = io.BufferedReader(_Hashing(raw, hasher, owned), buffer_size=1 << 16)
+    try:
+        head = buffered.peek(8)[:8]
+    except OSError as exc:
+        buffered.close()
+        raise UsageError(f"{name}: cannot be read ({exc.strerror or exc})") from None
+    for magic, packed, opener in _MAGIC:
+        if head.startswith(magic):
+            return _Stream(opener(buffered), name, packed)
+    return _Stream(buffered, name, None)
+
+
 class _Source:
-    """An open input file positioned at its first data line."""
+    """An open input (file, compressed file or stdin) positioned at its first data line."""
 
     def __init__(
         self,
@@ -39,20 +153,16 @@ class _Source:
         columns: Mapping[str, str] | str | None,
         delimiter: str | None,
         engine: str | None,
+        decimal: str | None = ".",
     ) -> None:
         self.spec = _normalise_columns(columns)
         delim = _normalise_delimiter(delimiter)
+        self.decimal = _normalise_decimal(decimal)
         self.engine = _engine_choice(engine)
         self.path = Path(path)
-        self.name = str(path)
-        try:
-            self.fh: IO[bytes] = open(self.path, "rb")  # noqa: SIM115 - closed by close()
-        except FileNotFoundError:
-            raise UsageError(f"{self.name}: no such file; check the input path") from None
-        except IsADirectoryError:
-            raise UsageError(f"{self.name}: is a folder; name a data file") from None
-        except PermissionError:
-            raise UsageError(f"{self.name}: not readable (permission denied)") from None
+        self.name = "stdin" if os.fspath(path) == "-" else str(path)
+        self.hasher = hashlib.sha256()
+        self.fh = _open(path, self.name, self.hasher)
         try:
             self._read_preamble(delim)
         except BaseException:
@@ -69,7 +179,6 @@ class _Source:
         self.fh.close()
 
     def _read_preamble(self, delim: str | None) -> None:
-        self.hasher = hashlib.sha256()
         self.preamble: list[bytes] = []
         self.comments: list[str] = []
         line_no = 0
@@ -87,7 +196,6 @@ class _Source:
                     f"naming the columns (e.g. t,x,y,z)"
                 )
             line_no += 1
-            self.hasher.update(raw)
             text = raw.decode("utf-8", "replace")
             if line_no == 1:
                 text = text.removeprefix("\ufeff")
@@ -109,10 +217,15 @@ class _Source:
         self.header_line = line_no
         self.data_line0 = line_no + 1
         delim = _detect_delimiter(body) if delim is None else (None if delim == " " else delim)
+        if self.decimal == "," and delim == ",":
+            raise UsageError(
+                f"{self.name}: decimal commas need another delimiter than the comma, but the header (line "
+                f"{line_no}) is comma-separated; give the delimiter (--delimiter ';')"
+            )
         probe = _Layout(self.name, self.path, delim, 0, [], line_no, {}, {})
         header = [h.strip() for h in probe.split(body)]
         roles, units = _resolve_roles(self.name, header, line_no, self.spec)
-        lay = _Layout(self.name, self.path, delim, len(header), header, line_no, roles, units)
+        lay = _Layout(self.name, self.path, delim, len(header), header, line_no, roles, units, decimal=self.decimal)
         self._probe_first_rows(lay)
         num_roles = tuple(r for r in roles if not (r == "t" and lay.time_kind == "datetime"))
         lay.num_roles = num_roles
@@ -124,22 +237,25 @@ class _Source:
 
         The numeric look only picks the fastest safe parse; it never changes a result.
         """
-        pos = self.fh.tell()
         rows: list[list[str]] = []
+        seen: list[bytes] = []
+        size = 0
         for raw in itertools.islice(self._bounded_lines(), 200):
-            if len(raw) > _MAX_LINE_BYTES:
-                break  # the block readers report it, with its line number
+            seen.append(raw)
+            size += len(raw)
+            if len(raw) > _MAX_LINE_BYTES or size > _MAX_LINE_BYTES:
+                break  # the block readers report a bad line, with its line number
             body = _strip_eol(raw.decode("utf-8", "replace"))
             st = body.lstrip(" \t")
             if st and not st.startswith("#"):
                 rows.append(lay.split(body))
-        self.fh.seek(pos)
+        self.fh.unread(b"".join(seen))
         if "t" in lay.roles:
             lay.time_kind = "numeric"
             ti = lay.roles["t"]
             for fields in rows:
                 cell = fields[ti].strip() if len(fields) > ti else ""
-                if not cell:
+                if _is_missing(cell):
                     continue
                 if not _is_float(cell) and _parse_datetime(cell) is not None:
                     lay.time_kind = "datetime"
@@ -159,9 +275,13 @@ class _Source:
                 return  # the caller reports it; reading on would fill memory with its pieces
 
     def _nul_error(self, line: int) -> InputDataError:
+        if self.fh.packed is not None:
+            keep = f"{_UNPACK[self.fh.packed]} {self.name} | head -n {line - 1} > fixed.csv"
+        else:
+            keep = f"head -n {line - 1}" + ("" if self.name == "stdin" else f" {self.name}") + " > fixed.csv"
         return InputDataError(
             f"{self.name}: line {line}: NUL bytes (\\0) where text should be: padding a logger writes after a "
-            f"power loss? keep the lines before it (head -n {line - 1} {self.name} > fixed.csv)"
+            f"power loss? keep the lines before it ({keep})"
         )
 
     def _too_long(self, line: int, piece: bytes) -> InputDataError:
@@ -187,7 +307,6 @@ class _Source:
                 if carry:
                     yield carry
                 return
-            self.hasher.update(data)
             nul = data.find(b"\x00")
             if nul >= 0:  # ``carry`` holds no line end: count in ``data`` only
                 raise self._nul_error(line + data.count(b"\n", 0, nul))
@@ -223,6 +342,5 @@ class _Source:
             if b"\x00" in block or max(map(len, lines)) > _MAX_LINE_BYTES:
                 bad = next(i for i, ln in enumerate(lines) if b"\x00" in ln or len(ln) > _MAX_LINE_BYTES)
                 raise self._too_long(line + bad, lines[bad][:4096])
-            self.hasher.update(block)
             line += len(lines)
             yield block, lines

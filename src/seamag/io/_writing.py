@@ -136,7 +136,8 @@ def write_table(
     Parameters
     ----------
     path : path-like
-        Output file; replaced only when ``overwrite`` is true, and only once complete.
+        Output file; replaced only when ``overwrite`` is true, and only once complete. A name
+        ending ``.gz``, ``.bz2`` or ``.xz`` is written compressed; ``"-"`` writes to stdout.
     columns : mapping of str to array_like
         Column name to values, all of one length, in the order to write. Floats, integers,
         booleans, datetime64 (ISO 8601) and text.
@@ -186,7 +187,7 @@ def write_table(
         if a.ndim != 1 or a.shape[0] != n:
             raise UsageError(f"column {name!r}: shape {a.shape}; every column must be 1-D of length {n}")
     sep = "\t" if delim == " " else delim  # whitespace output: one tab between fields
-    with atomic_write(path, overwrite=overwrite, newline="\n") as fh:
+    with atomic_write(path, overwrite=overwrite, newline="\n", compress=True) as fh:
         for c in comments:
             c = str(c)
             if "\n" in c or "\r" in c:
@@ -212,6 +213,7 @@ def append_columns(
     chunk_rows: int = 25_000,
     allow_missing: bool = False,
     float_format: str | None = None,
+    decimal: str = ".",
     _engine: str | None = None,
 ) -> AppendResult:
     """Copy ``src`` to ``dst`` with new columns computed chunk by chunk, in constant memory.
@@ -223,18 +225,22 @@ def append_columns(
     Parameters
     ----------
     src : path-like
-        Input table (read as :func:`read_table` reads it).
+        Input table (read as :func:`read_table` reads it; ``"-"`` for stdin, ``.gz``,
+        ``.bz2``, ``.xz`` decompressed).
     dst : path-like
-        Output file; must differ from ``src``.
+        Output file; must differ from ``src``. ``"-"`` writes to stdout (as it comes: a
+        failure part-way leaves what was written); a name ending ``.gz``, ``.bz2`` or ``.xz``
+        is written compressed.
     compute : callable
         ``compute(chunk: Survey) -> dict[str, ndarray]``: for each chunk of kept samples,
         the new columns, each 1-D of length ``len(chunk)``, with the same names in the same
         order for every chunk (e.g. ``x_cal, y_cal, z_cal, f_cal`` in the chunk's units).
         Not called for a chunk with no kept samples.
-    columns, delimiter, units, allow_missing
-        As for :func:`read_table`. With ``allow_missing``, rows with empty or non-finite used
-        cells are still written, with empty new cells (``nan`` in whitespace-separated files,
-        where an empty cell cannot be written).
+    columns, delimiter, units, allow_missing, decimal
+        As for :func:`read_table`. With ``allow_missing``, rows with missing or non-finite
+        used cells are still written, with empty new cells (``nan`` in whitespace-separated
+        files, where an empty cell cannot be written). With ``decimal=","`` the new cells are
+        written with decimal commas too.
     overwrite : bool
         Replace an existing ``dst``.
     chunk_rows : int
@@ -264,8 +270,8 @@ def append_columns(
     float_format = _check_float_format(float_format)
     plan_outputs(inputs=[src], outputs=[dst], overwrite=overwrite)  # also refuses dst that is (a link to) src
     with (
-        _Source(src, columns, delimiter, _engine) as source,
-        atomic_write(dst, overwrite=overwrite, mode="wb") as out,
+        _Source(src, columns, delimiter, _engine, decimal) as source,
+        atomic_write(dst, overwrite=overwrite, mode="wb", compress=True) as out,
     ):
         lay = source.layout
         sep = ("\t" if b"\t" in source.header_raw else " ") if lay.delim is None else lay.delim
@@ -310,6 +316,8 @@ def append_columns(
                 elif got != names:
                     raise UsageError(f"compute returned columns {list(got)}, expected {list(names)} as before")
                 cells = [_format_column(k, result[k], len(chunk), float_format, sep) for k in names]
+                if lay.decimal == ",":
+                    cells = [[c.replace(".", ",") for c in col] for col in cells]
             if names is None:
                 pending.append((lines, p, keep, line_base))
             else:
