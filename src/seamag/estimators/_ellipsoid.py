@@ -24,7 +24,6 @@ where the segments are cut.
 
 from __future__ import annotations
 
-import csv
 import os
 import warnings
 from collections.abc import Callable, Sequence
@@ -443,28 +442,9 @@ def read_segments(
 
 
 def _read_segment_file(path: str | os.PathLike) -> list[tuple[float, float]]:
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
-    except OSError as exc:
-        raise InputDataError(f"segments file {os.fspath(path)}: cannot be read ({exc.strerror})") from None
-    reader = csv.reader(lines)
-    header = [h.strip().lower() for h in next(reader, [])]
-    if "start" not in header or "end" not in header:
-        raise InputDataError(
-            f"segments file {os.fspath(path)}: the header needs columns 'start' and 'end', "
-            f"found {', '.join(header) or 'nothing'}"
-        )
-    i_s, i_e = header.index("start"), header.index("end")
-    pairs = []
-    for row_no, row in enumerate(reader, start=2):
-        try:
-            pairs.append((float(row[i_s]), float(row[i_e])))
-        except (IndexError, ValueError):
-            raise InputDataError(
-                f"segments file {os.fspath(path)}, data row {row_no - 1}: start/end are not numbers"
-            ) from None
-    return pairs
+    from ..io._windows import read_windows  # the one reader of start,end files
+
+    return [(w.start, w.end) for w in read_windows(path)]
 
 
 def _shift(segs: list[tuple[int, int]], delta: int, n: int, min_segment: int) -> list[tuple[int, int]]:

@@ -12,6 +12,9 @@ absolute timestamps). ``#`` starts a comment line. Example::
 
 When any ``include`` window is given, only samples inside an include window are
 kept; ``exclude`` windows are then removed from those.
+
+This is the one reader of ``start,end`` files: ``calibrate --windows`` and the segmented
+ellipsoid's ``segments=`` file both use it (the segments ignore ``action``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InputDataError
+from ..errors import InputDataError, UsageError
 
 __all__ = ["TimeWindow", "read_windows", "window_mask"]
 
@@ -40,15 +43,35 @@ class TimeWindow:
 def read_windows(path: str | os.PathLike) -> list[TimeWindow]:
     """Read a windows file (see the module notes).
 
+    Parameters
+    ----------
+    path : path-like
+        The windows file (UTF-8 text).
+
+    Returns
+    -------
+    list of TimeWindow
+        In file order.
+
     Raises
     ------
+    UsageError
+        The file does not exist or is a folder.
     InputDataError
-        Missing file, missing columns, unreadable numbers, ``end <= start``,
+        An unreadable file, missing columns, unreadable numbers, ``end <= start``,
         unknown action — naming the line.
     """
     try:
         with open(path, encoding="utf-8", newline="") as fh:
             lines = [(i + 1, ln) for i, ln in enumerate(fh) if ln.strip() and not ln.lstrip().startswith("#")]
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such windows file; check the path") from None
+    except IsADirectoryError:
+        raise UsageError(f"{path}: is a folder; name a windows file (start,end[,action])") from None
+    except UnicodeDecodeError:
+        raise InputDataError(
+            f"{path}: the windows file is not UTF-8 text; expected 'start,end[,action]' lines"
+        ) from None
     except OSError as exc:
         raise InputDataError(f"{path}: cannot read the windows file ({exc.strerror})") from None
     if not lines:
