@@ -196,3 +196,34 @@ def test_increasing_times_sorts_and_drops_repeats():
         increasing_times([0.0, np.nan])
     with pytest.raises(InputDataError, match="two distinct"):
         increasing_times([1.0, 1.0], name="mag")
+
+
+def test_simulate_cli_thrusters_lag_and_descent(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from seamag.cli import cli
+    from seamag.io import read_table
+
+    out, truth = tmp_path / "th.csv", tmp_path / "th.json"
+    res = CliRunner().invoke(
+        cli, ["simulate", "thrusters", "-o", str(out), "--truth", str(truth), "--lag", "0.2", "--duration", "60"]
+    )
+    assert res.exit_code == 0, res.output
+    tr = json.loads(truth.read_text())
+    assert tr["lag_s"] == 0.2 and tr["state"]["names"][-1] == "current_4" and tr["n_samples"] == 598
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[-4:] == tr["state"]["names"]
+    assert read_table(out).b.shape == (598, 3)
+    res = CliRunner().invoke(
+        cli, ["simulate", "descent", "-o", str(tmp_path / "d.csv"), "--temperature", "12,12", "--duration", "30"]
+    )
+    assert res.exit_code == 0, res.output
+    assert set(np.loadtxt(tmp_path / "d.csv", delimiter=",", skiprows=1)[:, -1]) == {12.0}
+    res = CliRunner().invoke(cli, ["simulate", "tumble", "-o", str(tmp_path / "x.csv"), "--temperature", "2,2"])
+    assert res.exit_code == 2 and "descent" in res.output
+    res = CliRunner().invoke(
+        cli, ["simulate", "descent", "-o", str(tmp_path / "y.csv"), "--temperature", "warm", "--duration", "5"]
+    )
+    assert res.exit_code == 2 and "START,END" in res.output

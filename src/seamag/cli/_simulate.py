@@ -14,7 +14,10 @@ log = logging.getLogger("seamag")
 
 
 @cli.command()
-@click.argument("scenario", type=click.Choice(["paper-spin", "tumble", "survey", "level-spin", "tilted-spin"]))
+@click.argument(
+    "scenario",
+    type=click.Choice(["paper-spin", "tumble", "survey", "level-spin", "tilted-spin", "thrusters", "descent"]),
+)
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write.")
 @seed_option
 @click.option("--duration", type=POSITIVE, default=None, help="Record length, s (default per scenario).")
@@ -24,6 +27,24 @@ log = logging.getLogger("seamag")
     type=click.Path(dir_okay=False),
     default=None,
     help="Also write the truth (W, h, R, field) as JSON.",
+)
+@click.option(
+    "--lag",
+    "lag_s",
+    type=float,
+    default=0.0,
+    show_default=True,
+    metavar="SECONDS",
+    help="Magnetometer late by this much relative to the attitude columns: the row stamped t measures the field "
+    "at the attitude of t - SECONDS (negative: early). Rows whose t - SECONDS is outside the record are dropped.",
+)
+@click.option(
+    "--temperature",
+    "temperature_c",
+    default=None,
+    metavar="START,END",
+    help="descent: sensor temperature at the start and end of the record, degC (default 20,2; 2,2 gives a "
+    "record at 2 degC for a held-out check).",
 )
 @click.option(
     "--frames",
@@ -41,8 +62,13 @@ log = logging.getLogger("seamag")
 )
 @overwrite_option
 @verbosity_options
-def simulate(scenario, output, seed, duration, rate, truth, frames_path, corrupt, overwrite):
-    """Simulate a calibration manoeuvre with known truth (paper-spin, tumble, survey, level-spin, tilted-spin)."""
+def simulate(scenario, output, seed, duration, rate, truth, lag_s, temperature_c, frames_path, corrupt, overwrite):
+    """Simulate a calibration manoeuvre with known truth.
+
+    Scenarios: paper-spin, tumble, survey, level-spin, tilted-spin; thrusters (current_1..current_4 columns, A)
+    and descent (temperature column, degC) for the state and temperature terms; --lag for any of them.
+    --truth writes W, h, the state coefficients (nT/A), the temperature law and the lag.
+    """
     from .._simulate import simulate as run_simulation
     from ..errors import UsageError
     from ..io import atomic_write, plan_outputs, write_table
@@ -50,7 +76,18 @@ def simulate(scenario, output, seed, duration, rate, truth, frames_path, corrupt
     plan_outputs(inputs=[], outputs=[output, truth, frames_path], overwrite=overwrite)
     if frames_path is None and corrupt:
         raise UsageError("--corrupt goes with --frames FILE")
-    sim = run_simulation(scenario, seed=0 if seed is None else seed, duration_s=duration, rate_hz=rate)
+    extra = {}
+    if temperature_c is not None:
+        if scenario != "descent":
+            raise UsageError("--temperature goes with the descent scenario")
+        try:
+            start_c, end_c = (float(v) for v in temperature_c.split(","))
+        except ValueError:
+            raise UsageError(f"--temperature: {temperature_c!r} is not START,END in degC, e.g. 20,2") from None
+        extra["temperature_c"] = (start_c, end_c)
+    sim = run_simulation(
+        scenario, seed=0 if seed is None else seed, duration_s=duration, rate_hz=rate, lag_s=lag_s, **extra
+    )
     write_table(output, sim.columns, overwrite=overwrite)
     if truth is not None:
         with atomic_write(truth, overwrite=overwrite) as fh:
