@@ -198,32 +198,28 @@ def test_increasing_times_sorts_and_drops_repeats():
         increasing_times([1.0, 1.0], name="mag")
 
 
-def test_simulate_cli_thrusters_lag_and_descent(tmp_path):
+def test_simulate_cli_thrusters_lag_and_descent(tmp_path, capsys):
     import json
 
-    from click.testing import CliRunner
-
-    from seamag.cli import cli
+    from seamag.cli import main
     from seamag.io import read_table
 
     out, truth = tmp_path / "th.csv", tmp_path / "th.json"
-    res = CliRunner().invoke(
-        cli, ["simulate", "thrusters", "-o", str(out), "--truth", str(truth), "--lag", "0.2", "--duration", "60"]
+    assert (
+        main(["simulate", "thrusters", "-o", str(out), "--truth", str(truth), "--lag", "0.2", "--duration", "60"]) == 0
     )
-    assert res.exit_code == 0, res.output
     tr = json.loads(truth.read_text())
     assert tr["lag_s"] == 0.2 and tr["state"]["names"][-1] == "current_4" and tr["n_samples"] == 598
     header = out.read_text().splitlines()[0].split(",")
     assert header[-4:] == tr["state"]["names"]
     assert read_table(out).b.shape == (598, 3)
-    res = CliRunner().invoke(
-        cli, ["simulate", "descent", "-o", str(tmp_path / "d.csv"), "--temperature", "12,12", "--duration", "30"]
+    assert (
+        main(["simulate", "descent", "-o", str(tmp_path / "d.csv"), "--temperature", "12,12", "--duration", "30"]) == 0
     )
-    assert res.exit_code == 0, res.output
     assert set(np.loadtxt(tmp_path / "d.csv", delimiter=",", skiprows=1)[:, -1]) == {12.0}
-    res = CliRunner().invoke(cli, ["simulate", "tumble", "-o", str(tmp_path / "x.csv"), "--temperature", "2,2"])
-    assert res.exit_code == 2 and "descent" in res.output
-    res = CliRunner().invoke(
-        cli, ["simulate", "descent", "-o", str(tmp_path / "y.csv"), "--temperature", "warm", "--duration", "5"]
-    )
-    assert res.exit_code == 2 and "START,END" in res.output
+    capsys.readouterr()
+    assert main(["simulate", "tumble", "-o", str(tmp_path / "x.csv"), "--temperature", "2,2"]) == 2
+    assert "descent" in capsys.readouterr().err
+    assert main(["simulate", "descent", "-o", str(tmp_path / "y.csv"), "--temperature", "warm"]) == 2
+    assert "START,END" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y.csv").exists()
