@@ -19,6 +19,7 @@ __all__ = [
     "columns_option",
     "seed_option",
     "units_option",
+    "input_format_options",
     "reference_options",
     "calibrate_options",
     "verbosity_options",
@@ -99,6 +100,24 @@ def units_option(f):
         help="Unit of the readings and of --reference/--field-ned: nT, uT (µT), mT, T, gauss (G), mG, or a raw "
         "unit such as counts. Default: the unit in the x/y/z column names (mag_x (uT), Bx_gauss), else nT. "
         "The IGRF reference is converted to it.",
+    )(f)
+
+
+def input_format_options(f):
+    """``--delimiter`` and ``--decimal``: how INPUT's cells are separated and written (io/_columns.py)."""
+    f = click.option(
+        "--decimal",
+        default=".",
+        show_default=True,
+        metavar="MARK",
+        help="Decimal mark of INPUT's numbers: '.' or ',' (1,5 is 1.5; the delimiter must then be another, e.g. ';').",
+    )(f)
+    return click.option(
+        "--delimiter",
+        default=None,
+        metavar="CHAR",
+        help="INPUT's delimiter: one character (',', ';', '|'), or tab, pipe, semicolon, whitespace. "
+        "Default: detected from the header line (comma, tab, semicolon, else whitespace).",
     )(f)
 
 
@@ -183,6 +202,7 @@ def calibrate_options(f):
         seed_option,
         columns_option,
         units_option,
+        input_format_options,
         click.option(
             "--fix-matrix",
             default=None,
