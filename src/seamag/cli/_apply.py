@@ -7,7 +7,7 @@ import logging
 import click
 
 from ._app import cli
-from ._options import columns_option, overwrite_option, units_option, verbosity_options
+from ._options import columns_option, input_format_options, overwrite_option, units_option, verbosity_options
 
 log = logging.getLogger("seamag")
 
@@ -21,9 +21,10 @@ log = logging.getLogger("seamag")
     "--drop-missing", is_flag=True, help="Keep rows with missing values, leaving their corrected cells empty."
 )
 @units_option
+@input_format_options
 @overwrite_option
 @verbosity_options
-def apply(calibration, input, output, columns, drop_missing, units, overwrite):
+def apply(calibration, input, output, columns, drop_missing, units, delimiter, decimal, overwrite):
     """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
 
     Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
@@ -47,6 +48,14 @@ def apply(calibration, input, output, columns, drop_missing, units, overwrite):
         return corrected_columns(cal, chunk.b)
 
     append_columns(
-        input, output, compute, columns=columns, units=units, overwrite=overwrite, allow_missing=drop_missing
+        input,
+        output,
+        compute,
+        columns=columns,
+        units=units,
+        delimiter=delimiter,
+        decimal=decimal,
+        overwrite=overwrite,
+        allow_missing=drop_missing,
     )
     log.info("wrote %s", output)

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from ._app import cli
-from ._options import columns_option, overwrite_option, units_option
+from ._options import columns_option, input_format_options, overwrite_option, units_option
 from ._progress import status
 
 log = logging.getLogger("seamag")
@@ -74,10 +74,24 @@ def _reference_of(cals, override: float | None) -> float:
 )
 @click.option("--drop-missing", is_flag=True, help="Drop rows with empty/NaN values instead of stopping.")
 @units_option
+@input_format_options
 @overwrite_option
 @click.pass_context
 def report(
-    ctx, calibrations, input, output, png_dir, columns, reference, title, table_interval, drop_missing, units, overwrite
+    ctx,
+    calibrations,
+    input,
+    output,
+    png_dir,
+    columns,
+    reference,
+    title,
+    table_interval,
+    drop_missing,
+    units,
+    delimiter,
+    decimal,
+    overwrite,
 ):
     """Write a self-contained HTML report of CAL.json (one or more) applied to INPUT.
 
@@ -103,7 +117,9 @@ def report(
         raise UsageError(f"the calibrations use different units ({', '.join(sorted(cal_units))}); report them apart")
     ref = _reference_of(cals, reference)
     with status(ctx, f"reading {input}"):
-        survey = read_table(input, columns=columns, units=units, allow_missing=drop_missing)
+        survey = read_table(
+            input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=drop_missing
+        )
     check_data_units(cals[0].units, survey, reference_total=ref, calibration=calibrations[0], data=input)
     info = {
         "name": Path(input).name,
