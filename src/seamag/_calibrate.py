@@ -29,6 +29,10 @@ def calibrate(
     units: str = "nT",
     provenance: dict | None = None,
     field_ned: ArrayLike | None = None,
+    state: Any = None,
+    temperature: ArrayLike | None = None,
+    times: ArrayLike | None = None,
+    lag: str | float | None = None,
     **settings: Any,
 ) -> Calibration:
     """Estimate a magnetometer correction from a calibration manoeuvre.
@@ -60,6 +64,18 @@ def calibrate(
         the site. The vector method's reference; the scalar methods use it
         only to choose between the two offset roots of a single-axis rotation
         (the sign and size of the down component).
+    state : mapping of name → array (n,), optional
+        State columns (currents, throttles, RPM …): one coefficient 3-vector per column
+        (``docs/moving_field.md``; method ``lm``). ``state_derivative=True`` adds their time
+        derivatives (needs ``times``).
+    temperature : array_like, shape (n,), optional
+        Sensor temperature (°C): offset and per-axis scale drift about ``temperature_reference``
+        (``temperature_model="linear"|"quadratic"``; method ``lm``).
+    times : array_like, shape (n,), optional
+        Sample times (s), for ``lag`` and ``state_derivative``.
+    lag : "auto" or float, optional
+        The magnetometer's lag behind the attitude (s; method ``vector``): ``"auto"`` estimates
+        it with its σ, a number uses it. The result's ``lag_s``, ``lag_std_s``.
     **settings
         Keyword settings of the method's estimator class (``fix_matrix``,
         ``max_iterations``, ``population``, ``iterations``, ``seed``, …).
@@ -92,13 +108,38 @@ def calibrate(
             f"it takes {', '.join(sorted(accepted)) or 'none'}"
         )
     if method == "vector":
+        if state is not None or temperature is not None:
+            raise UsageError(
+                "state/temperature: fitted by method 'lm' in this version; the vector method takes lag= (--lag) only"
+            )
+        if attitude is None:
+            raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
+        if lag is not None:
+            from ._lag import calibrate_with_lag
+
+            def fit_vector(b_k, att_k, w_k, m_k):
+                kw = dict(settings)
+                if m_k is not None and not kw.get("estimate_field"):
+                    kw["field_ned"] = m_k
+                est = cls(**kw)
+                est.fit(b_k, att_k, reference=reference, weights=w_k, units=units, provenance=provenance)
+                return est.calibration_
+
+            return calibrate_with_lag(fit_vector, b, attitude, times, field_ned, lag, weights=weights, units=units)
         if field_ned is not None:
             settings = {**settings, "field_ned": field_ned}
         estimator = cls(**settings)
-        if attitude is None:
-            raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
         estimator.fit(b, attitude, reference=reference, weights=weights, units=units, provenance=provenance)
     else:
+        if lag is not None:
+            raise UsageError(
+                f"lag: the magnetometer-to-attitude lag needs the attitude, i.e. method 'vector' (--method vector); "
+                f"method {method!r} uses magnitudes only"
+            )
+        if state is not None or temperature is not None:
+            extra = {"state": state, "temperature": temperature, "times": times}
+        else:
+            extra = {}
         estimator = cls(**settings)
         estimator.fit(
             b,
@@ -108,5 +149,6 @@ def calibrate(
             provenance=provenance,
             field_ned=field_ned,
             attitude=attitude,
+            **extra,
         )
     return estimator.calibration_

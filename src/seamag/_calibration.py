@@ -86,6 +86,17 @@ class Calibration:
     fit : dict
         Optimiser report: ``status``, ``success``, ``message``, ``nit``, ``nfev``,
         ``elapsed_s`` and per-iteration ``history``.
+    state : dict
+        State terms (``docs/moving_field.md``): ``names`` (the survey columns), ``coefficients``
+        (one 3-vector per column, sensor axes, ``units`` per column unit), ``std``,
+        ``derivative_of``; empty without them.
+    temperature : dict
+        Temperature drift: ``name`` (column), ``reference`` (T₀, °C), ``model``,
+        ``coefficients`` (``offset_drift`` units/°C, ``scale_drift`` 1/°C, and ``…2`` per °C²
+        for the quadratic model), ``std``, ``range``; empty without it.
+    lag_s, lag_std_s : float or None
+        Magnetometer lag relative to the attitude (s; positive: the magnetometer is late) and its
+        1σ, when estimated or given (vector mode).
     """
 
     matrix: NDArray[np.float64]
@@ -100,6 +111,10 @@ class Calibration:
     warnings: tuple[str, ...] = ()
     provenance: dict = field(default_factory=dict)
     fit: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)
+    temperature: dict = field(default_factory=dict)
+    lag_s: float | None = None
+    lag_std_s: float | None = None
 
     def __post_init__(self) -> None:
         w = np.array(self.matrix, dtype=float)
@@ -118,8 +133,16 @@ class Calibration:
         object.__setattr__(self, "units", canonical_unit(self.units))
 
     # --- the correction ------------------------------------------------------------
-    def apply(self, b: ArrayLike, *, units: str | None = None) -> NDArray[np.float64]:
-        """Corrected readings ``W·(B − h)``.
+    def apply(
+        self,
+        b: ArrayLike,
+        *,
+        units: str | None = None,
+        state: dict | None = None,
+        temperature: ArrayLike | None = None,
+        times: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """Corrected readings ``W·(B − h)`` (with state and temperature terms ``W·D(T)⁻¹·(B − h(T) − Σ cⱼuⱼ)``).
 
         Parameters
         ----------
@@ -128,6 +151,12 @@ class Calibration:
         units : str, optional
             The readings' unit, when known (e.g. ``survey.units``): refused unless it is the
             calibration's (``"µT"`` and ``"uT"`` are the same). None: not checked.
+        state : dict of column name → array (n,), optional
+            The state columns named in :attr:`state` (needed when it is not empty).
+        temperature : array_like (n,), optional
+            Sensor temperature (°C), needed when :attr:`temperature` is not empty.
+        times : array_like (n,), optional
+            Sample times (s), for derivative state terms.
 
         Returns
         -------
@@ -136,7 +165,8 @@ class Calibration:
         Raises
         ------
         InputDataError
-            ``units`` differs from :attr:`units`.
+            ``units`` differs from :attr:`units`, or a state or temperature column the
+            calibration needs is not given (named in the message).
         """
         if units is not None:
             check_same_units(self.units, units, declared_by="units=")
@@ -145,7 +175,30 @@ class Calibration:
             raise NotTrustworthyError(
                 f"{self.method} calibration is outside the physical region and cannot be applied: " + "; ".join(refused)
             )
+        if self.state or self.temperature:
+            from .estimators._state import apply_terms
+
+            arr = np.asarray(b, dtype=float)
+            out = apply_terms(
+                self.matrix,
+                self.offset,
+                self.state,
+                self.temperature,
+                arr,
+                state=state,
+                temperature=temperature,
+                time=times,
+            )
+            return out.reshape(arr.shape)
         return (np.asarray(b, dtype=float) - self.offset) @ self.matrix.T
+
+    @property
+    def term_columns(self) -> tuple[str, ...]:
+        """The survey columns :meth:`apply` needs besides x, y, z: state columns, then the temperature."""
+        names = [src or nm for nm, src in zip(self.state.get("names") or [], self.state.get("derivative_of") or [])]
+        if self.temperature:
+            names.append(self.temperature.get("name") or "temperature")
+        return tuple(dict.fromkeys(names))
 
     def region_problems(self) -> list[str]:
         """Why this correction is outside the physical region (``seamag._region``); empty when inside."""
@@ -223,6 +276,10 @@ class Calibration:
                 "elapsed_s": self.fit.get("elapsed_s"),
                 "fit": fit,
                 "metrics": self.metrics,
+                "state": self.state or None,
+                "temperature": self.temperature or None,
+                "lag_s": self.lag_s,
+                "lag_std_s": self.lag_std_s,
             }
         )
 
@@ -256,6 +313,10 @@ class Calibration:
                 "warnings": list(self.warnings),
                 "paper_terms": terms,
                 "fit": self.fit,
+                "state": self.state or None,
+                "temperature": self.temperature or None,
+                "lag_s": self.lag_s,
+                "lag_std_s": self.lag_std_s,
                 "seamag_version": prov["seamag_version"],
                 "created": prov["created"],
                 "provenance": prov,
@@ -315,6 +376,10 @@ class Calibration:
                 warnings=tuple(doc.get("warnings") or ()),
                 provenance=doc.get("provenance") or {},
                 fit=doc.get("fit") or {},
+                state=doc.get("state") or {},
+                temperature=doc.get("temperature") or {},
+                lag_s=doc.get("lag_s"),
+                lag_std_s=doc.get("lag_std_s"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             why = f"no {exc.args[0]!r} entry" if isinstance(exc, KeyError) else str(exc)

@@ -27,7 +27,7 @@ from .._identifiability import InformationAnalysis, analyse_gram, describe_param
 from .._model import scalar_reduction
 from .._region import region_problems
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
-from ._objective import COSTS, N_PARAMS, PARAM_NAMES, ScalarProblem, pack, unpack
+from ._objective import COSTS, N_PARAMS, ScalarProblem, in_data_units, pack, unpack
 from ._quadric import closed_form_start, fit_sphere
 from ._roots import Plane, choose_root, circle_offset, mirror_roots, null_spread, planar_start, plane_of
 
@@ -254,6 +254,8 @@ class ScalarEstimator:
     supports_anchor: bool = False
     #: Whether the method stops on a budget rather than a convergence test (stochastic searches).
     budget_only: bool = False
+    #: Whether the method fits state and temperature terms (``fit(state=, temperature=)``; lm).
+    supports_terms: bool = False
 
     def __init__(
         self,
@@ -293,6 +295,9 @@ class ScalarEstimator:
         provenance: dict | None = None,
         field_ned: ArrayLike | None = None,
         attitude: ArrayLike | None = None,
+        state: Any = None,
+        temperature: ArrayLike | None = None,
+        times: ArrayLike | None = None,
     ) -> ScalarEstimator:
         """Estimate the correction from raw readings and a reference magnitude.
 
@@ -318,6 +323,14 @@ class ScalarEstimator:
         attitude : array_like, shape (n, 3), optional
             Roll, pitch, heading (degrees), used with ``field_ned`` for the same
             decision; without it the vehicle is taken to be upright.
+        state : mapping of name → array (n,), optional
+            State columns (currents, throttles, RPM ...): a coefficient 3-vector
+            per column is fitted (``docs/moving_field.md``; methods with
+            ``supports_terms`` only, i.e. lm).
+        temperature : array_like, shape (n,), optional
+            Sensor temperature (°C): offset and per-axis scale drift about ``T₀``.
+        times : array_like, shape (n,), optional
+            Sample times (s), for ``state_derivative``.
 
         Returns
         -------
@@ -341,6 +354,11 @@ class ScalarEstimator:
         theta0 = self._start(problem, fixed_w, geometry)
         if getattr(self, "model", "full") == "diagonal" and fixed_w is None:
             theta0[[1, 2, 4]] = 0.0
+        self.terms_ = self._terms(n, state, temperature, times, attitude)
+        if self.terms_ is not None:
+            problem = self.terms_.problem(problem)
+            theta0 = problem.extend(theta0)
+            free = np.concatenate([free, np.ones(problem.n_params - N_PARAMS, bool)])
 
         anchor_wanted = self.supports_anchor and fixed_w is None and not self._user_prior() and free[:6].any()
         # Single-axis data are anchored from the start (their valley has no end); otherwise the
@@ -396,6 +414,29 @@ class ScalarEstimator:
                 "optimistic and its uncertainties are rough; record more orientations if you can"
             )
         return arr, ref, validate_weights(weights, n), notes
+
+    def _terms(self, n, state, temperature, times, attitude):
+        """The state and temperature terms of the fit (``_state.build_terms``), or None."""
+        if state is None and temperature is None:
+            return None
+        if not self.supports_terms:
+            raise UsageError(
+                f"method {self.method!r} does not fit state or temperature terms: use method 'lm' "
+                "(--state/--temperature are fitted by lm and the vector method)"
+            )
+        from ._state import build_terms
+
+        return build_terms(
+            n,
+            state=state,
+            state_derivative=bool(getattr(self, "state_derivative", False)),
+            temperature=temperature,
+            temperature_name=getattr(self, "temperature_name", None) or "temperature",
+            temperature_model=getattr(self, "temperature_model", "linear"),
+            temperature_reference=getattr(self, "temperature_reference", None),
+            time=times,
+            attitude=attitude,
+        )
 
     def _free_parameters(self) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None]:
         """Which of the 9 parameters are estimated, and the fixed matrix if any."""
@@ -467,7 +508,8 @@ class ScalarEstimator:
         at_root = 0 if abs(c_now - t) < 0.1 * t else 1 if abs(c_now + t) < 0.1 * t else None
         candidates = []
         for i, h_root in enumerate((h_plus, h_minus)):
-            theta = pack(r, h_root)
+            theta = outcome.theta.copy()  # the terms beyond the 9 parameters kept
+            theta[6:9] = h_root
             if i == at_root:
                 candidates.append(outcome)
                 continue
@@ -553,7 +595,8 @@ class ScalarEstimator:
         else:
             matrix = r_mat
             mode = "scalar"
-        after_vec = (arr - h) @ matrix.T
+        terms = getattr(self, "terms_", None)
+        after_vec = (arr - h if terms is None else problem.effective_data(theta)) @ matrix.T
         after = np.linalg.norm(after_vec, axis=1) - ref_used
         spikes = spike_rows(after, float(np.mean(ref_used)))
         if spikes.size and getattr(self, "loss", "linear") == "linear":
@@ -564,17 +607,17 @@ class ScalarEstimator:
             )
         metrics = total_field_metrics(arr, after_vec, ref_used)
         # Information analysis on the estimated parameters, in data units (h in units, R dimensionless).
-        names = tuple(n for n, f in zip(PARAM_NAMES, free) if f)
+        names = tuple(n for n, f in zip(problem.param_names, free) if f)
         weights = outcome.weights if outcome.weights is not None else problem.weights
         gram, rss = _gram(problem, theta, free, weights)
         # Data units: r [units] = s·r̃; ∂r/∂R = s·∂r̃/∂R; ∂r/∂h [units/units] = ∂r̃/∂h̃.
-        unit = np.array([1.0 if n.startswith("h_") else s for n in names])
+        unit = np.array([1.0 if in_data_units(n) else s for n in names])
         gram = gram * np.outer(unit, unit)
         info = analyse_gram(gram, rss * s**2, problem.n, names)
         if outcome.penalty is not None:
             # Posterior covariance σ²(JᵀJ + P)⁻¹; identifiability stays that of the data alone.
             pen = np.asarray(outcome.penalty[1], dtype=float)[np.ix_(free, free)]
-            h_unit = np.array([s if n.startswith("h_") else 1.0 for n in names])
+            h_unit = np.array([s if in_data_units(n) else 1.0 for n in names])
             post = analyse_gram(gram + pen * s**2 / np.outer(h_unit, h_unit), rss * s**2, problem.n, names)
             info = InformationAnalysis(
                 info.names,
@@ -587,7 +630,7 @@ class ScalarEstimator:
                 info.weak_directions,
                 info.weak_vectors,
             )
-        std_full = np.zeros(N_PARAMS)
+        std_full = np.zeros(problem.n_params)
         std_full[free] = info.std
         scale_r = 1.0 if ref is not None else f_est / s
         matrix_std = np.zeros((3, 3))
@@ -596,7 +639,7 @@ class ScalarEstimator:
 
             matrix_std[UPPER] = std_full[:6] * scale_r
         uncertainty = {
-            "offset_std": std_full[6:],
+            "offset_std": std_full[6:9],
             "matrix_std": matrix_std,
             "parameters": list(names),
             "covariance": info.covariance,
@@ -614,9 +657,9 @@ class ScalarEstimator:
             for vec in np.atleast_2d(info.weak_vectors):
                 if vec.size == len(names):
                     weak_load = np.maximum(weak_load, np.abs(vec) / max(np.max(np.abs(vec)), 1e-300))
-            anchored_names = [nm for nm, ld in zip(names, weak_load) if not nm.startswith("h_") and ld >= 0.25]
+            anchored_names = [nm for nm, ld in zip(names, weak_load) if nm.startswith("R_") and ld >= 0.25]
             if not anchored_names and info.weak_directions:
-                anchored_names = [nm for nm in names if not nm.startswith("h_")]
+                anchored_names = [nm for nm in names if nm.startswith("R_")]
             if anchored_names:
                 warn_list.append(
                     "the manoeuvre does not determine "
@@ -681,6 +724,15 @@ class ScalarEstimator:
             identifiability = {**info.to_dict(), "ambiguity": ambiguity}
         else:
             identifiability = info.to_dict()
+        term_fields: dict[str, Any] = {}
+        if terms is not None:
+            from ._state import term_blocks, term_diagnostics
+
+            by_name = dict(zip(names, (float(v) for v in info.std)))
+            term_warn, identifiability["terms"] = term_diagnostics(terms, arr, by_name, info.sigma, units)
+            warn_list.extend(term_warn)
+            state_block, temperature_block = term_blocks(terms, problem, theta, by_name, units)
+            term_fields = {"state": state_block, "temperature": temperature_block}
         prov = {"settings": self._settings(), **(provenance or {})}
         cal = Calibration(
             matrix=matrix,
@@ -695,6 +747,7 @@ class ScalarEstimator:
             warnings=tuple(warn_list),
             provenance=prov,
             fit=fit,
+            **term_fields,
         )
         return _with_coverage(cal, arr, info)
 
@@ -703,8 +756,10 @@ def _with_coverage(cal: Calibration, arr: NDArray[np.float64], info) -> Calibrat
     """Add what the uncertainty means at attitudes the manoeuvre did not visit."""
     from .._uncertainty import coverage_gap_profile
 
-    if cal.fit.get("refused"):
-        return cal  # a refused estimate is never applied, not even to predict its error
+    if cal.fit.get("refused") or getattr(cal, "state", None) or getattr(cal, "temperature", None):
+        # A refused estimate is never applied, not even to predict its error; one with state or
+        # temperature terms needs those columns to apply (the profile is of the static part alone).
+        return cal
     try:
         profile = coverage_gap_profile(cal, arr)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError):

@@ -345,6 +345,15 @@ class LMCalibrator(ScalarEstimator):
         The residual (default geometric; ``docs/methods.md``).
     callback : callable, optional
         ``callback(iteration, {"cost": ...})`` after each accepted step.
+    state_derivative : bool, default False
+        With ``fit(state=...)``: also a coefficient per state column's time
+        derivative (``fit(times=...)`` needed).
+    temperature_model : {"linear", "quadratic"}, default "linear"
+        With ``fit(temperature=...)``: order of the offset and scale drift.
+    temperature_reference : float, optional
+        ``T₀`` of the drift (°C); default the record's median temperature.
+    temperature_name : str, optional
+        The temperature column's name, recorded for ``apply`` (default ``temperature``).
 
     Examples
     --------
@@ -361,6 +370,7 @@ class LMCalibrator(ScalarEstimator):
     default_cost = "geometric"
     refines_start = True
     supports_anchor = True
+    supports_terms = True
 
     def __init__(
         self,
@@ -377,8 +387,16 @@ class LMCalibrator(ScalarEstimator):
         fix_matrix: ArrayLike | None = None,
         cost: str | None = None,
         callback: Callable | None = None,
+        state_derivative: bool = False,
+        temperature_model: str = "linear",
+        temperature_reference: float | None = None,
+        temperature_name: str | None = None,
     ) -> None:
         super().__init__(fix_matrix=fix_matrix, model=model, cost=cost, callback=callback)
+        self.state_derivative = state_derivative
+        self.temperature_model = temperature_model
+        self.temperature_reference = temperature_reference
+        self.temperature_name = temperature_name
         self.max_iterations = max_iterations
         self.ftol = ftol
         self.xtol = xtol
@@ -432,6 +450,11 @@ class LMCalibrator(ScalarEstimator):
 
         extra: dict = {"subset_samples": SUBSET_SIZE if problem.n >= 4 * SUBSET_SIZE else 0}
         penalty = None
+        if (self.prior is not None or self.tolerances is not None) and problem.n_params != N_PARAMS:
+            raise UsageError(
+                "prior/tolerances: a prior on the 9 static parameters cannot be combined with state or "
+                "temperature terms yet; fit without --prior/--tolerances"
+            )
         if self.prior is not None or self.tolerances is not None:
             # σ̂ of the data-only fit converts the prior covariance into the cost's units.
             ml = self._lm(problem, theta0, free)

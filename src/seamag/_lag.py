@@ -1,0 +1,371 @@
+"""The time lag between the magnetometer and the attitude: cross-correlation start, profile fit, σ.
+
+Convention (``docs/moving_field.md``): the magnetometer sample stamped ``t`` measures the
+field at the attitude of ``t − τ``; ``τ > 0`` means the magnetometer is late. A lag of 20 ms
+during a 0.5 rad/s turn is a 500 nT error in vector mode.
+
+The lag is estimated in three steps:
+
+1. **Start** — the cross-correlation of the time derivatives of the corrected readings of a
+   lag-free linear vector fit and of the reference field in the body frame ``C_nb(t)ᵀ·m``:
+   its peak (interpolated by a parabola) is the lag in whole and fractional samples.
+2. **Fit** — ``τ`` minimises the profile cost ``S(τ) = min_{W,c} Σ |W·B_i + c − C_nb(t_i − τ)ᵀ·m|²``:
+   the vector calibration's linear least squares, solved for every ``τ`` on one QR factor of
+   ``[B, 1]``, so each evaluation is one matrix product. The attitude at ``t − τ`` comes from a
+   cubic rotation spline through the attitude samples (:class:`scipy.spatial.transform.RotationSpline`,
+   C²: SLERP's piecewise-constant rate would put kinks in ``S(τ)`` at whole samples and pull
+   ``τ`` towards them).
+3. **σ** — from the curvature of the profile, ``σ_τ² = 2·σ̂²/S''(τ̂)`` with ``σ̂²`` the residual
+   variance per component: the profile likelihood's (W and c profiled out) linearised variance.
+
+Rows whose ``t − τ`` would fall outside the attitude record for any lag in the search window
+are left out (a few at each end).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InputDataError, UsageError
+
+__all__ = ["LagResult", "estimate_lag", "shift_attitude", "MAX_LAG_S"]
+
+#: Default half-width of the lag search (s).
+MAX_LAG_S = 2.0
+#: Points of the residual-vs-lag curve (for the report), either side of the estimate.
+CURVE_POINTS = 20
+
+
+@dataclass(frozen=True)
+class LagResult:
+    """An estimated (or given) lag.
+
+    Attributes
+    ----------
+    lag_s, lag_std_s : float
+        ``τ`` and its 1σ (s); ``lag_std_s`` is None for a given lag.
+    start_s : float
+        The cross-correlation start (s).
+    keep : ndarray of bool, shape (n,)
+        Rows whose attitude at ``t − τ`` lies inside the attitude record.
+    curve_lag_s, curve_rmse : ndarray
+        The residual-vs-lag curve: lags (s) and the RMS vector residual per component of the
+        linear vector fit at each (data units).
+    max_rate_deg_s : float
+        The largest rotation rate of the record (°/s, 99th percentile).
+    warnings : tuple of str
+    """
+
+    lag_s: float
+    lag_std_s: float | None
+    start_s: float | None
+    keep: NDArray[np.bool_]
+    curve_lag_s: NDArray[np.float64]
+    curve_rmse: NDArray[np.float64]
+    max_rate_deg_s: float
+    warnings: tuple[str, ...] = field(default=())
+
+    def to_dict(self) -> dict:
+        """The calibration's ``fit["lag"]`` block (JSON-ready)."""
+        return {
+            "lag_s": self.lag_s,
+            "lag_std_s": self.lag_std_s,
+            "start_s": self.start_s,
+            "method": "cross-correlation start, profile least squares on a cubic rotation spline, σ from its curvature"
+            if self.lag_std_s is not None
+            else "given",
+            "n_rows_dropped": int(np.sum(~self.keep)),
+            "max_rate_deg_s": self.max_rate_deg_s,
+            "curve": {"lag_s": self.curve_lag_s.tolist(), "rmse": self.curve_rmse.tolist()},
+        }
+
+
+def _times(times: ArrayLike | None, n: int) -> NDArray[np.float64]:
+    if times is None:
+        raise UsageError("lag: needs the sample times (times=, or a time column t in the input file)")
+    t = np.asarray(times, dtype=float)
+    if t.shape != (n,) or not np.all(np.isfinite(t)):
+        raise InputDataError(f"time: expected {n} finite sample times (s), got shape {t.shape}")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        row = int(np.flatnonzero(steps <= 0)[0]) + 2
+        raise InputDataError(f"time: not strictly increasing at sample {row}; sort the rows by time, drop duplicates")
+    return t
+
+
+def _spline(t: NDArray[np.float64], attitude: NDArray[np.float64]):
+    from scipy.spatial.transform import RotationSpline
+
+    from ._sync import rotations_from_attitude
+
+    return RotationSpline(t, rotations_from_attitude(attitude[:, 0], attitude[:, 1], attitude[:, 2]))
+
+
+def shift_attitude(
+    times: ArrayLike, attitude: ArrayLike, lag_s: float, keep: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """The attitude at ``t − τ`` (roll, pitch, heading in degrees) on the rows ``keep``.
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Sample times (s), strictly increasing.
+    attitude : array_like, shape (n, 3)
+        Roll, pitch, heading (degrees) at ``times``.
+    lag_s : float
+        ``τ`` (s; positive: the magnetometer is late).
+    keep : array_like of bool, shape (n,), optional
+        Rows to return (default: those with ``t − τ`` inside the record).
+
+    Returns
+    -------
+    ndarray, shape (m, 3)
+    """
+    from ._sync import attitude_from_rotations
+
+    att = np.asarray(attitude, dtype=float)
+    t = _times(times, att.shape[0])
+    if keep is None:
+        keep = (t - lag_s >= t[0]) & (t - lag_s <= t[-1])
+    keep = np.asarray(keep, bool)
+    rot = _spline(t, att)(t[keep] - lag_s)
+    return np.column_stack(attitude_from_rotations(rot))
+
+
+class _Profile:
+    """``S(τ)``: the linear vector fit's residual sum of squares with the attitude at ``t − τ``."""
+
+    def __init__(self, b, t, spline, field_ned, keep, weights):
+        self.t = t[keep]
+        self.spline = spline
+        m = np.asarray(field_ned, dtype=float)
+        self.m = m if m.ndim == 1 else m[keep]
+        scale = float(np.mean(np.linalg.norm(b[keep], axis=1)))
+        x = np.column_stack([b[keep] / scale, np.ones(int(keep.sum()))])
+        self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])[:, None]
+        self.q, _ = np.linalg.qr(x if self.sw is None else x * self.sw)
+        self.x = x
+        self.n = int(keep.sum())
+
+    def reference(self, lag: float) -> NDArray[np.float64]:
+        """``C_nb(t − τ)ᵀ·m`` on the kept rows, (m, 3)."""
+        rot = self.spline(self.t - lag)
+        if self.m.ndim == 1:
+            return rot.inv().apply(self.m)
+        return rot.inv().apply(self.m)
+
+    def cost(self, lag: float) -> float:
+        y = self.reference(lag)
+        if self.sw is not None:
+            y = y * self.sw
+        proj = self.q.T @ y
+        return float(np.sum(y * y) - np.sum(proj * proj))
+
+    def corrected(self) -> NDArray[np.float64]:
+        """Corrected readings of the lag-free linear fit, (m, 3)."""
+        y = self.reference(0.0)
+        p = np.linalg.lstsq(self.x, y, rcond=None)[0]
+        return self.x @ p
+
+
+def _xcorr_start(profile: _Profile, max_lag: float) -> float:
+    """Lag (s) at the peak of the cross-correlation of d/dt(corrected) and d/dt(reference)."""
+    from scipy.signal import correlate, correlation_lags
+
+    t = profile.t
+    dt = float(np.median(np.diff(t)))
+    grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
+    v = profile.corrected()
+    r = profile.reference(0.0)
+    total = None
+    for k in range(3):
+        a = np.diff(np.interp(grid, t, v[:, k]))
+        c = np.diff(np.interp(grid, t, r[:, k]))
+        a = a - a.mean()
+        c = c - c.mean()
+        xc = correlate(a, c, mode="full", method="fft")
+        total = xc if total is None else total + xc
+    lags = correlation_lags(grid.size - 1, grid.size - 1, mode="full") * dt
+    window = np.abs(lags) <= max_lag
+    idx = np.flatnonzero(window)[int(np.argmax(total[window]))]
+    start = float(lags[idx])
+    if 0 < idx < total.size - 1:
+        y0, y1, y2 = total[idx - 1], total[idx], total[idx + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            start += float(0.5 * (y0 - y2) / den) * dt
+    return start
+
+
+def estimate_lag(
+    b: ArrayLike,
+    attitude: ArrayLike,
+    times: ArrayLike,
+    field_ned: ArrayLike,
+    *,
+    lag: str | float = "auto",
+    max_lag_s: float = MAX_LAG_S,
+    weights: ArrayLike | None = None,
+    units: str = "nT",
+) -> LagResult:
+    """Estimate (``lag="auto"``) or take (``lag=SECONDS``) the magnetometer's lag behind the attitude.
+
+    Parameters
+    ----------
+    b : array_like, shape (n, 3)
+        Raw readings (``units``).
+    attitude : array_like, shape (n, 3)
+        Roll, pitch, heading (degrees) at the same rows.
+    times : array_like, shape (n,)
+        Sample times (s), strictly increasing (any rate; jitter allowed).
+    field_ned : array_like, shape (3,) or (n, 3)
+        Earth-frame reference field (``units``).
+    lag : "auto" or float
+        ``"auto"``: estimate; a number: use that lag (s) and only report its curve.
+    max_lag_s : float
+        Half-width of the search (s).
+    weights : array_like, shape (n,), optional
+        Sample weights.
+    units : str
+        Unit of ``b`` (for the messages).
+
+    Returns
+    -------
+    LagResult
+
+    Examples
+    --------
+    >>> import seamag
+    >>> sim = seamag.simulate("tumble", seed=1, duration_s=120, lag_s=0.25)
+    >>> res = estimate_lag(sim.b_raw, sim.attitude, sim.columns["t"], sim.field_ned)
+    >>> abs(res.lag_s - 0.25) < 0.01
+    True
+    """
+    from scipy.optimize import minimize_scalar
+
+    arr = np.asarray(b, dtype=float)
+    n = arr.shape[0]
+    att = np.asarray(attitude, dtype=float)
+    if att.shape != (n, 3):
+        raise UsageError("lag: needs the attitude (roll, pitch, heading in degrees) of every sample")
+    t = _times(times, n)
+    given = None
+    if isinstance(lag, str):
+        if lag != "auto":
+            raise UsageError(f"lag: {lag!r} is neither 'auto' nor a number of seconds")
+    else:
+        given = float(lag)
+        if not math.isfinite(given):
+            raise UsageError(f"lag: {lag!r} is not a number of seconds")
+    if not max_lag_s > 0:
+        raise UsageError("max_lag_s: must be positive (seconds)")
+    span = t[-1] - t[0]
+    window = max(max_lag_s, abs(given) if given is not None else 0.0)
+    if 4 * window >= span:
+        raise InputDataError(
+            f"lag: the record ({span:.3g} s) is too short for a lag search of ±{window:g} s; record longer"
+        )
+    keep = (t - window >= t[0]) & (t + window <= t[-1])
+    spline = _spline(t, att)
+    profile = _Profile(arr, t, spline, field_ned, keep, weights)
+    dt = float(np.median(np.diff(t)))
+    # Rotation rate of the record: how well motion can resolve a lag.
+    rate = np.linalg.norm(spline(profile.t, 1), axis=1)
+    max_rate = float(np.rad2deg(np.percentile(rate, 99)))
+    dof = max(3 * profile.n - 12 - 1, 1)
+    warn: list[str] = []
+    start = None
+    std = None
+    if given is None:
+        start = _xcorr_start(profile, max_lag_s)
+        lo, hi = max(start - 1.5 * dt, -max_lag_s), min(start + 1.5 * dt, max_lag_s)
+        opt = minimize_scalar(profile.cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt + 1e-9})
+        tau = float(opt.x)
+        if tau - lo < 0.01 * dt or hi - tau < 0.01 * dt:
+            # The start was off by more than a sample: search the whole window on the profile itself.
+            grid = np.linspace(-max_lag_s, max_lag_s, int(2 * max_lag_s / dt) * 2 + 1)
+            best = grid[int(np.argmin([profile.cost(g) for g in grid]))]
+            opt = minimize_scalar(profile.cost, bounds=(best - dt, best + dt), method="bounded")
+            tau = float(opt.x)
+        s_min = profile.cost(tau)
+        h = 0.05 * dt
+        curvature = (profile.cost(tau + h) - 2 * s_min + profile.cost(tau - h)) / (h * h)
+        sigma2 = s_min / dof
+        std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
+        if not std < 0.1 * dt:
+            warn.append(
+                f"lag: the motion cannot resolve the lag (τ = {tau:.4g} s ± {std:.2g} s; the rotation rate reaches "
+                f"only {max_rate:.2g} °/s) — turn at two speeds (e.g. 10 and 30 °/s) with tilt changes during the "
+                "calibration, or give the lag (--lag SECONDS) from the logger's documentation"
+            )
+    else:
+        tau = given
+    half = max(CURVE_POINTS * dt / 4, 5 * (std if std is not None and math.isfinite(std) else 0.0))
+    curve = np.linspace(max(tau - half, -window), min(tau + half, window), 2 * CURVE_POINTS + 1)
+    rmse = np.sqrt(np.maximum([profile.cost(c) for c in curve], 0.0) / (3 * profile.n))
+    final_keep = (t - tau >= t[0]) & (t - tau <= t[-1])
+    return LagResult(tau, std, start, final_keep, curve, rmse, max_rate, tuple(warn))
+
+
+def calibrate_with_lag(
+    fit_vector,
+    b: ArrayLike,
+    attitude: ArrayLike,
+    times: ArrayLike,
+    field_ned: ArrayLike | None,
+    lag: str | float,
+    *,
+    weights: ArrayLike | None = None,
+    units: str = "nT",
+    max_lag_s: float = MAX_LAG_S,
+):
+    """A vector calibration with the attitude shifted by the magnetometer's lag (estimated or given).
+
+    Parameters
+    ----------
+    fit_vector : callable
+        ``fit_vector(b, attitude, weights, field_ned) -> Calibration`` (the vector method).
+    b, attitude, times : array_like
+        Readings (n, 3), roll/pitch/heading (n, 3) in degrees, sample times (n,) in s.
+    field_ned : array_like (3,) or (n, 3), or None
+        The reference vector; None: taken from a lag-free vector fit (``estimate_field``).
+    lag : "auto" or float
+        Estimate, or use that lag (s).
+    weights : array_like (n,), optional
+    units : str
+    max_lag_s : float
+        Half-width of the lag search (s).
+
+    Returns
+    -------
+    Calibration
+        With ``lag_s``, ``lag_std_s`` and ``fit["lag"]`` (start, curve, rows dropped); fitted on
+        the rows whose attitude at ``t − τ`` lies inside the record.
+    """
+    arr = np.asarray(b, dtype=float)
+    att = np.asarray(attitude, dtype=float)
+    w = None if weights is None else np.asarray(weights, dtype=float)
+    if field_ned is None:
+        field_ned = np.asarray(fit_vector(arr, att, w, None).fit["field_ned"], dtype=float)
+    m = np.asarray(field_ned, dtype=float)
+    res = estimate_lag(arr, att, times, m, lag=lag, max_lag_s=max_lag_s, weights=w, units=units)
+    keep = res.keep
+    shifted = shift_attitude(times, att, res.lag_s, keep)
+    cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep])
+    fit = {**cal.fit, "lag": res.to_dict()}
+    if res.lag_std_s is not None:
+        fit["lag"]["rmse_at_zero_lag"] = (
+            float(np.interp(0.0, res.curve_lag_s, res.curve_rmse))
+            if (res.curve_lag_s[0] <= 0.0 <= res.curve_lag_s[-1])
+            else None
+        )
+    return cal.with_updates(
+        lag_s=res.lag_s,
+        lag_std_s=res.lag_std_s,
+        fit=fit,
+        warnings=tuple(cal.warnings) + res.warnings,
+    )

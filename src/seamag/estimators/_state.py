@@ -1,0 +1,437 @@
+"""The terms of the vehicle's field that moves: assembly, identifiability, JSON blocks and apply.
+
+The residual and Jacobian of these terms are :class:`~seamag.estimators._objective.StateProblem`
+(the one cost module); this module turns user inputs (state columns, a temperature column, the
+time column for derivatives) into its regressors, says in plain words when the manoeuvre cannot
+separate a term from attitude (``docs/moving_field.md``), writes the ``state`` and
+``temperature`` blocks of the calibration file and applies them to survey data.
+
+Forward model (``docs/moving_field.md``)::
+
+    m = D(T)·W⁻¹·B + h₀ + h₁·(T − T₀) [+ h₂·(T − T₀)²] + Σⱼ cⱼ·uⱼ [+ Σⱼ dⱼ·u̇ⱼ]
+    D(T) = diag(1 + s₁·(T − T₀) [+ s₂·(T − T₀)²])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputDataError, UsageError
+from ._objective import ScalarProblem, StateProblem, remove_terms
+
+__all__ = [
+    "ModelTerms",
+    "TEMPERATURE_MODELS",
+    "apply_terms",
+    "build_terms",
+    "term_blocks",
+    "term_diagnostics",
+]
+
+#: ``--temperature-model`` values and their polynomial order in ``T − T₀``.
+TEMPERATURE_MODELS = {"linear": 1, "quadratic": 2}
+#: A state column explained this well (R²) by the sensor's orientation is flagged as tracking attitude.
+ATTITUDE_R2 = 0.9
+#: Two state columns correlated this strongly are flagged as moving together.
+PAIR_CORRELATION = 0.95
+#: Temperature span (°C) below which drift coefficients are flagged as undetermined.
+MIN_TEMPERATURE_SPAN = 3.0
+#: Prefix of a derivative regressor's name: ``d/dt current_1``.
+DERIVATIVE = "d/dt "
+
+
+@dataclass(frozen=True)
+class ModelTerms:
+    """The regressors of a fit with state and temperature terms.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Regressor names: the state columns, then ``d/dt COL`` for their derivatives.
+    regressors : ndarray, shape (k, n)
+        Their values (the columns' units; derivatives per second).
+    temperature : ndarray, shape (n,), or None
+        Sensor temperature (°C).
+    temperature_name : str or None
+        Its column name.
+    reference_temperature : float or None
+        ``T₀`` (°C).
+    temperature_order : int
+        0 (none), 1 (linear) or 2 (quadratic).
+    attitude : ndarray, shape (n, 3), or None
+        Roll, pitch, heading (degrees) when known: used by :func:`term_diagnostics`.
+    """
+
+    names: tuple[str, ...]
+    regressors: NDArray[np.float64]
+    temperature: NDArray[np.float64] | None = None
+    temperature_name: str | None = None
+    reference_temperature: float | None = None
+    temperature_order: int = 0
+    attitude: NDArray[np.float64] | None = None
+
+    def problem(self, base: ScalarProblem) -> StateProblem:
+        """The :class:`StateProblem` of these terms on ``base``."""
+        dt = None if self.temperature is None else self.temperature - float(self.reference_temperature)
+        return StateProblem(base, self.regressors, self.names, dt, max(self.temperature_order, 1))
+
+
+def _column(values: ArrayLike, n: int, what: str) -> NDArray[np.float64]:
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputDataError(f"{what}: cannot be read as numbers ({exc})") from None
+    if arr.shape != (n,):
+        raise InputDataError(f"{what}: expected one value per sample ({n}), got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        rows = np.flatnonzero(bad)[:5] + 1
+        raise InputDataError(
+            f"{what}: {int(bad.sum())} values are missing or not finite (first samples {', '.join(map(str, rows))}); "
+            "fill or drop those rows"
+        )
+    return arr
+
+
+def _state_columns(state, state_names, n: int) -> list[tuple[str, NDArray[np.float64]]]:
+    if isinstance(state, Mapping):
+        return [(str(k), _column(v, n, f"state column {k!r}")) for k, v in state.items()]
+    arr = np.asarray(state, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[0] != n:
+        raise InputDataError(f"state: expected an (n, k) array with n = {n} samples, got shape {arr.shape}")
+    names = list(state_names) if state_names is not None else [f"state_{j + 1}" for j in range(arr.shape[1])]
+    if len(names) != arr.shape[1]:
+        raise UsageError(f"state_names: {len(names)} names for {arr.shape[1]} state columns")
+    return [(nm, _column(arr[:, j], n, f"state column {nm!r}")) for j, nm in enumerate(names)]
+
+
+def _derivative(values: NDArray[np.float64], time: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``du/dt`` by central differences on the sample times (one-sided at the ends)."""
+    return np.gradient(values, time)
+
+
+def validate_time(time: ArrayLike | None, n: int, why: str) -> NDArray[np.float64]:
+    """Sample times (s), strictly increasing, one per sample."""
+    if time is None:
+        raise UsageError(f"{why} needs the sample times: time= (seconds), or a time column t in the input file")
+    t = _column(time, n, "time")
+    if np.any(np.diff(t) <= 0):
+        row = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 2
+        raise InputDataError(
+            f"time: not strictly increasing at sample {row}; sort the rows by time and drop duplicates"
+        )
+    return t
+
+
+def build_terms(
+    n: int,
+    *,
+    state: Mapping[str, ArrayLike] | ArrayLike | None = None,
+    state_names: list[str] | tuple[str, ...] | None = None,
+    state_derivative: bool = False,
+    temperature: ArrayLike | None = None,
+    temperature_name: str = "temperature",
+    temperature_model: str = "linear",
+    temperature_reference: float | None = None,
+    time: ArrayLike | None = None,
+    attitude: ArrayLike | None = None,
+) -> ModelTerms | None:
+    """Validated regressors for a fit with state and/or temperature terms (None when there are none).
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    state : mapping of name → array (n,), or array_like (n, k), optional
+        State columns (currents in A, throttles, RPM, PWM, speed: any numeric column).
+    state_names : sequence of str, optional
+        Names of an array ``state``'s columns.
+    state_derivative : bool
+        Also fit a coefficient per column's time derivative (needs ``time``).
+    temperature : array_like (n,), optional
+        Sensor temperature, °C.
+    temperature_name : str
+        The temperature column's name (recorded; ``apply`` reads it).
+    temperature_model : {"linear", "quadratic"}
+        Polynomial order of the offset and scale drift in ``T − T₀``.
+    temperature_reference : float, optional
+        ``T₀`` (°C); default the record's median temperature, rounded to 0.1 °C.
+    time : array_like (n,), optional
+        Sample times (s), for ``state_derivative``.
+    attitude : array_like (n, 3), optional
+        Roll, pitch, heading (degrees), kept for the identifiability diagnostics.
+    """
+    if temperature_model not in TEMPERATURE_MODELS:
+        raise UsageError(
+            f"temperature_model: unknown model {temperature_model!r}; choose one of {', '.join(TEMPERATURE_MODELS)}"
+        )
+    if state is None and temperature is None:
+        if state_derivative:
+            raise UsageError("state_derivative: needs state columns (--state COL[,COL…])")
+        return None
+    names: list[str] = []
+    cols: list[NDArray[np.float64]] = []
+    if state is not None:
+        pairs = _state_columns(state, state_names, n)
+        if not pairs:
+            raise UsageError("state: no state columns given")
+        seen = set()
+        for nm, v in pairs:
+            if nm in seen:
+                raise UsageError(f"state: column {nm!r} is given twice")
+            seen.add(nm)
+            if np.ptp(v) == 0:
+                raise InputDataError(
+                    f"state column {nm!r} is constant ({v[0]:g}) over the record: its coefficient cannot be told "
+                    "from the offset; drop it, or record with that state changing (thrust steps at a fixed heading)"
+                )
+            names.append(nm)
+            cols.append(v)
+        if state_derivative:
+            t = validate_time(time, n, "state_derivative")
+            for nm, v in pairs:
+                names.append(DERIVATIVE + nm)
+                cols.append(_derivative(v, t))
+    elif state_derivative:
+        raise UsageError("state_derivative: needs state columns (--state COL[,COL…])")
+    temp = None
+    t0 = None
+    order = 0
+    if temperature is not None:
+        temp = _column(temperature, n, f"temperature column {temperature_name!r}")
+        order = TEMPERATURE_MODELS[temperature_model]
+        if np.ptp(temp) == 0:
+            raise InputDataError(
+                f"temperature column {temperature_name!r} is constant ({temp[0]:g} °C): no drift can be estimated; "
+                "calibrate across the descent (a temperature span of 10 °C or more), or leave --temperature out"
+            )
+        if temperature_reference is None:
+            t0 = float(np.round(np.median(temp), 1))
+        else:
+            t0 = float(temperature_reference)
+            if not np.isfinite(t0):
+                raise UsageError("temperature_reference: must be a finite temperature (°C)")
+    regressors = np.array(cols, dtype=float).reshape(len(cols), n)
+    att = None
+    if attitude is not None:
+        att = np.asarray(attitude, dtype=float)
+        att = att if att.shape == (n, 3) and np.all(np.isfinite(att)) else None
+    return ModelTerms(tuple(names), regressors, temp, temperature_name if temp is not None else None, t0, order, att)
+
+
+def _r2(y: NDArray[np.float64], x: NDArray[np.float64]) -> float:
+    """Coefficient of determination of the least-squares fit of ``y`` on the columns of ``x``."""
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    res = y - x @ coef
+    tot = float(np.sum((y - y.mean()) ** 2))
+    return 1.0 - float(res @ res) / tot if tot > 0 else 1.0
+
+
+def term_diagnostics(
+    terms: ModelTerms,
+    b: NDArray[np.float64],
+    std: Mapping[str, float],
+    sigma: float,
+    units: str,
+    attitude: ArrayLike | None = None,
+) -> tuple[list[str], dict]:
+    """Plain-language identifiability of the state and temperature terms, with the manoeuvre that fixes each.
+
+    Parameters
+    ----------
+    terms : ModelTerms
+    b : ndarray, shape (n, 3)
+        Raw readings (their direction stands for the sensor's orientation).
+    std : mapping
+        1σ of each fitted parameter by name (data units).
+    sigma : float
+        Residual standard deviation (data units).
+    units : str
+    attitude : array_like, shape (n, 3), optional
+        Roll, pitch, heading (degrees): adds the heading's cosine and sine to the orientation.
+
+    Returns
+    -------
+    warnings : list of str
+    report : dict
+        ``identifiability["terms"]``: per state column its R² against orientation and the columns
+        it moves with; the temperature span and the drift's extrapolation error over 10 °C.
+    """
+    warn: list[str] = []
+    report: dict = {}
+    n = b.shape[0]
+    attitude = terms.attitude if attitude is None else attitude
+    if terms.names:
+        direction = b / np.maximum(np.linalg.norm(b, axis=1, keepdims=True), 1e-300)
+        x = [np.ones(n), *direction.T]
+        if attitude is not None:
+            psi = np.deg2rad(np.asarray(attitude, dtype=float)[:, 2])
+            x += [np.cos(psi), np.sin(psi)]
+        xmat = np.column_stack(x)
+        per = {}
+        u = terms.regressors
+        corr = np.corrcoef(u) if u.shape[0] > 1 else np.ones((1, 1))
+        for j, nm in enumerate(terms.names):
+            r2 = _r2(u[j], xmat)
+            partners = [
+                terms.names[i] for i in range(len(terms.names)) if i != j and abs(corr[j, i]) >= PAIR_CORRELATION
+            ]
+            per[nm] = {"r2_orientation": r2, "moves_with": partners}
+            if r2 >= ATTITUDE_R2:
+                warn.append(
+                    f"state column {nm!r} tracks the vehicle's orientation (R² = {r2:.2f} of it follows the heading "
+                    "and attitude): its coefficient trades off with the offset and matrix, so neither is trustworthy "
+                    "— record thrust (current) steps at a fixed heading, and at several headings, so that the state "
+                    "changes independently of the orientation"
+                )
+        for j, nm in enumerate(terms.names):
+            for i in range(j + 1, len(terms.names)):
+                if abs(corr[j, i]) >= PAIR_CORRELATION:
+                    warn.append(
+                        f"state columns {nm!r} and {terms.names[i]!r} move together (correlation {corr[j, i]:.2f}): "
+                        "only a combination of their coefficients is determined — step them one at a time"
+                    )
+        report["state"] = per
+    if terms.temperature is not None:
+        span = float(np.ptp(terms.temperature))
+        drift = [std.get(f"h_T_{a}", np.nan) for a in "xyz"]
+        extrapolation = float(np.nanmax(drift)) * 10.0 if np.any(np.isfinite(drift)) else float("inf")
+        report["temperature"] = {
+            "span_c": span,
+            "range_c": [float(terms.temperature.min()), float(terms.temperature.max())],
+            "offset_error_per_10c": extrapolation,
+        }
+        if span < MIN_TEMPERATURE_SPAN:
+            warn.append(
+                f"the temperature spans only {span:.2g} °C: too little for the drift coefficients, which are "
+                f"determined to ±{float(np.nanmax(drift)):.3g} {units}/°C — calibrate across the descent (a span "
+                "of 10 °C or more, turning at several temperatures), or leave --temperature out"
+            )
+        elif extrapolation > 3.0 * sigma:
+            warn.append(
+                f"the temperature drift is weakly determined: 10 °C beyond the calibration its offset error "
+                f"reaches {extrapolation:.3g} {units} (residual {sigma:.3g} {units}) — turn the vehicle at several "
+                "temperatures "
+                "during the descent"
+            )
+    return warn, report
+
+
+def term_blocks(terms: ModelTerms, problem: StateProblem, theta: ArrayLike, std: Mapping[str, float], units: str):
+    """The calibration file's ``state`` and ``temperature`` blocks (data units), or empty dicts."""
+    vals = problem.terms_in_data_units(theta)
+    state: dict = {}
+    if terms.names:
+        state = {
+            "names": list(terms.names),
+            "coefficients": vals["c"].tolist(),
+            "std": [[std.get(f"c_{a}[{nm}]", np.nan) for a in "xyz"] for nm in terms.names],
+            "derivative_of": [nm[len(DERIVATIVE) :] if nm.startswith(DERIVATIVE) else None for nm in terms.names],
+            "units": f"{units} per unit of the column (sensor axes x, y, z; per column unit per second for d/dt)",
+        }
+    temperature: dict = {}
+    if terms.temperature is not None:
+        keys = ("", "2")[: terms.temperature_order]
+        coef: dict = {}
+        err: dict = {}
+        for p, sfx in enumerate(keys):
+            coef[f"offset_drift{sfx}"] = vals["h_t"][p].tolist()
+            coef[f"scale_drift{sfx}"] = vals["s_t"][p].tolist()
+            err[f"offset_drift{sfx}"] = [std.get(f"h_T{sfx}_{a}", np.nan) for a in "xyz"]
+            err[f"scale_drift{sfx}"] = [std.get(f"s_T{sfx}_{a}", np.nan) for a in "xyz"]
+        temperature = {
+            "name": terms.temperature_name,
+            "reference": terms.reference_temperature,
+            "model": {1: "linear", 2: "quadratic"}[terms.temperature_order],
+            "coefficients": coef,
+            "std": err,
+            "range": [float(terms.temperature.min()), float(terms.temperature.max())],
+            "units": {
+                "reference": "degC",
+                "offset_drift": f"{units}/degC",
+                "scale_drift": "1/degC",
+                **(
+                    {"offset_drift2": f"{units}/degC^2", "scale_drift2": "1/degC^2"}
+                    if terms.temperature_order == 2
+                    else {}
+                ),
+            },
+        }
+    return state, temperature
+
+
+def apply_terms(
+    matrix: NDArray[np.float64],
+    offset: NDArray[np.float64],
+    state_block: Mapping,
+    temperature_block: Mapping,
+    b: ArrayLike,
+    *,
+    state: Mapping[str, ArrayLike] | None = None,
+    temperature: ArrayLike | None = None,
+    time: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """``B_cal = W·D(T)⁻¹·(m − h₀ − h₁ΔT − Σ cⱼuⱼ)`` for survey readings, with their state and temperature.
+
+    Parameters
+    ----------
+    matrix, offset :
+        ``W`` and ``h₀``.
+    state_block, temperature_block : mapping
+        The calibration's ``state`` and ``temperature`` blocks (empty: not used).
+    b : array_like, shape (n, 3)
+        Raw readings.
+    state : mapping of column name → array (n,)
+        The state columns the calibration names (``state_block["names"]``; derivatives are
+        computed from their source column and ``time``).
+    temperature : array_like (n,)
+        Sensor temperature (°C).
+    time : array_like (n,)
+        Sample times (s), for derivative terms.
+
+    Raises
+    ------
+    InputDataError
+        A column the calibration needs is missing (named in the message).
+    """
+    arr = np.atleast_2d(np.asarray(b, dtype=float))
+    n = arr.shape[0]
+    names = list(state_block.get("names") or []) if state_block else []
+    sources = list(state_block.get("derivative_of") or [None] * len(names)) if state_block else []
+    cols = []
+    for nm, src in zip(names, sources):
+        col = nm if src is None else src
+        if state is None or col not in state:
+            raise InputDataError(
+                f"state column {col!r}: the calibration was fitted with it (--state) and needs it to correct; "
+                f"give the survey file a {col!r} column"
+            )
+        v = _column(state[col], n, f"state column {col!r}")
+        if src is not None:
+            v = _derivative(v, validate_time(time, n, f"the derivative term {nm!r}"))
+        cols.append(v)
+    u = np.array(cols, dtype=float).reshape(len(cols), n)
+    c = np.asarray(state_block.get("coefficients") if names else np.zeros((0, 3)), dtype=float).reshape(-1, 3)
+    h_t = s_t = np.zeros((0, 3))
+    dt = None
+    if temperature_block:
+        name = temperature_block.get("name") or "temperature"
+        if temperature is None:
+            raise InputDataError(
+                f"temperature column {name!r}: the calibration was fitted with it (--temperature) and needs it to "
+                f"correct; give the survey file a {name!r} column (°C)"
+            )
+        dt = _column(temperature, n, f"temperature column {name!r}") - float(temperature_block["reference"])
+        coef = temperature_block["coefficients"]
+        order = 2 if "offset_drift2" in coef else 1
+        sfx = ("", "2")[:order]
+        h_t = np.array([coef[f"offset_drift{p}"] for p in sfx], dtype=float)
+        s_t = np.array([coef[f"scale_drift{p}"] for p in sfx], dtype=float)
+    d, _ = remove_terms(arr.T, np.asarray(offset, dtype=float), c, u, h_t, s_t, dt)
+    return d.T @ np.asarray(matrix, dtype=float).T
