@@ -9,7 +9,12 @@ the size of the bad part of the file, which every reader used to hold at least o
 
 from __future__ import annotations
 
+import os
+import resource
+import subprocess
+import sys
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +22,7 @@ import pytest
 import seamag
 from seamag.cli import main
 from seamag.errors import InputDataError
-from seamag.io import iter_chunks, read_table
+from seamag.io import iter_chunks, read_table, write_table
 
 GOOD = "t,x,y,z\n" + "".join(f"{0.1 * k:.1f},{20000 + k},{1000 - k},-30000.5\n" for k in range(300))
 BAD_BYTES = 24 << 20  # 24 MiB of padding or of one line
@@ -106,4 +111,78 @@ def test_nul_padding_from_the_command_line_is_exit_3(nul_padded, tmp_path, capsy
     assert main(["apply", str(cal), str(nul_padded), "-o", str(out)]) == 3
     err = capsys.readouterr().err.strip()
     assert err.startswith("seamag: error: ") and "line 301: NUL bytes" in err and len(err.splitlines()) == 1
+    assert not out.exists() and not list(tmp_path.glob(".*.part"))
+
+
+# --- 200 MB of NUL padding under a memory limit (the issue's case), in a child process ---------
+
+PADDED_BYTES = 200 * 10**6  # the issue's 200 MB file: 8 s and 2.1 GB before
+HEADROOM = 64 << 20  # address space allowed beyond the child's own baseline: under a third of the file
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "2"}
+CHILD = """
+import sys
+from seamag.cli import main
+code = main(sys.argv[1:])
+peak = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmPeak")][0]
+print("VMPEAK", peak, file=sys.stderr)
+sys.exit(code)
+"""
+READ_WHOLE = """
+import sys
+from seamag.cli import main
+main(sys.argv[2:])  # the same imports and a small run first, then the file at once
+try:
+    open(sys.argv[1], "rb").read()
+except MemoryError:
+    sys.exit(42)
+"""
+
+
+def _limited(args, limit=None, code=CHILD):
+    def set_limit():
+        if limit is not None:
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    return subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        preexec_fn=set_limit,
+        timeout=300,
+    )
+
+
+def _vm_peak(proc) -> int:
+    return int([ln for ln in proc.stderr.splitlines() if ln.startswith("VMPEAK")][-1].split()[1])
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc for VmPeak")
+@pytest.mark.parametrize("command", ["apply", "calibrate"])
+def test_200_mb_of_nul_padding_under_a_memory_limit(tmp_path, command):
+    padded = tmp_path / "power_loss.csv"
+    with open(padded, "wb") as fh:
+        fh.write(GOOD.encode()[:-9])
+        fh.truncate(PADDED_BYTES)  # sparse: the rest reads as NUL bytes, and costs no disk
+    good = tmp_path / "good.csv"  # the baseline run: a record that calibrates
+    write_table(good, seamag.simulate("tumble", seed=3, duration_s=60).columns)
+    cal = tmp_path / "cal.json"
+    seamag.Calibration(matrix=np.eye(3), offset=np.zeros(3), units="nT").save(cal)
+    if command == "apply":
+        run = lambda src, out: ["apply", cal, src, "-o", out]  # noqa: E731
+    else:
+        run = lambda src, out: ["calibrate", src, "--reference", "37000", "-o", out]  # noqa: E731
+
+    base = _limited(run(good, tmp_path / "base.out"))
+    assert base.returncode == 0, base.stderr[-2000:]
+    limit = _vm_peak(base) + HEADROOM
+    control = _limited([padded, *run(good, tmp_path / "control.out")], limit=limit, code=READ_WHOLE)
+    assert control.returncode == 42, "the limit should refuse holding the file"
+
+    out = tmp_path / "padded.out"
+    proc = _limited(run(padded, out), limit=limit)
+    errors = [ln for ln in proc.stderr.splitlines() if not ln.startswith("VMPEAK")]
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert len(errors) == 1 and "power_loss.csv: line 301: NUL bytes" in errors[0], errors
+    assert _vm_peak(proc) <= limit
     assert not out.exists() and not list(tmp_path.glob(".*.part"))
