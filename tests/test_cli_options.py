@@ -166,7 +166,9 @@ def test_several_inputs_are_calibrated_jointly(capsys, tmp_path):
     assert code == 0, err
     assert "joint calibration of 2 dives" in out and "consistency" in out
     doc = json.loads(out_json.read_text())
-    assert doc["n_dives"] == 2 and doc["consistency"]["p_value"] > 0.01
+    assert doc["format"] == "seamag-calibration" and doc["version"] == 2 and doc["mode"] == "per-dive"
+    assert [p["name"] for p in doc["pieces"]] == ["d0.csv", "d1.csv"]
+    assert doc["metrics"]["consistency"]["p_value"] > 0.01
     assert run(capsys, "calibrate", *paths)[0] == 2  # a joint fit needs a reference
 
 

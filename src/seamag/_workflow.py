@@ -242,9 +242,17 @@ def parse_matrix(text: str) -> np.ndarray:
         if not np.all(np.isfinite(m)):
             raise UsageError("--fix-matrix: the matrix must be finite")
         return m
-    from ._calibration import load_calibration
+    from ._calibration import PiecewiseCalibration, load_calibration
 
-    return np.asarray(load_calibration(stripped).matrix, dtype=float)
+    loaded = load_calibration(stripped)
+    if isinstance(loaded, PiecewiseCalibration):
+        if loaded.shared_matrix is None:
+            raise UsageError(
+                f"--fix-matrix {stripped}: a {loaded.mode} calibration has one matrix per segment, not one W to "
+                "keep; give a single calibration file, a per-dive one (its shared matrix), or a JSON 3×3 list"
+            )
+        return np.asarray(loaded.shared_matrix, dtype=float)
+    return np.asarray(loaded.matrix, dtype=float)
 
 
 def parse_pair(text: str, name: str) -> tuple[float, float]:
@@ -416,9 +424,14 @@ def prepare(opts: CalibrateOptions, *, n_inputs: int = 1) -> Plan:
     if opts.model != "full":
         common["model"] = opts.model
     if opts.prior is not None:
-        from ._calibration import load_calibration
+        from ._calibration import PiecewiseCalibration, load_calibration
 
-        load_calibration(opts.prior)  # a missing or damaged prior fails here, before any work
+        prior = load_calibration(opts.prior)  # a missing or damaged prior fails here, before any work
+        if isinstance(prior, PiecewiseCalibration):
+            raise UsageError(
+                f"--prior {opts.prior}: a {prior.mode} calibration holds {len(prior.pieces)} corrections, not one "
+                "prior; give a single calibration file"
+            )
         common["prior"] = opts.prior
     if opts.tolerances is not None:
         common["tolerances"] = parse_tolerances(opts.tolerances)
@@ -855,26 +868,80 @@ def fit_joint(plan: Plan, paths: Sequence[str]):
 # --------------------------------------------------------------------------------------------
 
 
-def judge(results: Sequence[Any], *, strict: bool) -> Verdict:
+def judge(results: Sequence[Any], *, strict: bool, names: Sequence[str] | None = None) -> Verdict:
     """Apply the trust rule (:mod:`seamag._trust`) to a command's results.
 
     A refused estimate (outside the physical region) is never written; alone it fails the
     command. Under ``strict`` any problem of :func:`seamag._trust.trust_problems` fails the
-    command (exit 4) and nothing is written.
+    command (exit 4) and nothing is written. ``names`` label each result in the messages
+    (default: its method; the dives of a joint fit).
     """
     from ._trust import refusal, trust_problems
 
+    results = list(results)
+    labels = list(names) if names is not None else [cal.method for cal in results]
     several = len(results) > 1
     problems: list[str] = []
     if strict:
-        for cal in results:
+        for label, cal in zip(labels, results):
             for problem in trust_problems(cal, cal.uncertainty.get("survey_attitudes")):
-                problems.append(f"{cal.method}: {problem}" if several else problem)
+                problems.append(f"{label}: {problem}" if several else problem)
     applicable = tuple(cal for cal in results if not refusal(cal))
     writable = not problems
     if not applicable and not problems:
-        problems = [f"{cal.method}: " + "; ".join(refusal(cal)) for cal in results]
+        problems = [f"{label}: " + "; ".join(refusal(cal)) for label, cal in zip(labels, results)]
     return Verdict(applicable, tuple(problems), writable, strict)
+
+
+def as_file(cal, fit: FileFit):
+    """What ``-o`` writes for ``cal``: a segmented fit becomes a piecewise-time calibration, others themselves.
+
+    The segments' time spans (and data rows) come from ``fit``, so that ``seamag apply`` picks each
+    reading's segment.
+    """
+    if not cal.fit.get("segments"):
+        return cal
+    from ._calibration import PiecewiseCalibration
+
+    return PiecewiseCalibration.from_segmented(cal, t_s=fit.t_s, rows=fit.survey.row_numbers[fit.keep])
+
+
+def calibration_for(path: str, record: str | None = None, *, piece: str | None = None, single: bool = False):
+    """The one correction of the file ``path`` that applies to ``record`` (``report``, ``apply``).
+
+    A single calibration is itself. A per-dive file gives the dive named ``piece``, else the dive
+    whose name is ``record``'s file name. A piecewise-time file gives itself (each reading by its
+    time; refused for a record of another name unless ``piece="by-time"``) unless
+    ``piece="representative"`` or ``single``: the segment that fits the whole record best (kept
+    with the segments, so the report stitches them on the segmented record itself).
+    """
+    from ._calibration import PiecewiseCalibration, load_calibration
+
+    cal = load_calibration(path)
+    if not isinstance(cal, PiecewiseCalibration):
+        if piece is not None:
+            raise UsageError(f"--piece: {path} holds one correction ({cal.mode} mode), not pieces to choose from")
+        return cal
+    if cal.mode == "per-dive":
+        name = piece if piece is not None else (Path(record).name if record is not None else None)
+        if name is None or (piece is None and name not in cal.names):
+            raise UsageError(
+                f"{path}: a per-dive calibration of {len(cal.pieces)} dives ({', '.join(cal.names)}) and "
+                f"{Path(str(record)).name!r} is none of them; choose one with --piece NAME"
+            )
+        return cal.piece(name).calibration
+    if piece == "representative" or (single and piece is None):
+        return cal.as_calibration()
+    if piece not in (None, "by-time"):
+        raise UsageError(f"--piece: a piecewise-time calibration takes 'representative' or 'by-time', not {piece!r}")
+    segmented = (cal.provenance.get("input") or {}).get("name")
+    if piece is None and record is not None and segmented and Path(record).name != segmented:
+        raise UsageError(
+            f"{path}: its segments are times of the record {segmented}, and {Path(record).name} is another one; "
+            "apply one correction with --piece representative (the segment that fits the whole record best), or "
+            "--piece by-time when both records share one clock"
+        )
+    return cal
 
 
 def corrected_columns(cal, b: np.ndarray, **context: Any) -> dict[str, np.ndarray]:

@@ -20,23 +20,35 @@ log = logging.getLogger("seamag")
 @click.option(
     "--drop-missing", is_flag=True, help="Keep rows with missing values, leaving their corrected cells empty."
 )
+@click.option(
+    "--piece",
+    default=None,
+    metavar="NAME|representative|by-time",
+    help="Per-dive calibration: the dive whose offset to apply (default: the one named like INPUT). "
+    "Piecewise-time (segmented): 'representative' applies its best whole-record segment to other data; "
+    "default: each row of the segmented record by its time ('by-time' for a copy under another name).",
+)
 @units_option
 @input_format_options
 @overwrite_option
 @verbosity_options
-def apply(calibration, input, output, columns, drop_missing, units, delimiter, decimal, overwrite):
+def apply(calibration, input, output, columns, drop_missing, piece, units, delimiter, decimal, overwrite):
     """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
 
     Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
     else its column names, else nT) must be the calibration's: another unit is refused (exit 3).
+    A per-dive file (several dives calibrated together) applies INPUT's dive; a piecewise-time
+    file (ellipsoid-segmented) corrects each row with the segment its time falls in (rows outside
+    every segment get empty cells).
     """
-    from .._calibration import load_calibration
+    from .._calibration import PiecewiseCalibration
     from .._units import check_data_units
-    from .._workflow import corrected_columns
+    from .._workflow import calibration_for, corrected_columns
     from ..io import append_columns, plan_outputs
 
     plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
-    cal = load_calibration(calibration)
+    cal = calibration_for(calibration, input, piece=piece)
+    by_time = isinstance(cal, PiecewiseCalibration)
     checked = []
 
     def compute(chunk):
@@ -45,6 +57,8 @@ def apply(calibration, input, output, columns, drop_missing, units, delimiter, d
                 cal.units, chunk, reference_total=cal.reference.get("total"), calibration=calibration, data=input
             )
             checked.append(True)
+        if by_time:
+            return corrected_columns(cal, chunk.b, t_s=chunk.t_s, rows=chunk.row_numbers)
         return corrected_columns(cal, chunk.b)
 
     append_columns(

@@ -66,7 +66,7 @@ def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, a
         return _calibrate_joint(plan, inputs, output, overwrite, as_json)
     fit = fit_file(plan, inputs[0], progress=progress_factory(ctx))
     verdict = judge(fit.results, strict=opts.strict)
-    written = _write_calibrations(fit.results, outputs, verdict, overwrite)
+    written = _write_calibrations(fit, outputs, verdict, overwrite)
     if report_path and verdict.applicable:
         _write_report(report_path, fit, verdict.applicable, overwrite, convergence_axis)
     elif report_path:
@@ -103,10 +103,15 @@ def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
     return outputs
 
 
-def _write_calibrations(results, outputs, verdict, overwrite) -> list[str]:
-    """The calibration files that the trust rule lets through (none under a failed --strict)."""
-    from .._trust import refusal
+def _write_calibrations(fit, outputs, verdict, overwrite) -> list[str]:
+    """The calibration files that the trust rule lets through (none under a failed --strict).
 
+    A segmented fit is written as a piecewise-time file (each segment with its time span).
+    """
+    from .._trust import refusal
+    from .._workflow import as_file
+
+    results = fit.results
     if not verdict.writable:
         if outputs:  # scripts must not pick up a calibration that failed --strict
             log.warning("calibration file(s) not written: not trustworthy under --strict")
@@ -116,7 +121,7 @@ def _write_calibrations(results, outputs, verdict, overwrite) -> list[str]:
         if refusal(cal):
             log.warning("%s not written: the %s estimate is outside the physical region", path, cal.method)
             continue
-        cal.save(path, overwrite=overwrite)
+        as_file(cal, fit).save(path, overwrite=overwrite)
         log.info("wrote %s", path)
         written.append(path)
     return written
@@ -169,28 +174,26 @@ def _print(fit, verdict, as_json: bool, show_table1: bool) -> None:
 
 
 def _calibrate_joint(plan, inputs, output, overwrite, as_json) -> None:
-    """Several dives, one sensor: one matrix, one offset per dive."""
-    import json
-
+    """Several dives, one sensor: one per-dive calibration file (one matrix, one offset per dive)."""
+    from .._calibration import PiecewiseCalibration
     from .._tables import format_joint
-    from .._workflow import fit_joint
+    from .._workflow import fit_joint, judge
     from ..errors import NotTrustworthyError
-    from ..io import atomic_write
     from ._options import echo_json
 
     joint = fit_joint(plan, inputs)
-    doc = joint.summary()
-    problems = []
+    piecewise = PiecewiseCalibration.from_joint(joint)
+    verdict = judge(joint.calibrations, strict=plan.options.strict, names=joint.names)
+    problems = list(verdict.problems)
     if plan.options.strict and joint.consistency["p_value"] < 0.01:
         problems.append(joint.consistency["verdict"])
     if output is not None and not problems:
-        with atomic_write(output, overwrite=overwrite) as fh:
-            fh.write(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-        log.info("wrote %s", output)
+        piecewise.save(output, overwrite=overwrite)
+        log.info("wrote %s (per-dive calibration of %d dives)", output, len(inputs))
     elif output is not None:
         log.warning("%s not written: not trustworthy under --strict", output)
     if as_json:
-        echo_json(doc)
+        echo_json(piecewise.summary())
     else:
         click.echo(format_joint(joint, joint.calibrations[0].units))
     if problems:

@@ -104,14 +104,14 @@ def report(
 
     Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --png figures/
     """
-    from .._calibration import load_calibration
     from .._units import canonical_unit, check_data_units
+    from .._workflow import calibration_for
     from ..errors import UsageError
     from ..io import plan_outputs, read_table
     from ..report import write_report
 
     plan_outputs(inputs=[*calibrations, input], outputs=[output], overwrite=overwrite)
-    cals = [load_calibration(p) for p in calibrations]
+    cals = [calibration_for(p, input, single=True) for p in calibrations]  # per-dive: INPUT's dive
     cal_units = {canonical_unit(c.units) for c in cals}
     if len(cal_units) > 1:
         raise UsageError(f"the calibrations use different units ({', '.join(sorted(cal_units))}); report them apart")
