@@ -156,10 +156,11 @@ def coverage_gap_profile(cal: Calibration, b_raw: ArrayLike, *, n_directions: in
     b = np.asarray(b_raw, dtype=float)
     step = max(1, b.shape[0] // 1500)  # 1500 evenly spaced samples resolve the coverage to ~1°
     seen = cal.apply(b[::step])
-    seen /= np.linalg.norm(seen, axis=1, keepdims=True)
+    norms = np.linalg.norm(seen, axis=1, keepdims=True)
+    magnitude = float(np.mean(norms))
+    seen /= norms
     dirs = fibonacci_sphere(n_directions)
     gap = np.degrees(np.arccos(np.clip(np.max(dirs @ seen.T, axis=1), -1.0, 1.0)))
-    magnitude = float(np.mean(np.linalg.norm(cal.apply(b[::step]), axis=1)))
     df, _ = _gradients(cal, dirs * magnitude, names)
     s_f = _std(df, cov)
     per_bin = []
