@@ -31,7 +31,7 @@ def dives(tmp_path):
         paths.append(write_table(folder / f"dive{k}.csv", sim.columns))
     lines = paths[0].read_text().splitlines()
     cells = lines[7].split(",")  # line 8, data row 7
-    cells[1] = "n/a"
+    cells[1] = "9.1.2"
     lines[7] = ",".join(cells)
     bad = folder / "dive9.csv"
     bad.write_text("\n".join(lines) + "\n")
@@ -47,9 +47,10 @@ def check_first_run(result, out):
     assert [r["status"] for r in result.rows] == ["ok", "ok", "ok", "failed"]
     assert result.exit_code == 3 and result.count("ok") == 3
     bad = result.rows[3]
-    assert bad["exit_code"] == 3 and "dive9.csv: line 8 (row 7), column 'x'" in bad["reason"]
+    assert bad["exit_code"] == 3 and "dive9.csv" in bad["reason"]
+    assert all(w in bad["reason"] for w in ("line 8", "row 7", "'x'"))  # the reader's one-line message
     summary = read_summary(out / "summary.csv")
-    assert summary["dive9"]["status"] == "failed" and "'n/a'" in summary["dive9"]["reason"]
+    assert summary["dive9"]["status"] == "failed" and "'9.1.2'" in summary["dive9"]["reason"]
     for k in range(3):
         assert summary[f"dive{k}"]["status"] == "ok"
         assert float(summary[f"dive{k}"]["rmse_after"]) < 10.0 < float(summary[f"dive{k}"]["rmse_before"])
@@ -94,11 +95,13 @@ def test_cli_batch_exit_codes_and_summary(dives, tmp_path, capsys):
     assert code == 3
     assert "3 ok, 0 skipped (already done), 1 failed" in stdout and "dive9" in stdout
     lines = stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("seamag: error: 1 of 4 files failed (first: dive9:")
+    progress = [ln for ln in lines if ln.startswith("seamag: [")]  # one line per finished file
+    assert sorted(ln.split("]")[0] for ln in progress) == [f"seamag: [{k}/4" for k in range(1, 5)]
+    assert lines[-1].startswith("seamag: error: 1 of 4 files failed (first: dive9:") and len(lines) == 5
     pattern = str(dives[0].parent / "dive[0-2].csv")
     code = main(["batch", pattern, "--out", str(out), "--reference", "37023.26"])
     stdout, _ = capsys.readouterr()
-    assert code == 3 and "exists from another input or other settings" in stdout  # not replaced
+    assert code == 3 and "exists from another input or other settings" in " ".join(stdout.split())  # not replaced
     assert "--overwrite" in read_summary(out / "summary.csv")["dive0"]["reason"]
     code = main(["batch", pattern, "--out", str(out), "--reference", "37023.26", "--overwrite"])
     stdout, _ = capsys.readouterr()

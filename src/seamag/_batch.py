@@ -3,10 +3,12 @@
 :func:`batch` takes a list of files (paths, glob patterns, or a manifest CSV naming
 the files and their reference field), and for each file, independently:
 
-1. reads it (:func:`seamag.io.read_table`),
-2. calibrates it (:func:`seamag.calibrate`) against its reference field,
-3. writes ``<name>.cal.json`` (the calibration) and ``<name>.corrected.csv`` (the
-   input with ``x_cal, y_cal, z_cal, f_cal`` appended, streamed in chunks),
+1. reads it and calibrates it as ``seamag calibrate`` does, through the same workflow
+   (:func:`seamag._workflow.fit_file`: the same options, checked once before any file is
+   touched, the same trust rule),
+2. writes ``<name>.cal.json`` (the calibration) and ``<name>.corrected.csv`` (the
+   input with ``x_cal, y_cal, z_cal, f_cal`` appended, streamed in chunks) — neither when
+   ``strict`` finds the calibration not trustworthy,
 4. writes ``<name>.log`` (what happened, with the traceback when something failed)
    and, last, ``<name>.done.json``: a small marker holding the input's SHA-256 and the
    settings.
@@ -30,12 +32,10 @@ import glob
 import hashlib
 import json
 import os
-import threading
 import time
 import traceback
-import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -53,8 +53,10 @@ _MANIFEST_INPUT = ("input", "path", "file")
 _SUMMARY_COLUMNS = (
     "name", "status", "exit_code", "reason", "input", "method", "units", "reference", "n_samples",
     "rmse_before", "rmse_after", "offset_x", "offset_y", "offset_z",
-    "offset_std_x", "offset_std_y", "offset_std_z", "n_warnings", "elapsed_s",
+    "offset_std_x", "offset_std_y", "offset_std_z", "n_warnings", "trust", "seed", "elapsed_s",
 )  # fmt: skip
+#: Status of a file whose calibration was written but fails the trust rule (listed, never ``ok``).
+UNTRUSTED = "untrusted"
 
 
 @dataclass
@@ -64,9 +66,12 @@ class BatchResult:
     Attributes
     ----------
     rows : list of dict
-        In input order. Keys: ``name``, ``input``, ``status`` (``"ok"``, ``"skipped"``
-        — finished by an earlier run — or ``"failed"``), ``exit_code`` (the code the
-        file alone would give on the command line: 0, 2 usage, 3 data, 1 unexpected),
+        In input order. Keys: ``name``, ``input``, ``status`` (``"ok"``; ``"untrusted"`` —
+        written, but the trust rule names problems, in ``trust``; ``"skipped"`` — finished
+        by an earlier run; ``"failed"``; ``"interrupted"``), ``exit_code`` (the code the
+        file alone would give on the command line: 0, 2 usage, 3 data, 4 not trustworthy
+        under ``strict``, 1 unexpected), ``trust`` (the trust rule's problems and cautions,
+        one line; empty when none), ``seed`` (of a stochastic method, drawn when none was given),
         ``reason`` (one line, empty when ok), ``method``, ``units`` (of the file's readings,
         canonical: ``nT``, ``uT``, ``gauss``...), ``reference`` (data units, or NaN when
         estimated), ``n_samples``, ``rmse_before``, ``rmse_after`` (data units),
@@ -93,27 +98,42 @@ class BatchResult:
 
     @property
     def exit_code(self) -> int:
-        """0 when every file is ok or skipped, 3 when at least one failed."""
-        return 3 if self.failed else 0
+        """0 when every file is ok, untrusted or skipped; 4 when every failure is ``strict``'s; else 3."""
+        failed = self.failed
+        if not failed:
+            return 0
+        return 4 if all(r.get("exit_code") == 4 for r in failed) else 3
 
-    def table(self) -> str:
-        """The summary as fixed-width text (what ``seamag batch`` prints)."""
-        head = f"{'file':<28}{'status':<9}{'samples':>9}{'rmse before':>13}{'rmse after':>12} {'unit':<6} reason"
+    def table(self, width: int = 100) -> str:
+        """The summary as fixed-width text (what ``seamag batch`` prints), ``width`` columns wide.
+
+        The reason (failed files) or the trust rule's note (untrusted ones) wraps onto indented
+        lines below the file's row, at word boundaries: never cut mid-word.
+        """
+        import textwrap
+
+        name_w = max(12, min(28, max((len(r["name"]) for r in self.rows), default=4) + 1))
+        head = f"{'file':<{name_w}}{'status':<12}{'samples':>9}{'rmse before':>13}{'rmse after':>12} {'unit':<6}trust"
         lines = [head]
         for r in self.rows:
             n = "" if r.get("n_samples") is None else str(r["n_samples"])
-            before = _fmt(r.get("rmse_before"))
-            after = _fmt(r.get("rmse_after"))
-            reason = r.get("reason") or ""
-            if len(reason) > 100:
-                reason = reason[:99] + "…"
-            unit = str(r.get("units") or "")[:6]
-            cells = f"{r['name'][:27]:<28}{r['status']:<9}{n:>9}{before:>13}{after:>12} {unit:<6}"
-            lines.append(f"{cells} {reason}".rstrip())
-        lines.append(
-            f"{self.count('ok')} ok, {self.count('skipped')} skipped (already done), {self.count('failed')} failed"
-            + (f"; summary in {self.summary_path}" if self.summary_path else "")
-        )
+            unit = str(r.get("units") or "")
+            trust = "ok" if r["status"] == "ok" else ("-" if not r.get("trust") else "see below")
+            if r["status"] in ("failed", "interrupted", "skipped") and not r.get("trust"):
+                trust = ""
+            name = r["name"] if len(r["name"]) < name_w else r["name"][: name_w - 2] + "…"
+            cells = f"{name:<{name_w}}{r['status']:<12}{n:>9}{_fmt(r.get('rmse_before')):>13}"
+            lines.append(f"{cells}{_fmt(r.get('rmse_after')):>12} {unit:<6}{trust}".rstrip())
+            note = r.get("reason") or r.get("trust") or ""
+            if note:
+                lines += textwrap.wrap(
+                    note, width=max(40, width), initial_indent="    ", subsequent_indent="    ", break_long_words=False
+                )
+        counts = [f"{self.count('ok')} ok"]
+        if self.count(UNTRUSTED):
+            counts.append(f"{self.count(UNTRUSTED)} untrusted (written; read the trust notes)")
+        counts += [f"{self.count('skipped')} skipped (already done)", f"{self.count('failed')} failed"]
+        lines.append(", ".join(counts) + (f"; summary in {self.summary_path}" if self.summary_path else ""))
         return "\n".join(lines)
 
 
@@ -205,29 +225,6 @@ def _read_manifest(path: str | os.PathLike) -> list[dict]:
     return out
 
 
-def _reference(job: Mapping[str, Any]) -> tuple[float | None, dict]:
-    """(reference total field or None, description) for one job: a value, or IGRF-14 at site/date.
-
-    A value is in the data's unit; the IGRF is in nT (its record says so) until
-    :func:`seamag._units.reference_in_units` converts it, once the file's unit is known.
-    """
-    reference, site, date = job.get("reference"), job.get("site"), job.get("date")
-    if reference is not None:
-        if not (np.isfinite(reference) and reference > 0):
-            raise UsageError(f"reference: {reference!r} must be a positive field magnitude")
-        return float(reference), {"kind": "constant", "total": float(reference), "source": "batch"}
-    if site is None:
-        if date is not None:
-            raise UsageError("date goes with site LAT,LON,DEPTH_M")
-        return None, {"kind": "estimated"}
-    if date is None:
-        raise UsageError("site needs a date YYYY-MM-DD (the IGRF changes by tens of nT a year)")
-    from ._igrf import igrf_reference, parse_date, parse_site
-
-    lat, lon, depth = parse_site(site)
-    return igrf_reference(lat, lon, depth, parse_date(date))
-
-
 # --------------------------------------------------------------------------------------------
 # One file (runs in a worker process or thread: top level, picklable arguments)
 # --------------------------------------------------------------------------------------------
@@ -258,9 +255,14 @@ def _sha256(path: Path) -> str:
 
 
 def _settings_key(job: Mapping[str, Any]) -> dict:
-    """The settings that decide a file's outputs (compared with the done-marker's)."""
-    keys = ("method", "reference", "site", "date", "columns", "units", "settings")
-    return json.loads(json.dumps({k: job.get(k) for k in keys}, sort_keys=True, default=str))
+    """The settings that decide a file's outputs (compared with the done-marker's).
+
+    The options as given (a seed drawn because none was given is not one of them: a rerun
+    that draws another still finds the file finished, and its file records the seed it used).
+    """
+    plan = job["plan"]
+    keys = {"options": plan.options.given(), "settings": job.get("extra") or {}}
+    return json.loads(json.dumps(keys, sort_keys=True, default=str))
 
 
 def _finished(paths: Mapping[str, Path], sha: str, settings: dict) -> dict | None:
@@ -305,37 +307,42 @@ def _write_marker(path: Path, doc: dict) -> None:
         fh.write(json.dumps(doc, indent=2, default=_json_default) + "\n")
 
 
-def _row_from(cal, job: Mapping[str, Any], ref_value: float | None) -> dict:
+def _row_from(cal, ref_value: Any, trust: Sequence[str]) -> dict:
     std = cal.offset_std
+    ref = np.asarray(ref_value, dtype=float) if ref_value is not None else None
     return {
         "method": cal.method,
         "units": cal.units,
-        "reference": float("nan") if ref_value is None else ref_value,
+        "reference": float("nan") if ref is None else float(np.mean(ref)),
         "n_samples": int(cal.metrics.get("n_samples", 0)),
         "rmse_before": cal.rmse_before,
         "rmse_after": cal.rmse_after,
         **{f"offset_{a}": float(v) for a, v in zip("xyz", cal.offset)},
         **{f"offset_std_{a}": float(v) for a, v in zip("xyz", std)},
         "n_warnings": len(cal.warnings),
+        "trust": "; ".join(trust),
+        "seed": (cal.provenance.get("settings") or {}).get("seed"),
     }
 
 
-def _corrected_columns(cal, b: np.ndarray) -> dict[str, np.ndarray]:
-    """``x_cal, y_cal, z_cal, f_cal`` of raw readings ``b`` (n, 3), in the data's units."""
-    corrected = cal.apply(b)
-    return {
-        "x_cal": corrected[:, 0],
-        "y_cal": corrected[:, 1],
-        "z_cal": corrected[:, 2],
-        "f_cal": np.linalg.norm(corrected, axis=1),
-    }
+def trust_notes(cal) -> list[str]:
+    """What the trust rule says about ``cal`` (:func:`seamag._trust.trust_problems`), plus a missing reference.
+
+    Empty: the calibration may be listed ``ok``.
+    """
+    from ._trust import trust_problems
+
+    notes = list(trust_problems(cal))
+    if (cal.reference or {}).get("kind") == "estimated":
+        notes.append("no reference field: the magnitude was estimated, so only the shape is corrected")
+    return notes
 
 
 def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Callable[[str], None]) -> dict:
-    """Read, calibrate, write the calibration and the corrected file; the summary fields."""
-    from ._calibrate import calibrate
-    from ._units import reference_in_units
-    from .io import append_columns, check_writable, read_table
+    """Read and calibrate (the workflow of ``seamag calibrate``), write the calibration and the corrected file."""
+    from ._workflow import as_file, corrected_columns, fit_file, judge
+    from .errors import NotTrustworthyError
+    from .io import append_columns, check_writable
 
     overwrite = bool(job.get("overwrite"))
     for key in ("calibration", "corrected"):
@@ -345,46 +352,46 @@ def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Call
                 "pass --overwrite (overwrite=True) to replace it"
             )
         check_writable(paths[key], overwrite=overwrite)
-    ref_value, ref_info = _reference(job)
-    survey = read_table(job["input"], columns=job.get("columns"), units=job.get("units"))
-    say(f"read {survey.n} samples in {survey.units}, columns {survey.columns}")
-    ref_value, ref_info = reference_in_units(ref_value, ref_info, survey.units)  # IGRF: nT -> the data's unit
-    say(f"reference: {ref_info.get('kind')} {ref_info.get('total', '')} {survey.units}")
-    provenance = {
-        "input": {"path": str(job["input"]), "name": Path(job["input"]).name, "sha256": survey.sha256},
-        "command": "seamag.batch",
-    }
-    settings = dict(job.get("settings") or {})
-    record = threading.current_thread() is threading.main_thread()  # catch_warnings is not thread-safe
-    with warnings.catch_warnings() if record else contextlib.nullcontext():
-        if record:
-            warnings.simplefilter("ignore")  # the same cautions are in cal.warnings
-        cal = calibrate(
-            survey.b,
-            reference=ref_value,
-            method=job.get("method", "lm"),
-            units=survey.units,
-            provenance=provenance,
-            field_ned=ref_info.get("field_ned"),  # decides a single-axis rotation's mirror offset
-            attitude=survey.attitude,
-            **settings,
-        )
-    if ref_info["kind"] != "estimated":
-        cal = cal.with_updates(reference={**cal.reference, **ref_info})
+    plan = job["plan"]
+    if job.get("extra"):
+        name = plan.methods[0]
+        plan = replace(plan, settings={name: {**plan.settings[name], **job["extra"]}})
+    fit = fit_file(plan, job["input"], command="seamag batch")
+    cal = fit.results[0]
+    say(f"read {fit.survey.n} samples in {fit.survey.units}, columns {fit.survey.columns}")
+    say(f"reference: {cal.reference.get('kind')} {cal.reference.get('total', '')} {cal.units}")
     for w in cal.warnings:
         say(f"warning: {w}")
-    cal.save(paths["calibration"], overwrite=overwrite)
+    verdict = judge(fit.results, strict=plan.options.strict)
+    if verdict.problems:
+        raise NotTrustworthyError(f"{job['input']}: {verdict.message}; nothing written")
+    product = as_file(cal, fit)
+    product.save(paths["calibration"], overwrite=overwrite)
     say(f"wrote {paths['calibration']}")
+    by_time = product is not cal  # piecewise-time: each row by its segment
+
+    def compute(chunk):
+        if by_time:
+            return corrected_columns(product, chunk.b, t_s=chunk.t_s, rows=chunk.row_numbers)
+        return corrected_columns(product, chunk.b)
+
+    opts = plan.options
     result = append_columns(
         job["input"],
         paths["corrected"],
-        lambda chunk: _corrected_columns(cal, chunk.b),
-        columns=job.get("columns"),
-        units=survey.units,
+        compute,
+        columns=opts.columns,
+        units=fit.survey.units,
+        delimiter=opts.delimiter,
+        decimal=opts.decimal,
+        allow_missing=opts.drop_missing,
         overwrite=overwrite,
     )
     say(f"wrote {paths['corrected']} ({result.n_rows_read} rows)")
-    return _row_from(cal, job, ref_value)
+    notes = trust_notes(cal)
+    for note in notes:
+        say(f"trust: {note}")
+    return {**_row_from(cal, fit.reference, notes), "status": UNTRUSTED if notes else "ok"}
 
 
 def _run_one(job: dict) -> dict:
@@ -400,7 +407,7 @@ def _run_one(job: dict) -> dict:
     def say(text: str) -> None:
         log.append(f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} {text}")
 
-    row: dict[str, Any] = {"name": job["name"], "input": str(job["input"]), "method": job.get("method", "lm")}
+    row: dict[str, Any] = {"name": job["name"], "input": str(job["input"]), "method": job["plan"].methods[0]}
     settings = _settings_key(job)
     existed = {k: paths[k].exists() for k in ("calibration", "corrected")}
     say(f"seamag batch: {job['input']} -> {out_dir}")
@@ -416,7 +423,7 @@ def _run_one(job: dict) -> dict:
         base = {"format": _MARKER_FORMAT, "version": 1, "input": str(job["input"]), "sha256": sha}
         _write_marker(paths["done"], {**base, "state": "started", "settings": settings})
         row.update(_calibrate_file(job, paths, say))
-        row.update(status="ok", exit_code=0, reason="")
+        row.update(exit_code=0, reason="")
         row["elapsed_s"] = time.perf_counter() - start
         row["outputs"] = [str(paths[k]) for k in ("calibration", "corrected", "log")]
         finished = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -456,7 +463,7 @@ def _failed_row(job: Mapping[str, Any], reason: str) -> dict:
     return {
         "name": job["name"],
         "input": str(job["input"]),
-        "method": job.get("method", "lm"),
+        "method": job["plan"].methods[0],
         "status": "failed",
         "exit_code": 1,
         "reason": reason,
@@ -559,16 +566,18 @@ def batch(
     reference: float | None = None,
     site: str | None = None,
     date: str | None = None,
-    method: str = "lm",
+    method: str | None = None,
     columns: Mapping[str, str] | str | None = None,
     units: str | None = None,
     workers: int | None = None,
     scheduler: Any = None,
     overwrite: bool = False,
     settings: Mapping[str, Any] | None = None,
+    options: Any = None,
     progress: Callable[[dict], None] | None = None,
+    planned: Callable[[int], None] | None = None,
 ) -> BatchResult:
-    """Calibrate and correct many files, each on its own, in parallel.
+    """Calibrate and correct many files, each on its own, in parallel: ``seamag calibrate`` over many files.
 
     Parameters
     ----------
@@ -590,9 +599,10 @@ def batch(
     site, date : str, optional
         ``"LAT,LON,DEPTH_M"`` and ``"YYYY-MM-DD"``: the IGRF-14 total field there is the
         reference. Without ``reference`` or ``site``: the magnitude is estimated
-        (shape-only calibration).
-    method : str, default "lm"
-        Estimator (see :func:`seamag.available_methods`).
+        (shape-only calibration; such files are listed ``untrusted``).
+    method : str, optional
+        Estimator (see :func:`seamag.available_methods`; default lm). ``"all"`` is refused:
+        compare methods on one file with ``seamag calibrate --method all``.
     columns : dict or str, optional
         Column roles, as ``--columns`` (``"x=Bx,y=By,z=Bz"``).
     units : str, optional
@@ -612,22 +622,31 @@ def batch(
         Recompute every file and replace its outputs. Without it, finished files are
         skipped and existing outputs of unfinished ones are an error for that file.
     settings : dict, optional
-        Further keyword settings of the method (``{"loss": "huber"}``).
+        Further keyword settings of the method (``{"loss": "huber"}``), checked against
+        the settings it takes before any work.
+    options : seamag._workflow.CalibrateOptions, optional
+        Every other option of ``seamag calibrate`` (``seed``, ``strict``, ``fix_matrix``,
+        ``windows``, ``drop_missing``, ``population``, ``iterations``, ``field_ned``…); the
+        arguments above, when given, take precedence over its fields. A stochastic method
+        without a seed gets one drawn once for the batch and recorded in every file.
     progress : callable, optional
         ``progress(row)`` with each file's summary row as it finishes (in this process).
+    planned : callable, optional
+        ``planned(n)`` with the number of files, once they are known and checked (before any work).
 
     Returns
     -------
     BatchResult
-        ``rows`` (input order), ``summary_path``, ``exit_code`` (0 all ok or skipped, 3
-        some failed), ``table()``.
+        ``rows`` (input order), ``summary_path``, ``exit_code`` (0 all ok, untrusted or
+        skipped; 4 some failed ``strict`` and none otherwise; 3 some failed), ``table()``.
 
     Raises
     ------
     UsageError
-        No input, two inputs with the same name, a bad manifest, bad ``workers`` or
-        ``scheduler``, ``out_dir`` not a folder, Dask asked for but not installed.
-        Problems with one file never raise: they are that file's ``failed`` row.
+        No input, two inputs with the same name, a bad manifest, an unknown method or a
+        setting it does not take, bad ``workers`` or ``scheduler``, ``out_dir`` not a folder,
+        Dask asked for but not installed: all before any file is read. Problems with one
+        file never raise: they are that file's ``failed`` row.
 
     Examples
     --------
@@ -641,15 +660,22 @@ def batch(
     >>> [r["status"] for r in res.rows], res.exit_code
     (['ok', 'ok'], 0)
     """
+    from ._workflow import CalibrateOptions
+
+    base = options if options is not None else CalibrateOptions()
+    given = {"reference": reference, "site": site, "date": date, "method": method, "columns": columns, "units": units}
+    base = replace(base, **{k: v for k, v in given.items() if v is not None})
+    if base.reference is not None and base.site is not None:
+        raise UsageError("give either reference or site/date, not both")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise UsageError(f"workers: need a positive whole number, not {workers!r}")
     entries = [{"input": p} for p in _expand(inputs)]
     if manifest is not None:
         entries += _read_manifest(manifest)
     if not entries:
         raise UsageError("no input files: name files, a glob pattern, or a manifest")
-    if reference is not None and site is not None:
-        raise UsageError("give either reference or site/date, not both")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise UsageError(f"workers: need a positive whole number, not {workers!r}")
+    plans = _Plans(base, dict(settings or {}))
+    plans.get({})  # the command line's own options: checked even when a manifest overrides every file
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a folder; choose another output folder")
@@ -672,26 +698,28 @@ def batch(
                 "or give a 'name' column in a manifest"
             )
         seen[name] = path
+        try:
+            plan = plans.get(e)
+        except SeamagError as exc:
+            where = f"{manifest}: line {e['line']}: " if e.get("line") else ""
+            raise type(exc)(f"{where}{exc}") from None
         jobs.append(
             {
                 "input": str(path),
                 "name": name,
                 "out_dir": str(out),
-                "method": e.get("method", method),
-                "reference": e.get("reference", reference if "site" not in e else None),
-                "site": e.get("site", site if "reference" not in e else None),
-                "date": e.get("date", date if "reference" not in e else None),
-                "columns": columns,
-                "units": units,
+                "plan": plan,
+                "extra": plans.extra,
                 "overwrite": bool(overwrite),
-                "settings": dict(settings or {}),
             }
         )
     if not jobs:
         raise UsageError(f"no input files left: every match is an output of this batch in {out}")
-    _plan_outputs(jobs, manifest, out, overwrite)
+    _plan_outputs(jobs, manifest, out, overwrite, base)
     n_workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: dict[str, dict] = {}
+    if planned is not None:
+        planned(len(jobs))
 
     def report(row: dict) -> None:
         rows[row["name"]] = row
@@ -716,6 +744,37 @@ def batch(
     return result
 
 
+class _Plans:
+    """One checked :class:`~seamag._workflow.Plan` per distinct manifest override (IGRF computed once each)."""
+
+    def __init__(self, base: Any, extra: dict) -> None:
+        self.base, self.extra, self._plans = base, extra, {}
+
+    def get(self, entry: Mapping[str, Any]) -> Any:
+        from ._workflow import accepted_settings, prepare
+        from .estimators import METHODS
+
+        override = {k: entry[k] for k in ("reference", "site", "date", "method") if entry.get(k) is not None}
+        if "reference" in override:  # a file's own reference replaces the command line's site/date
+            override.update(site=None, date=None)
+        elif "site" in override:
+            override["reference"] = None
+        key = json.dumps(override, sort_keys=True, default=str)
+        if key not in self._plans:
+            opts = replace(self.base, **override)
+            if opts.method == "all":
+                raise UsageError(
+                    "--method all: batch runs one method per file; compare methods on one file with "
+                    "seamag calibrate --method all"
+                )
+            plan = prepare(opts)
+            unknown = sorted(set(self.extra) - accepted_settings(METHODS[plan.methods[0]]))
+            if unknown:
+                raise UsageError(f"settings: method {plan.methods[0]!r} takes no {', '.join(unknown)}")
+            self._plans[key] = plan
+        return self._plans[key]
+
+
 def _is_summary(path: Path) -> bool:
     """Whether ``path`` is a summary table this module wrote (its header), so it may be rewritten."""
     try:
@@ -726,7 +785,7 @@ def _is_summary(path: Path) -> bool:
     return head.startswith(b"name,status,exit_code,reason,")
 
 
-def _plan_outputs(jobs: list[dict], manifest: Any, out: Path, overwrite: bool) -> None:
+def _plan_outputs(jobs: list[dict], manifest: Any, out: Path, overwrite: bool, opts: Any) -> None:
     """Before any work: no output is an input (or another output); a foreign summary.csv is kept.
 
     Existing per-file products are judged per file (finished, interrupted, or another
@@ -736,7 +795,9 @@ def _plan_outputs(jobs: list[dict], manifest: Any, out: Path, overwrite: bool) -
 
     summary = out / SUMMARY_NAME
     products = [p for job in jobs for p in _outputs(out, job["name"]).values()]
-    refuse_clashes(inputs=[*(job["input"] for job in jobs), manifest], outputs=[summary, *products])
+    matrix = opts.fix_matrix if opts.fix_matrix and not str(opts.fix_matrix).strip().startswith("[") else None
+    others = [manifest, opts.windows, opts.prior, matrix]
+    refuse_clashes(inputs=[*(job["input"] for job in jobs), *others], outputs=[summary, *products])
     if summary.exists() and not overwrite and not _is_summary(summary):
         raise OutputExistsError(
             f"{summary}: exists and is not a seamag batch summary; pass --overwrite to replace it, "
@@ -748,7 +809,7 @@ def _interrupted_row(job: Mapping[str, Any]) -> dict:
     return {
         "name": job["name"],
         "input": str(job["input"]),
-        "method": job.get("method", "lm"),
+        "method": job["plan"].methods[0],
         "status": "interrupted",
         "exit_code": None,
         "reason": "not finished: the batch was interrupted; run the same command again to resume",
@@ -759,13 +820,13 @@ def _write_summary(result: BatchResult) -> None:
     """``summary.csv``: one row per file, the columns of :data:`_SUMMARY_COLUMNS` (rewritten each run)."""
     from .io import write_table
 
-    text = {"name", "status", "reason", "input", "method", "units"}
+    text = {"name", "status", "reason", "input", "method", "units", "trust"}
     columns = {}
     for key in _SUMMARY_COLUMNS:
         values = [r.get(key) for r in result.rows]
         if key in text:
             columns[key] = np.array([" ".join(str(v or "").split()) for v in values], dtype=object)
-        elif key in ("exit_code", "n_samples", "n_warnings"):
+        elif key in ("exit_code", "n_samples", "n_warnings", "seed"):
             columns[key] = np.array(["" if v is None else str(int(v)) for v in values], dtype=object)
         else:
             columns[key] = np.array([np.nan if v is None else float(v) for v in values])

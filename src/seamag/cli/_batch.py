@@ -1,4 +1,4 @@
-"""``seamag batch``: calibrate and correct many dives, in parallel, resumable."""
+"""``seamag batch``: ``seamag calibrate`` over many files, in parallel, resumable."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import logging
 import click
 
 from ._app import cli
-from ._options import columns_option, overwrite_option, quiet_from, units_option
+from ._options import calibrate_options, overwrite_option, quiet_from, verbosity_options
 
 log = logging.getLogger("seamag")
 
@@ -21,12 +21,7 @@ log = logging.getLogger("seamag")
     default=None,
     help="CSV naming the inputs (column 'input') and, per file, 'reference' (data units) or 'site'/'date', 'method'.",
 )
-@click.option("--reference", type=float, default=None, help="Reference total field for every file (data units).")
-@click.option("--site", metavar="LAT,LON,DEPTH_M", default=None, help="Site for the IGRF-14 reference.")
-@click.option("--date", metavar="YYYY-MM-DD", default=None, help="Date for the IGRF-14 reference.")
-@click.option("--method", default="lm", show_default=True, help="Estimator (see seamag calibrate --help).")
-@columns_option
-@units_option
+@calibrate_options
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Worker processes (default: one per CPU).")
 @click.option(
     "--scheduler",
@@ -35,49 +30,58 @@ log = logging.getLogger("seamag")
     help="Run on Dask: 'local' (a LocalCluster) or a scheduler address; needs seamag[dask].",
 )
 @overwrite_option
+@verbosity_options
 @click.pass_context
-def batch(ctx, inputs, out_dir, manifest, reference, site, date, method, columns, units, workers, scheduler, overwrite):
+def batch(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, **options):
     """Calibrate and correct each INPUT on its own; write DIR/<name>.cal.json, .corrected.csv, .log.
 
-    INPUTs are files or quoted glob patterns ('dives/*.csv'), or come from --manifest.
-    One bad file does not stop the others; finished files are skipped on a rerun
-    (their outputs exist and the done-marker's SHA-256 matches the input). The summary
-    (DIR/summary.csv) is printed on stdout. Exit code: 0 every file ok or skipped,
-    3 some file failed (its reason is in the summary), 2 usage error, 130 Ctrl-C
-    (143 SIGTERM): the running files stop at once, the summary lists what finished,
-    and the same command resumes.
+    Takes calibrate's options (--seed, --strict, --fix-matrix, --windows, --drop-missing,
+    --population/--iterations ...), checked once before any file is read: a bad option is a usage
+    error (exit 2), not a failure of every file. INPUTs are files or quoted glob patterns
+    ('dives/*.csv'), or come from --manifest. One bad file does not stop the others; finished
+    files are skipped on a rerun (their outputs exist and the done-marker's SHA-256 matches the
+    input). A file whose fit the trust rule questions is listed 'untrusted' with the reason; under
+    --strict it fails (exit 4) and nothing is written for it. The summary (DIR/summary.csv) is
+    printed on stdout. Exit code: 0 every file ok, untrusted or skipped; 3 some file failed (4 when
+    every failure is --strict's); 2 usage error; 130 Ctrl-C (143 SIGTERM): the running files stop
+    at once, the summary lists what finished, and the same command resumes.
 
     Example: seamag batch 'dives/*.csv' --site -37.65,50.40,3000 --date 2019-01-01 --out calibrated/
     """
+    import textwrap
+
     from .._batch import batch as run_batch
-    from ..errors import InputDataError
+    from .._tables import width
+    from .._workflow import CalibrateOptions
+    from ..errors import InputDataError, NotTrustworthyError
 
     quiet = quiet_from(ctx)
+    done = []
 
     def progress(row: dict) -> None:
+        done.append(row)
         if not quiet:
             state = row["status"] + (f": {row['reason']}" if row.get("reason") else "")
-            log.info("%s: %s", row["name"], state)
+            click.echo(f"seamag: [{len(done)}/{total[0] or '?'}] {row['name']}: {state}", err=True)
 
+    total = [None]
     result = run_batch(
         list(inputs),
         out_dir=out_dir,
         manifest=manifest,
-        reference=reference,
-        site=site,
-        date=date,
-        method=method,
-        columns=columns,
-        units=units,
+        options=CalibrateOptions.from_mapping(options),
         workers=workers,
         scheduler=scheduler,
         overwrite=overwrite,
         progress=progress,
+        planned=lambda n: total.__setitem__(0, n),
     )
-    click.echo(result.table())
+    click.echo(result.table(width()))
     if result.exit_code:
         failed = result.failed
-        raise InputDataError(
+        error = NotTrustworthyError if result.exit_code == 4 else InputDataError
+        raise error(
             f"{len(failed)} of {len(result.rows)} files failed (first: {failed[0]['name']}: "
-            f"{failed[0]['reason'][:160]}); see {result.summary_path} and {failed[0]['name']}.log"
+            f"{textwrap.shorten(failed[0]['reason'], 160, placeholder=' …')}); see {result.summary_path} and "
+            f"{failed[0]['name']}.log"
         )
