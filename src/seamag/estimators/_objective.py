@@ -626,6 +626,7 @@ def remove_terms(
     h_t: NDArray[np.float64],
     s_t: NDArray[np.float64],
     dt: NDArray[np.float64] | None,
+    scaled: bool = True,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """The effective readings ``d = D(T)⁻¹·(m − h_0 − Σ_p h_{T,p}·ΔT^p − Σ_j c_j·u_j)``: the one formula.
 
@@ -646,6 +647,8 @@ def remove_terms(
         Offset drift per °C (°C²) and scale drift per °C (°C²); order 0 without temperature.
     dt : ndarray, shape (m,), or None
         ``T − T₀`` (°C).
+    scaled : bool
+        Divide by ``D(T)`` (False: return ``D(T)·d``, the readings with the offsets removed).
 
     Returns
     -------
@@ -664,7 +667,8 @@ def remove_terms(
         power = power * dt
         e -= h_t[p][:, None] * power
         dmat += s_t[p][:, None] * power
-    e /= dmat
+    if scaled:
+        e /= dmat
     return e, dmat
 
 
@@ -701,12 +705,14 @@ class StateProblem(ScalarProblem):
 
     Notes
     -----
-    With ``g = ∂r/∂h`` of the base kernel evaluated on ``d`` (so ``∂r/∂d = −g``):
-    ``∂r/∂h_0 = g/D``, ``∂r/∂c_jk = g_k·u_j/D_k``, ``∂r/∂h_{T,k} = g_k·ΔT/D_k`` and
-    ``∂r/∂s_{T,k} = g_k·d_k·ΔT/D_k`` (powers of ΔT for the quadratic terms). The geometric
-    residual is that of the effective reading (its sensitivity ``|Rᵀu|`` to ``d``), which
-    differs from the sensitivity to the raw reading by the factor ``D`` (a per-mille of the
-    weight), not in its bias.
+    The residual is the base kernel's on ``e = D·d`` (the readings with the offsets and state
+    terms removed) with a per-sample upper-triangular matrix ``R_i = R·D_i⁻¹``: so the geometric
+    residual divides by the sensitivity to the *raw* reading, ``|D⁻¹Rᵀu|``. (Dividing by the
+    sensitivity to ``d`` instead makes the weight depend on the scale drift, which then biases
+    it by several σ on a descent, as the magnitude cost biases a scale.) With ``g = ∂r/∂h`` of
+    the kernel (``= −∂r/∂e``): ``∂r/∂h_0 = g``, ``∂r/∂c_jk = g_k·u_j``, ``∂r/∂h_{T,k} = g_k·ΔT``,
+    ``∂r/∂R_jk = (∂r/∂R_i,jk)/D_k`` and ``∂r/∂s_{T,k} = −(ΔT/D_k)·Σ_j (∂r/∂R_i,jk)·R_i,jk``
+    (powers of ΔT for the quadratic terms).
     """
 
     def __init__(
@@ -782,13 +788,13 @@ class StateProblem(ScalarProblem):
         d, _, _ = self._effective_rows(th, idx)
         return d
 
-    def _effective_rows(self, th, idx):
+    def _effective_rows(self, th, idx, scaled: bool = True):
         blk = self.blocks(th)
         whole = isinstance(idx, slice) and idx == slice(None)
         bt = self._bt if whole else self._bt[:, idx]
         u = self.u if whole else self.u[:, idx]
         dt = None if self.delta_t is None else self.delta_t[idx]
-        d, dmat = remove_terms(bt, th[6:9], blk["c"], u, blk["h_t"], blk["s_t"], dt)
+        d, dmat = remove_terms(bt, th[6:9], blk["c"], u, blk["h_t"], blk["s_t"], dt, scaled)
         return d, dmat, (u, dt)
 
     def corrected(self, theta: ArrayLike, idx: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
@@ -797,18 +803,20 @@ class StateProblem(ScalarProblem):
         return self.effective(theta, idx).T @ r.T
 
     def _evaluate(self, th: NDArray[np.float64], idx, with_jacobian: bool, out=None):
-        d, dmat, (u, dt) = self._effective_rows(th, idx)
-        base_th = th[:9].copy()
-        base_th[6:9] = 0.0
-        m = d.shape[1]
+        e, dmat, (u, dt) = self._effective_rows(th, idx, scaled=False)
+        m = e.shape[1]
+        if dmat is None:
+            r_eff: list = [*th[:6], 0.0, 0.0, 0.0]
+        else:
+            inv = 1.0 / dmat
+            # R_i = R·D_i⁻¹: column k of R scaled by 1/D_k (still upper triangular).
+            r_eff = [th[col] * inv[k] for col, k in enumerate(UPPER[1])] + [0.0, 0.0, 0.0]
         jt = np.empty((self.n_params, m)) if out is None else out[1]
         res_buf = np.empty(m) if out is None else out[0]
-        res, _ = self._evaluate_rows(base_th, d, self.reference[idx], with_jacobian, (res_buf, jt[:N_PARAMS]))
+        res, _ = self._evaluate_rows(r_eff, e, self.reference[idx], with_jacobian, (res_buf, jt[:N_PARAMS]))
         if not with_jacobian:
             return res, None
-        g = jt[6:9]  # ∂r/∂h at h = 0, i.e. −∂r/∂d
-        if dmat is not None:
-            g /= dmat
+        g = jt[6:9]  # ∂r/∂h at h = 0, i.e. −∂r/∂e
         row = N_PARAMS
         for j in range(self.k):
             np.multiply(g, u[j], out=jt[row : row + 3])
@@ -818,10 +826,17 @@ class StateProblem(ScalarProblem):
             for p in powers:
                 np.multiply(g, p, out=jt[row : row + 3])
                 row += 3
+            # Σ_j (∂r/∂R_i,jk)·R_i,jk per column k, before the R rows are rescaled.
+            acc = np.zeros((3, m))
+            for col, k in enumerate(UPPER[1]):
+                acc[k] += jt[col] * r_eff[col]
+            acc *= inv
             for p in powers:
-                np.multiply(g, d, out=jt[row : row + 3])
-                jt[row : row + 3] *= p
+                np.multiply(acc, p, out=jt[row : row + 3])
+                jt[row : row + 3] *= -1.0
                 row += 3
+            for col, k in enumerate(UPPER[1]):
+                jt[col] *= inv[k]
         return res, jt.T
 
     # --- data units --------------------------------------------------------------------------

@@ -1,0 +1,88 @@
+"""The magnetometer-to-attitude lag (issue 13): estimated with its σ, W and h as without a lag.
+
+Truth from ``seamag.simulate(..., lag_s=τ)``: the magnetometer stamped ``t`` reads the field
+at the attitude of ``t − τ`` (a rotation spline through the attitude samples); the kept rows
+are those of the lag-free record of the same seed.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import seamag
+from seamag._lag import estimate_lag, shift_attitude
+from seamag.errors import UsageError
+
+
+def _vector(sim, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return seamag.calibrate(
+            sim.b_raw, method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0], times=sim.columns["t"], **kw
+        )
+
+
+@pytest.mark.parametrize("lag", [0.25, -0.13])
+def test_lag_recovered_at_10_hz_with_rotation_up_to_30_deg_s(lag):
+    sim = seamag.simulate("tumble", seed=4, lag_s=lag, rate_hz=10.0)
+    cal = _vector(sim, lag="auto")
+    assert cal.fit["lag"]["max_rate_deg_s"] <= 31.0
+    assert abs(cal.lag_s - lag) < 0.01
+    assert cal.lag_std_s is not None and abs(cal.lag_s - lag) < 4 * cal.lag_std_s + 1e-4
+    # W and h at the accuracy of the lag-free fit on the same rows.
+    free = seamag.simulate("tumble", seed=4, rate_hz=10.0)
+    ref = _vector(free)
+    w_true, h_true = np.array(sim.truth["W"]), np.array(sim.truth["h"])
+    assert np.max(np.abs(cal.matrix - w_true)) < 2 * np.max(np.abs(ref.matrix - w_true)) + 1e-5
+    assert np.max(np.abs(cal.offset - h_true)) < 2 * np.max(np.abs(ref.offset - h_true)) + 0.05
+    # Ignoring the lag is far worse.
+    ignored = _vector(sim)
+    assert ignored.metrics["vector_rmse_after"] > 10 * cal.metrics["vector_rmse_after"]
+
+
+def test_residual_vs_lag_curve_has_its_minimum_at_the_estimate():
+    sim = seamag.simulate("tumble", seed=5, lag_s=0.1, duration_s=300)
+    res = estimate_lag(sim.b_raw, sim.attitude, sim.columns["t"], sim.field_ned[0])
+    i = int(np.argmin(res.curve_rmse))
+    assert abs(res.curve_lag_s[i] - res.lag_s) <= np.diff(res.curve_lag_s)[0]
+    assert res.curve_rmse[0] > 3 * res.curve_rmse[i] and res.curve_rmse[-1] > 3 * res.curve_rmse[i]
+    assert abs(res.start_s - 0.1) < 0.05  # the cross-correlation start is within half a sample
+
+
+def test_given_lag_is_used_and_reported_without_sigma():
+    sim = seamag.simulate("tumble", seed=6, lag_s=0.2, duration_s=300)
+    cal = _vector(sim, lag=0.2)
+    assert cal.lag_s == 0.2 and cal.lag_std_s is None
+    assert cal.fit["lag"]["method"] == "given"
+
+
+def test_slow_motion_cannot_resolve_the_lag_and_says_so():
+    # A vehicle that hardly turns (0.02 °/s, steady tilt): the field in the body frame barely
+    # changes, so no lag can be told from the noise.
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 120.0, 0.1)
+    att = np.column_stack([np.full(t.size, 2.0), np.full(t.size, -3.0), 40 + 0.02 * t])
+    field = np.array([20000.0, -3000.0, -28000.0])
+    b = seamag.ned_to_body(np.broadcast_to(field, (t.size, 3)), *att.T) + [300.0, -200.0, 100.0]
+    b = b + rng.normal(scale=3.0, size=b.shape)
+    res = estimate_lag(b, att, t, field, max_lag_s=1.0)
+    assert res.lag_std_s is None or not res.lag_std_s < 0.01
+    assert any("cannot resolve the lag" in w and "two speeds" in w for w in res.warnings)
+
+
+def test_shift_attitude_unwraps_heading():
+    t = np.arange(5.0)
+    att = np.column_stack([np.zeros(5), np.zeros(5), [350.0, 355.0, 0.0, 5.0, 10.0]])
+    out = shift_attitude(t, att, 0.5, np.array([False, True, True, True, True]))
+    np.testing.assert_allclose((out[:, 2] + 180) % 360 - 180, [-7.5, -2.5, 2.5, 7.5], atol=0.2)
+
+
+def test_lag_needs_attitude_and_times():
+    sim = seamag.simulate("tumble", seed=1, duration_s=120)
+    with pytest.raises(UsageError, match="method 'vector'"):
+        seamag.calibrate(sim.b_raw, sim.reference, lag="auto", times=sim.columns["t"])
+    with pytest.raises(UsageError, match="sample times"):
+        seamag.calibrate(sim.b_raw, method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0], lag="auto")
+    with pytest.raises(UsageError, match="neither 'auto'"):
+        _vector(sim, lag="soon")

@@ -1,0 +1,200 @@
+"""State (thruster current) and temperature terms of the calibration model (issue 13).
+
+Truth from ``seamag.simulate("thrusters")`` and ``("descent")`` (the simulator's
+``state_forward_model``; coefficients in ``sim.truth``). Per-axis noise 1.5 nT.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import seamag
+from seamag.errors import InputDataError, UsageError
+from seamag.estimators._objective import ScalarProblem, StateProblem, pack
+
+
+def _state(sim):
+    return {name: sim.columns[name] for name in sim.truth["state"]["names"]}
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+@pytest.fixture(scope="module")
+def thrusters():
+    sim = seamag.simulate("thrusters", seed=11)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(sim.b_raw, sim.reference, state=_state(sim))
+    return sim, cal
+
+
+def test_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    n = 200
+    b = rng.normal(size=(n, 3)) * 40000 + [300, 200, -100]
+    for cost in ("magnitude", "geometric"):
+        base = ScalarProblem(b, np.full(n, 40000.0), None, cost)
+        prob = StateProblem(base, rng.uniform(0, 10, (2, n)), ["a", "b"], rng.uniform(-10, 5, n), 2)
+        theta = prob.extend(pack(np.array([[1.02, 0.01, -0.02], [0, 0.98, 0.03], [0, 0, 1.01]]), [0.01, 0, 0]))
+        theta[9:] = rng.normal(size=prob.n_params - 9) * 1e-4
+        _, jac = prob.residual_jacobian(theta)
+        num = np.empty_like(jac)
+        for k in range(prob.n_params):
+            e = np.zeros(prob.n_params)
+            e[k] = 1e-7
+            num[:, k] = (prob.residual(theta + e) - prob.residual(theta - e)) / 2e-7
+        assert np.max(np.abs(jac - num)) < 1e-6 * np.max(np.abs(jac))
+
+
+def test_zero_terms_give_the_base_residual():
+    sim = seamag.simulate("tumble", seed=2, duration_s=60)
+    base = ScalarProblem(sim.b_raw, sim.reference, None, "geometric")
+    prob = StateProblem(base, np.vstack([np.linspace(0, 1, base.n)]), ["u"], None)
+    theta = pack(np.eye(3) * 1.01, [0.01, -0.02, 0.0])
+    assert np.array_equal(prob.residual(prob.extend(theta)), base.residual(theta))
+
+
+def test_thruster_coefficients_within_three_sigma(thrusters):
+    sim, cal = thrusters
+    c = np.array(cal.state["coefficients"])
+    std = np.array(cal.state["std"])
+    truth = np.array(sim.truth["state"]["coefficients"])
+    assert cal.state["names"] == sim.truth["state"]["names"]
+    assert np.all(np.abs(c - truth) < 3 * std)
+    assert np.all(std < 0.1)  # nT/A: the record determines every coefficient well
+    assert cal.fit["state"] == "converged"
+
+
+def test_thrusters_held_out_with_another_current_profile(thrusters):
+    sim, cal = thrusters
+    held = seamag.simulate("thrusters", seed=12, duration_s=600)
+    names = cal.state["names"]
+    assert not np.allclose(held.columns[names[0]], sim.columns[names[0]][: held.b_raw.shape[0]])
+    err = _rms(np.linalg.norm(cal.apply(held.b_raw, state=_state(held)), axis=1) - held.reference)
+    # The noise floor: the exact correction's error on the same record.
+    from seamag.estimators._state import apply_terms
+
+    truth = {"names": names, "coefficients": sim.truth["state"]["coefficients"]}
+    exact = apply_terms(np.array(sim.truth["R"]), np.array(sim.truth["h"]), truth, {}, held.b_raw, state=_state(held))
+    floor = _rms(np.linalg.norm(exact, axis=1) - held.reference)
+    assert err < 1.1 * floor
+    # Without the state terms the same record is far off (the docs' contrast).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = seamag.calibrate(sim.b_raw, sim.reference)
+    assert _rms(np.linalg.norm(plain.apply(held.b_raw), axis=1) - held.reference) > 10 * floor
+
+
+def test_apply_names_a_missing_state_column(thrusters, tmp_path):
+    sim, cal = thrusters
+    state = _state(sim)
+    state.pop("current_3")
+    with pytest.raises(InputDataError, match="current_3"):
+        cal.apply(sim.b_raw, state=state)
+    with pytest.raises(InputDataError, match="current_1"):
+        cal.apply(sim.b_raw)
+    # The file keeps the terms and apply reads them back.
+    path = tmp_path / "cal.json"
+    cal.save(path)
+    back = seamag.load_calibration(path)
+    assert back.state["names"] == cal.state["names"]
+    assert back.term_columns == tuple(cal.state["names"])
+    np.testing.assert_allclose(back.apply(sim.b_raw, state=_state(sim)), cal.apply(sim.b_raw, state=_state(sim)))
+    doc = cal.summary()
+    assert len(doc["state"]["coefficients"]) == 4 and doc["lag_s"] is None
+
+
+def test_descent_held_out_at_two_and_twelve_degrees():
+    sim = seamag.simulate("descent", seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, temperature=sim.columns["temperature"], temperature_reference=20.0
+        )
+        plain = seamag.calibrate(sim.b_raw, sim.reference)
+    assert cal.temperature["reference"] == 20.0
+    truth = sim.truth["temperature"]
+    # Within 3σ on every axis (the geometric residual's weight is the raw reading's sensitivity, so
+    # the scale drift is unbiased; dividing by the effective reading's biased it by 5σ).
+    for key in ("offset_drift", "scale_drift"):
+        est = np.array(cal.temperature["coefficients"][key])
+        assert np.all(np.abs(est - truth[key]) < 3 * np.array(cal.temperature["std"][key])), key
+    noise = sim.truth["noise_nt"]
+    for temp in (2.0, 12.0):
+        held = seamag.simulate("descent", seed=4, temperature_c=(temp, temp), duration_s=600)
+        err = _rms(
+            np.linalg.norm(cal.apply(held.b_raw, temperature=held.columns["temperature"]), axis=1) - held.reference
+        )
+        assert err < 1.1 * noise
+        assert _rms(np.linalg.norm(plain.apply(held.b_raw), axis=1) - held.reference) > 10 * noise
+    with pytest.raises(InputDataError, match="temperature"):
+        cal.apply(sim.b_raw)
+
+
+def test_quadratic_temperature_model_fits():
+    sim = seamag.simulate("descent", seed=5, duration_s=1500)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, temperature=sim.columns["temperature"], temperature_model="quadratic"
+        )
+    assert set(cal.temperature["coefficients"]) == {"offset_drift", "scale_drift", "offset_drift2", "scale_drift2"}
+    assert cal.rmse_after < 1.1 * sim.truth["noise_nt"]
+
+
+def test_state_column_that_tracks_heading_is_flagged_by_name():
+    sim = seamag.simulate("paper-spin", seed=1, duration_s=900)
+    heading = np.deg2rad(sim.columns["heading"])
+    tracking = 8.0 + 6.0 * np.cos(heading)  # thrust high on one heading, low on the other
+    independent = np.random.default_rng(0).uniform(0, 10, heading.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, state={"thrust_port": tracking, "pump": independent}, attitude=sim.attitude
+        )
+    flagged = [w for w in cal.warnings if "tracks the vehicle's orientation" in w]
+    assert len(flagged) == 1 and "'thrust_port'" in flagged[0] and "fixed heading" in flagged[0]
+    assert cal.identifiability["terms"]["state"]["thrust_port"]["r2_orientation"] > 0.9
+    assert cal.identifiability["terms"]["state"]["pump"]["r2_orientation"] < 0.1
+
+
+def test_small_temperature_span_is_flagged():
+    sim = seamag.simulate("descent", seed=6, temperature_c=(10.0, 11.0), duration_s=900)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(sim.b_raw, sim.reference, temperature=sim.columns["temperature"])
+    assert any("temperature spans only" in w and "across the descent" in w for w in cal.warnings)
+
+
+def test_bad_term_inputs_are_clear_errors():
+    sim = seamag.simulate("tumble", seed=1, duration_s=60)
+    n = sim.b_raw.shape[0]
+    with pytest.raises(InputDataError, match="'rpm' is constant"):
+        seamag.calibrate(sim.b_raw, sim.reference, state={"rpm": np.full(n, 3.0)})
+    bad = np.linspace(0, 1, n)
+    bad[5] = np.nan
+    with pytest.raises(InputDataError, match="first samples 6"):
+        seamag.calibrate(sim.b_raw, sim.reference, state={"amps": bad})
+    with pytest.raises(UsageError, match="does not fit state"):
+        seamag.calibrate(sim.b_raw, sim.reference, method="ellipsoid", state={"amps": np.linspace(0, 1, n)})
+    with pytest.raises(UsageError, match="times"):
+        seamag.calibrate(sim.b_raw, sim.reference, state={"amps": np.linspace(0, 1, n)}, state_derivative=True)
+    with pytest.raises(UsageError, match="temperature_model"):
+        seamag.calibrate(sim.b_raw, sim.reference, temperature=np.linspace(0, 9, n), temperature_model="cubic")
+
+
+def test_state_derivative_terms_are_named_and_applied():
+    sim = seamag.simulate("thrusters", seed=13, duration_s=600)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, state=_state(sim), state_derivative=True, times=sim.columns["t"]
+        )
+    assert cal.state["names"][4] == "d/dt current_1" and cal.state["derivative_of"][4] == "current_1"
+    d = np.array(cal.state["coefficients"])[4:]
+    assert np.all(np.abs(d) < 4 * np.array(cal.state["std"])[4:] + 1e-9)  # no eddy term in the truth
+    out = cal.apply(sim.b_raw, state=_state(sim), times=sim.columns["t"])
+    assert _rms(np.linalg.norm(out, axis=1) - sim.reference) < 1.1 * sim.truth["noise_nt"]
