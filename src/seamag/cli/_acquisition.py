@@ -16,22 +16,70 @@ log = logging.getLogger("seamag")
 _CONFIG_HELP = "Sensor file (JSON, see seamag/data/sensor_example.json). Default: the nominal sensor."
 
 
+_LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")  # seamag.io.logs.LOG_FORMATS
+
+
 @cli.command()
-@click.argument("frames", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write (t, x, y, z, seq).")
+@click.argument("frames", metavar="FRAMES|LOG", type=click.Path())
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write.")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(("frames",) + _LOG_FORMATS),
+    default=None,
+    help="What the input is. Default: from its first bytes (ArduPilot .bin, PX4 .ulg, ROS bag, HDF5, NetCDF, "
+    "Parquet), else an MCU frame stream.",
+)
+@click.option(
+    "--streams",
+    default=None,
+    metavar="ROLE=NAME,...",
+    help="Logs: which message/topic/array is which, e.g. mag=MAG[1],battery=1 (DataFlash), "
+    "mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu (HDF5/NetCDF/Parquet).",
+)
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None, help=_CONFIG_HELP)
 @overwrite_option
 @click.pass_context
-def convert(ctx, frames, output, config_path, overwrite):
-    """Decode an MCU frame stream or SD-card log (FRAMES) into t (s), x, y, z (nT), seq.
+def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
+    """Turn an MCU frame stream or SD-card log, or an autopilot/robot/array log, into the CSV seamag reads.
 
-    Damaged frames are skipped (never turned into rows); the counts of decoded,
-    missing, damaged and out-of-sequence frames go to stderr.
+    Frames (ADS1256 codes): t (s), x, y, z (nT), seq; damaged frames are skipped (never turned into rows) and
+    the counts of decoded, missing, damaged and out-of-sequence frames go to stderr.
+
+    Logs (ArduPilot DataFlash, PX4 ULog, ROS bags, HDF5, NetCDF, Parquet; docs/logs.md; needs seamag[logs]):
+    t or time, mag_x_nT, mag_y_nT, mag_z_nT (raw: an ArduPilot log's onboard calibration is undone), roll,
+    pitch, heading (deg) and state columns (bat_current_A, rcou_N, actuator_output_N, temperature), all on
+    the magnetometer's timestamps (attitude by SLERP, states linearly).
 
     Example: seamag convert dive3.bin -o dive3.csv --config sensor.json
     """
-    from ..acquisition import load_sensor_config, read_frames
     from ..io import plan_outputs, write_table
+
+    log_format = fmt
+    if fmt is None:
+        from ..io.logs import detect_log_format
+
+        log_format = detect_log_format(frames)
+    if log_format not in (None, "frames"):
+        from ..errors import UsageError
+        from ..io.logs import convert_log, parse_streams
+
+        if config_path is not None:
+            raise UsageError("--config is for frame files; a log says its own units")
+        plan_outputs(inputs=[frames], outputs=[output], overwrite=overwrite)
+        cols, notes = convert_log(
+            frames, output, format=log_format, streams=parse_streams(streams), overwrite=overwrite
+        )
+        if not quiet_from(ctx):
+            for note in notes:
+                click.echo(f"seamag: {frames}: {note}", err=True)
+        log.info("wrote %s (%d rows)", output, next(iter(cols.values())).size)
+        return
+    if streams is not None:
+        from ..errors import UsageError
+
+        raise UsageError("--streams is for logs; this input reads as an MCU frame stream (say --format)")
+    from ..acquisition import load_sensor_config, read_frames
 
     plan_outputs(inputs=[frames, config_path], outputs=[output], overwrite=overwrite)
     cfg = load_sensor_config(config_path)

@@ -1,0 +1,196 @@
+"""The logs people have: autopilot, robot and array files turned into the table seamag reads.
+
+Formats (``docs/logs.md``), each read with its own ecosystem's library (the
+``seamag[logs]`` extra installs them):
+
+=============  ===============================================  ==========
+format         files                                            library
+=============  ===============================================  ==========
+``dataflash``  ArduPilot / ArduSub ``.bin``                     pymavlink
+``ulog``       PX4 ``.ulg``                                     pyulog
+``rosbag``     ROS 2 bag folder (``.db3``/``.mcap``), ROS 1     rosbags
+               ``.bag``
+``hdf5``       ``.h5``, ``.hdf5``                               h5py
+``netcdf``     ``.nc`` (NetCDF-4 via h5py, NetCDF-3 via scipy)  h5py/scipy
+``parquet``    ``.parquet``                                     pyarrow
+=============  ===============================================  ==========
+
+:func:`read_log` returns the streams (:class:`LogRecord`); :func:`log_table`
+puts them on the magnetometer's clock (attitude by SLERP, states linearly);
+:func:`convert_log` writes the CSV that ``seamag calibrate`` reads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ...errors import InputDataError, UsageError
+from ._record import LogRecord, Stream, synchronise
+
+__all__ = ["LOG_FORMATS", "LogRecord", "Stream", "convert_log", "detect_log_format", "log_table", "read_log"]
+
+LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")
+
+_EXTENSIONS = {
+    ".bin": "dataflash",
+    ".ulg": "ulog",
+    ".ulog": "ulog",
+    ".bag": "rosbag",
+    ".db3": "rosbag",
+    ".mcap": "rosbag",
+    ".h5": "hdf5",
+    ".hdf5": "hdf5",
+    ".hdf": "hdf5",
+    ".he5": "hdf5",
+    ".nc": "netcdf",
+    ".nc4": "netcdf",
+    ".cdf": "netcdf",
+    ".parquet": "parquet",
+    ".pq": "parquet",
+}
+
+
+def detect_log_format(path: str | Path) -> str | None:
+    """The log format of a file by its first bytes (else its extension); None if it is none of them.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or a ROS 2 bag folder.
+
+    Returns
+    -------
+    str or None
+        One of :data:`LOG_FORMATS`, or None (a delimited text file, an ADC frame file...).
+    """
+    p = Path(path)
+    if p.is_dir():
+        return "rosbag" if (p / "metadata.yaml").exists() else None
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return None
+    if head.startswith(b"\xa3\x95\x80"):
+        return "dataflash"
+    if head.startswith(b"ULog\x01\x12\x35"):
+        return "ulog"
+    if head.startswith(b"#ROSBAG V2.0") or head.startswith(b"\x89MCAP"):
+        return "rosbag"
+    if head.startswith(b"SQLite format 3\x00"):
+        return "rosbag" if (p.parent / "metadata.yaml").exists() or p.suffix == ".db3" else None
+    if head.startswith(b"PAR1"):
+        return "parquet"
+    if head.startswith(b"CDF\x01") or head.startswith(b"CDF\x02") or head.startswith(b"CDF\x05"):
+        return "netcdf"
+    if head.startswith(b"\x89HDF\r\n\x1a\n"):
+        return "netcdf" if p.suffix.lower() in (".nc", ".nc4", ".cdf") else "hdf5"
+    return None
+
+
+def parse_streams(text: str | None) -> dict[str, str]:
+    """``--streams mag=MAG[1],attitude=ATT`` → dict; a usage error names a malformed pair."""
+    out: dict[str, str] = {}
+    for part in (text or "").split(","):
+        part = part.strip()
+        if not part:
+            continue
+        key, sep, value = part.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise UsageError(f"--streams: {part!r} is not ROLE=NAME (e.g. mag=MAG[1],battery=1)")
+        out[key.strip().lower()] = value.strip()
+    return out
+
+
+def read_log(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None) -> LogRecord:
+    """Read a log into its streams.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file (a ROS 2 bag: its folder).
+    format : str, optional
+        One of :data:`LOG_FORMATS`; default: from the first bytes, else the extension.
+    streams : dict, optional
+        Which message, topic or array plays which role (``{"mag": "MAG[1]"}``) and
+        format-specific choices (``frames``, ``quaternion``); see each reader.
+
+    Returns
+    -------
+    LogRecord
+
+    Raises
+    ------
+    seamag.errors.UsageError
+        Unknown format, or the library that reads it is missing (names the extra).
+    seamag.errors.InputDataError
+        A file that is not what its format says, or lacks a magnetometer.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"{path}: no such file")
+    fmt = format or detect_log_format(p) or _EXTENSIONS.get(p.suffix.lower())
+    if fmt is None:
+        raise InputDataError(
+            f"{path}: not a log seamag knows ({', '.join(LOG_FORMATS)}); name the format with --format"
+        )
+    if fmt not in LOG_FORMATS:
+        raise UsageError(f"--format: {fmt!r} is not one of {', '.join(LOG_FORMATS)}")
+    if fmt == "dataflash":
+        from ._dataflash import read_dataflash as reader
+    elif fmt == "ulog":
+        from ._ulog import read_ulog as reader
+    elif fmt == "rosbag":
+        from ._rosbag import read_rosbag as reader
+    elif fmt == "hdf5":
+        from ._tables import read_hdf5 as reader
+    elif fmt == "netcdf":
+        from ._tables import read_netcdf as reader
+    else:
+        from ._tables import read_parquet as reader
+    return reader(str(p), streams=streams)
+
+
+def log_table(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None):
+    """A log as one table on the magnetometer's timestamps.
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        ``t`` (s) or ``time`` (ISO, UTC), ``mag_x_nT, mag_y_nT, mag_z_nT`` (or the file's
+        unit), ``roll, pitch, heading`` (deg) when the log has an attitude, then the state
+        columns (``bat_current_A``, ``rcou_1``, ``temperature``...).
+    notes : list of str
+        What was read, converted, undone and dropped.
+    """
+    record = read_log(path, format=format, streams=streams)
+    cols, notes = synchronise(record)
+    if next(iter(cols.values())).size == 0:
+        raise InputDataError(f"{path}: no magnetometer sample lies inside every stream; see --streams")
+    return cols, notes
+
+
+def convert_log(
+    path: str | Path,
+    output: str | Path,
+    *,
+    format: str | None = None,
+    streams: dict[str, str] | None = None,
+    overwrite: bool = False,
+):
+    """Write a log as the CSV seamag reads (``seamag convert LOG -o OUT.csv``).
+
+    The notes go into ``#`` comment lines above the header.
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+    notes : list of str
+    """
+    from ..._version import __version__
+    from .._writing import write_table
+
+    cols, notes = log_table(path, format=format, streams=streams)
+    comments = [f"converted by seamag {__version__} from {Path(path).name}"] + notes
+    write_table(output, cols, overwrite=overwrite, comments=comments)
+    return cols, notes

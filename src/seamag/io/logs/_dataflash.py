@@ -1,0 +1,243 @@
+"""ArduPilot / ArduSub DataFlash logs (``.bin``), read with pymavlink.
+
+Messages used: ``MAG`` (the compass, milligauss), ``ATT`` (roll, pitch, yaw in
+degrees), ``BAT`` (``Curr``, amperes), ``RCOU`` (servo/motor outputs, PWM µs)
+and ``PARM`` (parameters).
+
+ArduPilot logs the compass *after* its onboard calibration. Per sample it
+computes (AP_Compass ``correct_field``, and MAVProxy's MagFit which undoes it
+the same way)::
+
+    logged = M·(s·(raw + ofs)) + mot
+
+with ``ofs`` = ``COMPASS_OFS*`` (also logged per sample as ``MAG.OfsX..Z``),
+``s`` = ``COMPASS_SCALE*`` (1 when unset or below 0.1), ``M`` the symmetric
+matrix with diagonal ``COMPASS_DIA*_X..Z`` (identity when all zero) and
+off-diagonals ``COMPASS_ODI*_X`` (xy), ``_Y`` (xz), ``_Z`` (yz), and ``mot``
+the motor compensation actually applied (logged per sample as ``MAG.MOX..Z``,
+``MOfsX..Z`` in older logs;
+without those fields ``COMPASS_MOT*·BAT.Curr`` when ``COMPASS_MOTCT`` is 2).
+The reader inverts it, ``raw = M⁻¹·(logged − mot)/s − ofs``, with the
+parameter values in force at each sample (a parameter changed in flight is
+followed), and converts milligauss to nT (× 100). The frame is ArduPilot's
+body frame (x forward, y right, z down) after ``COMPASS_ORIENT``, which is
+seamag's. As MagFit does, ``AHRS_TRIM_X/Y/Z`` (radians) are added to the
+logged roll, pitch and yaw to give the attitude of the board that holds the
+compass.
+
+``MAG`` values are whole milligauss (100 nT steps): a DataFlash record is
+quantised far above a fluxgate's noise, which a calibration from it inherits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...errors import InputDataError
+from ._record import LogRecord, Stream, require
+
+__all__ = ["read_dataflash", "undo_compass_calibration"]
+
+MG_TO_NT = 100.0
+
+
+def _param_series(parms: dict[str, list[tuple[float, float]]], name: str, t: np.ndarray, default: float) -> np.ndarray:
+    """Value of parameter ``name`` in force at each time ``t`` (the last PARM at or before it; else its first)."""
+    hist = parms.get(name)
+    if not hist:
+        return np.full(t.size, float(default))
+    ts = np.array([h[0] for h in hist])
+    vs = np.array([h[1] for h in hist], dtype=float)
+    idx = np.searchsorted(ts, t, side="right") - 1
+    return vs[np.clip(idx, 0, None)]
+
+
+def undo_compass_calibration(
+    logged: np.ndarray,
+    offsets: np.ndarray,
+    diagonals: np.ndarray,
+    off_diagonals: np.ndarray,
+    scale: np.ndarray,
+    motor: np.ndarray,
+) -> np.ndarray:
+    """Invert ArduPilot's ``logged = M·(s·(raw + ofs)) + mot`` sample by sample.
+
+    Parameters
+    ----------
+    logged : ndarray, shape (n, 3)
+        ``MAG.MagX..Z`` (milligauss).
+    offsets : ndarray, shape (n, 3)
+        ``COMPASS_OFS`` (milligauss).
+    diagonals, off_diagonals : ndarray, shape (n, 3)
+        ``COMPASS_DIA_X..Z`` and ``COMPASS_ODI_X..Z`` (xy, xz, yz); a row of zero diagonals
+        means no soft-iron correction (identity).
+    scale : ndarray, shape (n,)
+        ``COMPASS_SCALE``; values below 0.1 mean unset (1).
+    motor : ndarray, shape (n, 3)
+        Motor compensation applied (milligauss).
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Raw readings, milligauss.
+
+    Examples
+    --------
+    >>> raw = np.array([[100.0, -50.0, 400.0]])
+    >>> ofs, dia, odi = np.array([[10.0, 0, -5]]), np.array([[1.1, 0.9, 1.0]]), np.array([[0.02, 0, -0.01]])
+    >>> m = np.array([[1.1, 0.02, 0], [0.02, 0.9, -0.01], [0, -0.01, 1.0]])
+    >>> logged = (m @ (1.05 * (raw[0] + ofs[0])))[None] + [[3.0, 0, 0]]
+    >>> undo_compass_calibration(logged, ofs, dia, odi, np.array([1.05]), np.array([[3.0, 0, 0]])).round(9)
+    array([[100., -50., 400.]])
+    """
+    dia = np.array(diagonals, dtype=float)
+    odi = np.asarray(off_diagonals, dtype=float)
+    unset = np.all(dia == 0, axis=1)
+    dia[unset] = 1.0
+    m = np.empty((logged.shape[0], 3, 3))
+    m[:, 0, 0], m[:, 1, 1], m[:, 2, 2] = dia[:, 0], dia[:, 1], dia[:, 2]
+    m[:, 0, 1] = m[:, 1, 0] = odi[:, 0]
+    m[:, 0, 2] = m[:, 2, 0] = odi[:, 1]
+    m[:, 1, 2] = m[:, 2, 1] = odi[:, 2]
+    m[unset] = np.eye(3)
+    s = np.where(np.asarray(scale, dtype=float) < 0.1, 1.0, scale)
+    rhs = (np.asarray(logged, dtype=float) - motor)[..., None]
+    return np.linalg.solve(m, rhs)[..., 0] / s[:, None] - offsets
+
+
+def _parse_mag_choice(choice: str) -> tuple[str, int | None, str]:
+    """``MAG`` / ``MAG[1]`` / ``MAG2`` → (message type, instance or None, parameter suffix)."""
+    c = choice.strip().upper()
+    if c.endswith("]") and "[" in c:
+        kind, inst = c[:-1].split("[", 1)
+        i = int(inst)
+        return kind, i, "" if i == 0 else str(i + 1)
+    if c[-1:].isdigit() and c[:-1] == "MAG":
+        return "MAG" + c[-1], None, "" if c[-1] == "1" else c[-1]
+    return c, 0, ""
+
+
+def read_dataflash(path: str, *, streams: dict[str, str] | None = None) -> LogRecord:
+    """Read an ArduPilot DataFlash ``.bin`` log into streams, compass calibration undone.
+
+    Parameters
+    ----------
+    path : str
+        The ``.bin`` file.
+    streams : dict, optional
+        ``mag``: ``MAG`` (instance 0, the default), ``MAG[1]`` (instance 1) or ``MAG2``
+        (older logs' second compass); ``battery``: battery instance (``0``, default);
+        ``attitude``: ``ATT`` (default). ``outputs``: ``RCOU`` (default) or ``none``.
+
+    Returns
+    -------
+    LogRecord
+        Magnetometer in nT (raw, as the sensor saw it), attitude (deg), states
+        ``bat_current_A`` and ``rcou_1 … rcou_14`` (µs; channels that never change are left out).
+    """
+    mavutil = require("pymavlink.mavutil", "ArduPilot DataFlash logs")
+    streams = dict(streams or {})
+    mag_type, mag_inst, sfx = _parse_mag_choice(streams.get("mag", "MAG"))
+    att_type = streams.get("attitude", "ATT").upper()
+    bat_inst = int(streams.get("battery", "0"))
+    out_type = streams.get("outputs", "RCOU").upper()
+    try:
+        mlog = mavutil.mavlink_connection(str(path))
+    except Exception as exc:  # pymavlink raises bare Exceptions on unreadable files
+        raise InputDataError(f"{path}: not a readable DataFlash log ({exc}); is it an ArduPilot .bin file?") from None
+    types = ["PARM", mag_type, att_type, "BAT", out_type]
+    parms: dict[str, list[tuple[float, float]]] = {}
+    mag_rows, att_rows, bat_rows, out_rows = [], [], [], []
+    mag_fields = None
+    while True:
+        try:
+            m = mlog.recv_match(type=types)
+        except Exception as exc:
+            raise InputDataError(
+                f"{path}: damaged DataFlash message ({exc}); the log is truncated or corrupt"
+            ) from None
+        if m is None:
+            break
+        kind = m.get_type()
+        t_us = float(getattr(m, "TimeUS", 0.0))
+        if kind == "PARM":
+            parms.setdefault(str(m.Name), []).append((t_us * 1e-6, float(m.Value)))
+        elif kind == mag_type:
+            if mag_inst is not None and int(getattr(m, "I", 0)) != mag_inst:
+                continue
+            if mag_fields is None:
+                mag_fields = set(m.get_fieldnames())
+            row = [t_us, m.MagX, m.MagY, m.MagZ]
+            row += [getattr(m, k, np.nan) for k in ("OfsX", "OfsY", "OfsZ")]
+            row += [getattr(m, k, getattr(m, f"MOfs{k[-1]}", np.nan)) for k in ("MOX", "MOY", "MOZ")]
+            mag_rows.append(row)
+        elif kind == att_type:
+            att_rows.append((t_us, m.Roll, m.Pitch, m.Yaw))
+        elif kind == "BAT":
+            if int(getattr(m, "Inst", getattr(m, "Instance", 0))) != bat_inst:
+                continue
+            bat_rows.append((t_us, m.Curr))
+        elif kind == out_type:
+            out_rows.append([t_us] + [getattr(m, f"C{k}", np.nan) for k in range(1, 15)])
+    if not mag_rows:
+        found = f"instance {mag_inst} of " if mag_inst else ""
+        raise InputDataError(
+            f"{path}: no {found}{mag_type} messages; choose the compass with --streams mag=MAG[1] (or MAG2)"
+        )
+    a = np.asarray(mag_rows, dtype=float)
+    t = a[:, 0] * 1e-6
+    logged = a[:, 1:4]
+    notes = [f"ArduPilot DataFlash log, compass {mag_type}{'' if mag_inst is None else f'[{mag_inst}]'}"]
+
+    def p(name: str, default: float) -> np.ndarray:
+        return _param_series(parms, f"COMPASS_{name}", t, default)
+
+    if mag_fields and {"OfsX", "OfsY", "OfsZ"} <= mag_fields:
+        ofs = a[:, 4:7]
+    else:
+        ofs = np.column_stack([p(f"OFS{sfx}_{ax}", 0.0) for ax in "XYZ"])
+    dia = np.column_stack([p(f"DIA{sfx}_{ax}", 1.0) for ax in "XYZ"])
+    odi = np.column_stack([p(f"ODI{sfx}_{ax}", 0.0) for ax in "XYZ"])
+    scale = p(f"SCALE{sfx}", 1.0)
+    bat = np.asarray(bat_rows, dtype=float).reshape(-1, 2)
+    if mag_fields and ({"MOX", "MOY", "MOZ"} <= mag_fields or {"MOfsX", "MOfsY", "MOfsZ"} <= mag_fields):
+        mot = a[:, 7:10]
+        mot_note = "motor compensation as logged (MAG.MOX..Z)"
+    elif np.any(p("MOTCT", 0.0) == 2) and bat.shape[0] >= 2:
+        cur = np.interp(t, bat[:, 0] * 1e-6, bat[:, 1])
+        cmot = np.column_stack([p(f"MOT{sfx}_{ax}", 0.0) for ax in "XYZ"])
+        mot = np.where((p("MOTCT", 0.0) == 2)[:, None], cmot * cur[:, None], 0.0)
+        mot_note = "motor compensation COMPASS_MOT x BAT.Curr (COMPASS_MOTCT=2)"
+    else:
+        mot = np.zeros_like(logged)
+        mot_note = "no motor compensation"
+    raw = undo_compass_calibration(logged, ofs, dia, odi, scale, mot) * MG_TO_NT
+    notes.append(
+        "onboard calibration undone: raw = M^-1 (logged - mot) / COMPASS_SCALE - COMPASS_OFS "
+        f"({mot_note}); milligauss x 100 = nT"
+    )
+    mag = Stream(mag_type, t, {"x": raw[:, 0], "y": raw[:, 1], "z": raw[:, 2]})
+    record = LogRecord(source=str(path), format="dataflash", mag=mag, units="nT", notes=notes)
+    if att_rows:
+        b = np.asarray(att_rows, dtype=float)
+        ta = b[:, 0] * 1e-6
+        trim = [np.rad2deg(_param_series(parms, f"AHRS_TRIM_{ax}", ta, 0.0)) for ax in "XYZ"]
+        record.attitude = Stream(
+            att_type, ta, {"roll": b[:, 1] + trim[0], "pitch": b[:, 2] + trim[1], "heading": b[:, 3] + trim[2]}
+        )
+        if any(np.any(tr != 0) for tr in trim):
+            notes.append("AHRS_TRIM_X/Y/Z added to ATT roll/pitch/yaw (the board's attitude)")
+    else:
+        notes.append(f"no {att_type} messages: no attitude columns")
+    if bat.shape[0]:
+        record.states.append(Stream(f"BAT[{bat_inst}]", bat[:, 0] * 1e-6, {"bat_current_A": bat[:, 1]}))
+    if out_rows:
+        o = np.asarray(out_rows, dtype=float)
+        cols = {}
+        for k in range(14):
+            v = o[:, 1 + k]
+            if np.all(np.isfinite(v)) and np.ptp(v) > 0:
+                cols[f"{out_type.lower()}_{k + 1}"] = v
+        if cols:
+            record.states.append(Stream(out_type, o[:, 0] * 1e-6, cols))
+    return record

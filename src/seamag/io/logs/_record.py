@@ -1,0 +1,212 @@
+"""What every log reader returns, and how its streams become one table on the magnetometer's clock.
+
+A log holds streams at their own rates (a magnetometer at 10–100 Hz, an attitude
+estimate at 10–400 Hz, a battery monitor at 1–10 Hz, servo outputs at the
+control rate). :func:`synchronise` puts them on the magnetometer's timestamps:
+attitude on the rotation group (SLERP), states linearly (``seamag._sync``), and
+drops the magnetometer samples that no stream can honestly be interpolated at
+(outside a stream's span, or inside a gap of it).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import InputDataError, UsageError
+
+__all__ = ["Stream", "LogRecord", "synchronise", "require"]
+
+#: A gap in a stream longer than this many median sample intervals (and at least MIN_GAP_S) is not bridged.
+GAP_FACTOR = 10.0
+MIN_GAP_S = 1.0
+
+
+def require(module: str, fmt: str):
+    """Import an optional library, or stop with the extra that installs it (exit 2).
+
+    Parameters
+    ----------
+    module : str
+        Module to import (``"pymavlink"``, ``"pyulog"``, ``"rosbags"``, ``"h5py"``, ``"pyarrow"``).
+    fmt : str
+        The log format, for the message.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise UsageError(
+            f"reading {fmt} needs the Python package {module.split('.')[0]!r}, which is not installed; "
+            "install the logs extra: pip install 'seamag[logs]'"
+        ) from None
+
+
+@dataclass
+class Stream:
+    """One stream of a log: samples with their own times.
+
+    Attributes
+    ----------
+    name : str
+        Where it came from (``"MAG[0]"``, ``"/imu/mag"``, ``"battery_status"``), for messages.
+    t : ndarray, shape (n,)
+        Time of each sample, seconds on the log's clock.
+    values : dict of str to ndarray
+        Column name to values, shape (n,). For a magnetometer ``x, y, z``; for an
+        attitude ``roll, pitch, heading`` (degrees) or ``qw, qx, qy, qz``
+        (body-to-NED unit quaternion); otherwise state columns named as they will be
+        written (``bat_current_A``, ``rcou_1``).
+    """
+
+    name: str
+    t: NDArray[np.float64]
+    values: dict[str, NDArray[np.float64]]
+
+    def __post_init__(self) -> None:
+        from ..._sync import increasing_times
+
+        self.t = np.asarray(self.t, dtype=float)
+        n = self.t.size
+        for k, v in self.values.items():
+            v = np.asarray(v, dtype=float)
+            if v.shape != (n,):
+                raise InputDataError(f"{self.name}: column {k!r} has {v.size} values for {n} timestamps")
+            self.values[k] = v
+        t, idx = increasing_times(self.t, name=self.name)
+        if idx.size != n or np.any(idx[1:] < idx[:-1]):
+            self.t = t
+            self.values = {k: v[idx] for k, v in self.values.items()}
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass
+class LogRecord:
+    """A log read into streams, before synchronisation.
+
+    Attributes
+    ----------
+    source : str
+        The file.
+    format : str
+        ``"dataflash"``, ``"ulog"``, ``"rosbag"``, ``"hdf5"``, ``"netcdf"``, ``"parquet"``.
+    mag : Stream
+        Magnetometer, columns ``x, y, z`` in :attr:`units`.
+    units : str
+        Unit of the magnetometer columns (``"nT"`` once converted, else as the file said;
+        ``""`` when the file does not say: the columns are then written ``mag_x`` without one).
+    attitude : Stream or None
+        ``roll, pitch, heading`` (deg) or ``qw, qx, qy, qz`` (body → NED).
+    states : list of Stream
+        State streams (currents, servo outputs, temperature).
+    notes : list of str
+        What the reader did (calibration undone, frames converted), written as comments.
+    start_time : numpy.datetime64 or None
+        Absolute UTC time of ``t = 0`` when the log knows it (then the table gets an ISO
+        ``time`` column instead of ``t``).
+    has_time : bool
+        False for a file without times (one stream; its rows are the clock): no time column.
+    """
+
+    source: str
+    format: str
+    mag: Stream
+    units: str = "nT"
+    attitude: Stream | None = None
+    states: list[Stream] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    start_time: np.datetime64 | None = None
+    has_time: bool = True
+
+
+def _max_gap(t: NDArray[np.float64]) -> float:
+    dt = np.diff(t)
+    return max(MIN_GAP_S, GAP_FACTOR * float(np.median(dt))) if dt.size else MIN_GAP_S
+
+
+def _covered(stream: Stream, t_new: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Which of ``t_new`` lie inside the stream's span and not inside one of its gaps."""
+    t = stream.t
+    ok = (t_new >= t[0]) & (t_new <= t[-1])
+    gaps = np.flatnonzero(np.diff(t) > _max_gap(t))
+    for g in gaps:
+        ok &= ~((t_new > t[g]) & (t_new < t[g + 1]))
+    return ok
+
+
+def synchronise(record: LogRecord) -> tuple[dict[str, NDArray], list[str]]:
+    """The record as one table on the magnetometer's timestamps.
+
+    Parameters
+    ----------
+    record : LogRecord
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        ``t`` (s, the log's clock) or ``time`` (ISO, when the log has absolute time),
+        ``mag_x_<unit>, mag_y_<unit>, mag_z_<unit>``, then ``roll, pitch, heading``
+        (deg, SLERP onto the magnetometer's times) when there is an attitude, then
+        each state column (linear).
+    notes : list of str
+        The reader's notes plus what synchronisation dropped.
+
+    Raises
+    ------
+    seamag.errors.InputDataError
+        No magnetometer sample lies inside the span of every stream.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from ..._sync import attitude_from_rotations, interpolate_attitude, interpolate_linear
+
+    mag = record.mag
+    notes = list(record.notes)
+    keep = np.ones(len(mag), dtype=bool)
+    streams = ([record.attitude] if record.attitude is not None else []) + list(record.states)
+    for s in streams:
+        if len(s) < 2:
+            notes.append(f"{s.name}: fewer than two samples, left out")
+            continue
+        cov = _covered(s, mag.t)
+        if not cov.any():
+            raise InputDataError(
+                f"{record.source}: stream {s.name} ({s.t[0]:.3f}..{s.t[-1]:.3f} s) does not overlap the "
+                f"magnetometer ({mag.t[0]:.3f}..{mag.t[-1]:.3f} s); pick other streams with --streams"
+            )
+        if (~cov & keep).any():
+            notes.append(f"{int((~cov & keep).sum())} magnetometer samples outside or in a gap of {s.name} dropped")
+        keep &= cov
+    t = mag.t[keep]
+    unit = record.units
+    cols: dict[str, NDArray] = {}
+    if not record.has_time:
+        pass
+    elif record.start_time is not None:
+        cols["time"] = record.start_time + np.round(t * 1e9).astype("timedelta64[ns]")
+    else:
+        cols["t"] = t
+    for axis in "xyz":
+        cols[f"mag_{axis}_{unit}" if unit else f"mag_{axis}"] = mag.values[axis][keep]
+    att = record.attitude
+    if att is not None and len(att) >= 2:
+        if "qw" in att.values:
+            q = np.column_stack([att.values[k] for k in ("qx", "qy", "qz", "qw")])
+            roll, pitch, heading = attitude_from_rotations(Slerp(att.t, Rotation.from_quat(q))(t))
+        else:
+            roll, pitch, heading = interpolate_attitude(
+                att.t, att.values["roll"], att.values["pitch"], att.values["heading"], t
+            )
+        cols.update(roll=roll, pitch=pitch, heading=heading)
+    for s in record.states:
+        if len(s) < 2:
+            continue
+        for k, v in s.values.items():
+            if k in cols:
+                raise InputDataError(f"{record.source}: two streams give a column {k!r}; choose one with --streams")
+            cols[k] = interpolate_linear(s.t, v, t, name=s.name)
+    return cols, notes

@@ -1,0 +1,608 @@
+"""Issue 13: the logs people have, each round-tripped through ``seamag convert``.
+
+Each log is written from a simulated ``thrusters`` record (50 Hz attitude, 10 Hz
+magnetometer, 2 Hz battery) with the format's own library where it can write
+(rosbags, h5py, pyarrow, scipy's NetCDF-3 writer, pyulog's ``write_ulog`` for a
+second pass), else with the small generators below, written from the formats'
+published specifications:
+
+* DataFlash (ArduPilot ``libraries/AP_Logger`` and pymavlink's ``DFReader``):
+  every message is ``0xA3 0x95 TYPE`` then the fields packed little-endian as its
+  ``FMT`` message says; ``FMT`` (type 128) itself is ``BBnNZ`` =
+  Type, Length (with the 3 header bytes), Name (4 chars), Format (16), Columns
+  (64). Format letters: ``Q`` uint64, ``B`` uint8, ``h`` int16, ``c`` int16 × 0.01,
+  ``C`` uint16 × 0.01, ``f`` float, ``N`` char[16], ``H`` uint16. pymavlink has no
+  DataFlash writer.
+* ULog (PX4 ``docs/en/dev_log/ulog_file_format.md``): a 16-byte header (``ULog``
+  magic ``55 4c 6f 67 01 12 35``, version, uint64 start time), then messages of
+  ``uint16 size, uint8 type``: ``B`` flag bits, ``F`` format text
+  ``name:type field;…``, ``A`` subscription (uint8 multi_id, uint16 msg_id,
+  name), ``D`` data (uint16 msg_id, packed fields). pyulog writes ULog only from a
+  parsed file (``ULog.write_ulog``), which the test uses as a second pass.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from seamag._simulate import simulate
+from seamag.cli import main
+from seamag.io import read_table
+
+MAG_EVERY = 5  # 50 Hz attitude, 10 Hz magnetometer
+BAT_EVERY = 25  # 2 Hz battery
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate("thrusters", seed=11, duration_s=40, rate_hz=50.0)
+
+
+def _parts(sim):
+    """(t, raw nT, attitude deg, battery current A) of the record, at the streams' own rates."""
+    c = sim.columns
+    t = c["t"]
+    m = slice(0, None, MAG_EVERY)
+    bat = sum(c[f"current_{j}"] for j in range(1, 5))
+    return t, sim.b_raw, np.column_stack([c["roll"], c["pitch"], c["heading"]]), bat, m
+
+
+def _convert(tmp_path, src, capsys, *extra):
+    out = tmp_path / "out.csv"
+    code = main(["convert", str(src), "-o", str(out), *extra])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    return out, err
+
+
+def _check_table(out, sim, *, att_tol=1e-6, mag_tol=1e-6, current=True):
+    t, raw, att, bat, m = _parts(sim)
+    lines = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]
+    names = tuple(lines[0].split(","))
+    cols = {k: np.genfromtxt(lines[1:], delimiter=",", usecols=[i]) for i, k in enumerate(names) if k != "time"}
+    assert names[:4] == ("t", "mag_x_nT", "mag_y_nT", "mag_z_nT") or names[:4] == (
+        "time",
+        "mag_x_nT",
+        "mag_y_nT",
+        "mag_z_nT",
+    )
+    survey = read_table(out)
+    assert survey.units == "nT" and survey.attitude is not None
+    tm = t[m]
+    k = np.rint(survey.t_s / (tm[1] - tm[0])).astype(int)  # every stream starts with the first magnetometer sample
+    assert k[-1] < tm.size
+    np.testing.assert_allclose(survey.b, raw[m][k], atol=mag_tol)
+    # Attitude on the magnetometer's times: these coincide with attitude samples here.
+    from seamag._attitude import body_to_ned
+
+    np.testing.assert_allclose(
+        body_to_ned(*survey.attitude.T), body_to_ned(*att[m][k].T), atol=att_tol, err_msg="attitude"
+    )
+    if current:
+        assert "bat_current_A" in names
+        expect = np.interp(tm[k], t[::BAT_EVERY], bat[::BAT_EVERY])
+        np.testing.assert_allclose(cols["bat_current_A"], expect, atol=1e-4)
+    return survey, cols
+
+
+# --------------------------------------------------------------------------------------------------
+# ArduPilot DataFlash
+# --------------------------------------------------------------------------------------------------
+
+_DF_STRUCT = {"B": "B", "h": "h", "H": "H", "f": "f", "N": "16s", "Q": "Q", "c": "h", "C": "H", "I": "I"}
+_DF_MULT = {"c": 100.0, "C": 100.0}
+
+
+class DataFlashWriter:
+    """Write DataFlash messages from the format's specification (module docstring)."""
+
+    def __init__(self, fh):
+        self.fh, self.types, self.next_id = fh, {}, 129
+        self._fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
+
+    def _fmt(self, type_id, name, fmt, cols):
+        st = {"n": "4s", "Z": "64s", **_DF_STRUCT}
+        length = 3 + struct.calcsize("<" + "".join(st[c] for c in fmt))
+        self.types[name] = (type_id, fmt)
+        self.fh.write(
+            b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", type_id, length, name.encode(), fmt.encode(), cols.encode())
+        )
+
+    def define(self, name, fmt, cols):
+        self._fmt(self.next_id, name, fmt, cols)
+        self.next_id += 1
+
+    def write(self, name, *values):
+        type_id, fmt = self.types[name]
+        out = []
+        for c, v in zip(fmt, values, strict=True):
+            if c == "N":
+                out.append(v.encode())
+            elif c == "f":
+                out.append(float(v))
+            else:
+                out.append(int(round(v * _DF_MULT.get(c, 1.0))))
+        self.fh.write(b"\xa3\x95" + bytes([type_id]) + struct.pack("<" + "".join(_DF_STRUCT[c] for c in fmt), *out))
+
+
+#: An onboard calibration, as ArduPilot would hold it: logged = M·(s·(raw + ofs)) + mot.
+_OFS = np.array([-120.0, 85.0, 240.0])  # mG
+_DIA = np.array([1.08, 0.95, 1.02])
+_ODI = np.array([0.03, -0.02, 0.015])  # xy, xz, yz
+_SCALE = 1.04
+_MOT = np.array([2.0, -1.5, 3.0])  # mG per A
+
+
+def _ardupilot_calibrate(raw_mg, current_a, ofs):
+    m = np.diag(_DIA)
+    m[0, 1] = m[1, 0] = _ODI[0]
+    m[0, 2] = m[2, 0] = _ODI[1]
+    m[1, 2] = m[2, 1] = _ODI[2]
+    mot = np.outer(current_a, _MOT)
+    return (_SCALE * (raw_mg + ofs)) @ m.T + mot, mot
+
+
+def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None):
+    t, raw, att, bat, m = _parts(sim)
+    tm = t[m]
+    cur_at_mag = np.interp(tm, t[::BAT_EVERY], bat[::BAT_EVERY])
+    ofs = np.tile(_OFS, (tm.size, 1))
+    if ofs_change_at is not None:
+        ofs[tm >= ofs_change_at, 0] += 50.0
+    logged, mot = _ardupilot_calibrate(raw[m] / 100.0, cur_at_mag, ofs)
+    with open(path, "wb") as fh:
+        w = DataFlashWriter(fh)
+        w.define("PARM", "QNff", "TimeUS,Name,Value,Default")
+        if modern:
+            w.define("MAG", "QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S")
+        else:  # an old log: no offsets or motor terms per sample
+            w.define("MAG", "QhhhBI", "TimeUS,MagX,MagY,MagZ,Health,S")
+        w.define("ATT", "QccccCCffB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF")
+        w.define("BAT", "QBfffffcfBBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H,SH")
+        w.define("RCOU", "Q" + "H" * 14, "TimeUS," + ",".join(f"C{k}" for k in range(1, 15)))
+        params = {
+            "COMPASS_OFS_X": _OFS[0],
+            "COMPASS_OFS_Y": _OFS[1],
+            "COMPASS_OFS_Z": _OFS[2],
+            "COMPASS_DIA_X": _DIA[0],
+            "COMPASS_DIA_Y": _DIA[1],
+            "COMPASS_DIA_Z": _DIA[2],
+            "COMPASS_ODI_X": _ODI[0],
+            "COMPASS_ODI_Y": _ODI[1],
+            "COMPASS_ODI_Z": _ODI[2],
+            "COMPASS_SCALE": _SCALE,
+            "COMPASS_MOTCT": 2.0,
+            "COMPASS_MOT_X": _MOT[0],
+            "COMPASS_MOT_Y": _MOT[1],
+            "COMPASS_MOT_Z": _MOT[2],
+        }
+        for name, value in params.items():
+            w.write("PARM", 0, name, value, 0.0)
+        us = np.round(t * 1e6).astype(np.int64) + 1000
+        j_mag = j_bat = 0
+        changed = False
+        for i in range(t.size):
+            if ofs_change_at is not None and not changed and t[i] >= ofs_change_at:
+                w.write("PARM", us[i] - 1, "COMPASS_OFS_X", _OFS[0] + 50.0, 0.0)
+                changed = True
+            w.write("ATT", us[i], 0, att[i, 0], 0, att[i, 1], 0, att[i, 2], 0, 0, 0)
+            if i % BAT_EVERY == 0:
+                w.write("BAT", us[i], 0, 15.8, 15.9, bat[i], 0, 0, 25.0, 0.01, 80, 0, 0)
+                j_bat += 1
+            if i % MAG_EVERY == 0:
+                lg = np.round(logged[j_mag])
+                if modern:
+                    w.write("MAG", us[i], 0, *lg, *ofs[j_mag], *np.round(mot[j_mag]), 1, 0)
+                else:
+                    w.write("MAG", us[i], *lg, 1, 0)
+                pwm = [1500 + 10 * sim.columns[f"current_{k}"][i] for k in range(1, 5)] + [1500] * 10
+                w.write("RCOU", us[i], *pwm)
+                j_mag += 1
+    return logged, mot
+
+
+@pytest.mark.parametrize("modern", [True, False], ids=["MAG with OfsX/MOX", "old MAG, parameters only"])
+def test_dataflash_round_trip_undoes_the_onboard_calibration(tmp_path, sim, capsys, modern):
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    logged, mot = _write_dataflash(src, sim, modern=modern, ofs_change_at=None if modern else 20.0)
+    out, err = _convert(tmp_path, src, capsys)
+    assert "onboard calibration undone" in err
+    # Whole milligauss in the log: the raw field comes back to within the rounding, M⁻¹ and s of it.
+    survey, cols = _check_table(out, sim, mag_tol=100.0, att_tol=2e-4)
+    t, raw, att, bat, m = _parts(sim)
+    err_nt = survey.b - raw[m][: survey.n]  # the last rows are after the last battery sample
+    assert np.abs(err_nt.mean(axis=0)).max() < 15.0
+    # Not undoing it would be thousands of nT off.
+    assert np.abs(logged * 100 - raw[m]).max() > 5000
+    # Servo outputs that change are state columns; the constant ones are left out.
+    assert {"rcou_1", "rcou_2", "rcou_3", "rcou_4"} <= set(cols)
+    assert "rcou_5" not in cols
+    assert "mag_x_nT" in read_table(out).columns.values()
+
+
+def test_dataflash_compass_choice_and_bad_files(tmp_path, sim, capsys):
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim)
+    assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--streams", "mag=MAG[1]"]) == 3
+    err = capsys.readouterr().err
+    assert "MAG[1]" in err or "instance 1" in err
+    assert not (tmp_path / "o.csv").exists()
+    assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--streams", "mag"]) == 2
+    assert "ROLE=NAME" in capsys.readouterr().err
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(b"\xa3\x95\x80" + b"\x00" * 50)
+    assert main(["convert", str(junk), "-o", str(tmp_path / "j.csv")]) == 3
+
+
+# --------------------------------------------------------------------------------------------------
+# PX4 ULog
+# --------------------------------------------------------------------------------------------------
+
+_UL_TYPES = {"uint64_t": "Q", "uint32_t": "I", "float": "f", "uint8_t": "B"}
+
+
+class ULogWriter:
+    """Write a ULog file from the format's specification (module docstring)."""
+
+    def __init__(self, fh):
+        self.fh, self.formats, self.ids = fh, {}, {}
+        fh.write(b"ULog\x01\x12\x35" + bytes([1]) + struct.pack("<Q", 0))
+        self._msg(b"B", bytes(16) + struct.pack("<3Q", 0, 0, 0))
+
+    def _msg(self, kind, payload):
+        self.fh.write(struct.pack("<HB", len(payload), ord(kind)) + payload)
+
+    def format(self, name, fields):
+        self.formats[name] = fields
+        self._msg(b"F", (name + ":" + "".join(f"{t} {n};" for t, n in fields)).encode())
+
+    def subscribe(self, name, multi_id=0):
+        self.ids[(name, multi_id)] = len(self.ids)
+        self._msg(b"A", struct.pack("<BH", multi_id, self.ids[(name, multi_id)]) + name.encode())
+
+    def data(self, name, values, multi_id=0):
+        fmt, flat = "<", []
+        for (t, _), v in zip(self.formats[name], values, strict=True):
+            base, _, count = t.partition("[")
+            if count:
+                fmt += _UL_TYPES[base] * int(count[:-1])
+                flat += list(v)
+            else:
+                fmt += _UL_TYPES[base]
+                flat.append(v)
+        self._msg(b"D", struct.pack("<H", self.ids[(name, multi_id)]) + struct.pack(fmt, *flat))
+
+
+def _write_ulog(path, sim):
+    from scipy.spatial.transform import Rotation
+
+    t, raw, att, bat, m = _parts(sim)
+    q = Rotation.from_euler("ZYX", att[:, ::-1], degrees=True).as_quat()[:, [3, 0, 1, 2]]  # w, x, y, z
+    us = np.round(t * 1e6).astype(np.int64) + 5000
+    with open(path, "wb") as fh:
+        w = ULogWriter(fh)
+        w.format(
+            "sensor_mag",
+            [
+                ("uint64_t", "timestamp"),
+                ("uint64_t", "timestamp_sample"),
+                ("uint32_t", "device_id"),
+                ("float", "x"),
+                ("float", "y"),
+                ("float", "z"),
+                ("float", "temperature"),
+                ("uint32_t", "error_count"),
+            ],
+        )
+        w.format("vehicle_attitude", [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[4]", "q")])
+        w.format("battery_status", [("uint64_t", "timestamp"), ("float", "voltage_v"), ("float", "current_a")])
+        w.format("actuator_outputs", [("uint64_t", "timestamp"), ("uint32_t", "noutputs"), ("float[16]", "output")])
+        for name in ("sensor_mag", "vehicle_attitude", "battery_status", "actuator_outputs"):
+            w.subscribe(name)
+        for i in range(t.size):
+            # published 2 ms after sampling: the reader must use timestamp_sample
+            w.data("vehicle_attitude", [us[i] + 2000, us[i], q[i]])
+            if i % BAT_EVERY == 0:
+                w.data("battery_status", [us[i], 15.9, bat[i]])
+            if i % MAG_EVERY == 0:
+                g = raw[i] / 1e5
+                w.data("sensor_mag", [us[i] + 2000, us[i], 1, *g, 20.0 - 0.01 * t[i], 0])
+                out = [1500 + 10 * sim.columns[f"current_{k}"][i] for k in range(1, 5)] + [900.0] * 12
+                w.data("actuator_outputs", [us[i], 4, out])
+
+
+def test_ulog_round_trip(tmp_path, sim, capsys):
+    pyulog = pytest.importorskip("pyulog", reason="pyulog (the logs extra) reads PX4 logs")
+    src = tmp_path / "flight.ulg"
+    _write_ulog(src, sim)
+    out, err = _convert(tmp_path, src, capsys)
+    assert "sensor_mag" in err
+    # float32 gauss: 1e-7 relative of 50 000 nT
+    survey, cols = _check_table(out, sim, mag_tol=0.02, att_tol=1e-6)
+    assert {"temperature", "actuator_output_1", "actuator_output_4"} <= set(cols)
+    assert "actuator_output_5" not in cols
+    # pyulog's own writer: the log it writes back converts to the same table.
+    again = tmp_path / "again.ulg"
+    pyulog.ULog(str(src)).write_ulog(str(again))
+    out2 = tmp_path / "again.csv"
+    assert main(["convert", str(again), "-o", str(out2)]) == 0
+    lines = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]
+    lines2 = [ln for ln in out2.read_text().splitlines() if not ln.startswith("#")]
+    assert lines == lines2
+
+
+# --------------------------------------------------------------------------------------------------
+# ROS 2 bags
+# --------------------------------------------------------------------------------------------------
+
+
+def _write_rosbag(path, sim, *, frames="enu", two_mags=False):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    from scipy.spatial.transform import Rotation
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    t, raw, att, bat, m = _parts(sim)
+    c_nb = Rotation.from_euler("ZYX", att[:, ::-1], degrees=True)
+    flip = np.diag([1.0, -1.0, -1.0])
+    swap = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    if frames == "enu":  # REP 103: FLU body in ENU; R_enu_flu = T⁻¹·C_nb·F
+        rot = Rotation.from_matrix(swap.T) * c_nb * Rotation.from_matrix(flip)
+        b = raw @ flip.T
+    else:
+        rot, b = c_nb, raw
+    q = rot.as_quat()
+    t0 = 1_714_564_800_000_000_000  # 2024-05-01T12:00:00Z, ns
+    ns = t0 + np.round(t * 1e9).astype(np.int64)
+    zero3 = np.zeros(9)
+
+    def header(n):
+        return T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=int(n // 1_000_000_000), nanosec=int(n % 1_000_000_000)),
+            frame_id="imu",
+        )
+
+    def vec(x, y, z):
+        return T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
+
+    with Writer(path, version=9) as w:
+        c_mag = w.add_connection("/imu/mag", "sensor_msgs/msg/MagneticField", typestore=ts)
+        c_imu = w.add_connection("/imu/data", "sensor_msgs/msg/Imu", typestore=ts)
+        c_bat = w.add_connection("/battery", "sensor_msgs/msg/BatteryState", typestore=ts)
+        c_mag2 = w.add_connection("/mag2", "sensor_msgs/msg/MagneticField", typestore=ts) if two_mags else None
+        for i in range(t.size):
+            recv = int(ns[i] + 3_000_000)  # received 3 ms after the stamp
+            imu = T["sensor_msgs/msg/Imu"](
+                header=header(ns[i]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=q[i, 0], y=q[i, 1], z=q[i, 2], w=q[i, 3]),
+                orientation_covariance=zero3,
+                angular_velocity=vec(0, 0, 0),
+                angular_velocity_covariance=zero3,
+                linear_acceleration=vec(0, 0, 9.8),
+                linear_acceleration_covariance=zero3,
+            )
+            w.write(c_imu, recv, ts.serialize_cdr(imu, "sensor_msgs/msg/Imu"))
+            if i % BAT_EVERY == 0:
+                msg = T["sensor_msgs/msg/BatteryState"](
+                    header=header(ns[i]),
+                    voltage=15.9,
+                    temperature=25.0,
+                    current=float(bat[i]),
+                    charge=0.0,
+                    capacity=0.0,
+                    design_capacity=0.0,
+                    percentage=0.8,
+                    power_supply_status=0,
+                    power_supply_health=0,
+                    power_supply_technology=0,
+                    present=True,
+                    cell_voltage=np.zeros(0, np.float32),
+                    cell_temperature=np.zeros(0, np.float32),
+                    location="",
+                    serial_number="",
+                )
+                w.write(c_bat, recv, ts.serialize_cdr(msg, "sensor_msgs/msg/BatteryState"))
+            if i % MAG_EVERY == 0:
+                msg = T["sensor_msgs/msg/MagneticField"](
+                    header=header(ns[i]), magnetic_field=vec(*(b[i] * 1e-9)), magnetic_field_covariance=zero3
+                )
+                raw_msg = ts.serialize_cdr(msg, "sensor_msgs/msg/MagneticField")
+                w.write(c_mag, recv, raw_msg)
+                if c_mag2 is not None:
+                    w.write(c_mag2, recv, raw_msg)
+
+
+@pytest.mark.parametrize("frames", ["enu", "ned"])
+def test_rosbag_round_trip(tmp_path, sim, capsys, frames):
+    pytest.importorskip("rosbags", reason="rosbags (the logs extra) reads ROS bags")
+    bag = tmp_path / "bag"
+    _write_rosbag(bag, sim, frames=frames)
+    extra = [] if frames == "enu" else ["--streams", "frames=ned"]
+    out, err = _convert(tmp_path, bag, capsys, *extra)
+    assert "/imu/mag" in err
+    survey, cols = _check_table(out, sim, mag_tol=1e-5, att_tol=1e-9)
+    assert survey.time is not None and str(survey.time[0]).startswith("2024-05-01T12:00:00")
+    # The .db3 inside the folder is accepted too.
+    db3 = next(bag.glob("*.db3"))
+    assert main(["convert", str(db3), "-o", str(tmp_path / "b.csv"), *extra]) == 0
+
+
+def test_rosbag_several_magnetometers_must_be_chosen(tmp_path, sim, capsys):
+    pytest.importorskip("rosbags", reason="rosbags (the logs extra) reads ROS bags")
+    bag = tmp_path / "bag"
+    _write_rosbag(bag, sim, two_mags=True)
+    assert main(["convert", str(bag), "-o", str(tmp_path / "o.csv")]) == 2
+    assert "/mag2" in capsys.readouterr().err
+    assert main(["convert", str(bag), "-o", str(tmp_path / "o.csv"), "--streams", "mag=/mag2"]) == 0
+
+
+# --------------------------------------------------------------------------------------------------
+# HDF5, NetCDF, Parquet
+# --------------------------------------------------------------------------------------------------
+
+
+def test_hdf5_streams_at_their_own_rates(tmp_path, sim, capsys):
+    h5py = pytest.importorskip("h5py", reason="h5py (the logs extra) reads HDF5 and NetCDF-4")
+    t, raw, att, bat, m = _parts(sim)
+    src = tmp_path / "dive.h5"
+    with h5py.File(src, "w") as f:
+        g = f.create_group("mag")
+        g["time"] = t[m]
+        g["time"].attrs["units"] = "s"
+        g["field"] = raw[m] / 1000.0
+        g["field"].attrs["units"] = "uT"
+        a = f.create_group("nav")
+        a["t"] = t * 1000.0
+        a["t"].attrs["units"] = "ms"
+        for k, col in enumerate(("roll", "pitch", "heading")):
+            a[col] = att[:, k]
+        p = f.create_group("power")
+        p["time"] = t[::BAT_EVERY]
+        p["bat_current_A"] = bat[::BAT_EVERY]
+    out, err = _convert(tmp_path, src, capsys)
+    assert "converted to nT" in err
+    _check_table(out, sim, mag_tol=1e-6, att_tol=1e-9)
+
+
+def test_hdf5_broad_trial_matches_the_tool(tmp_path, capsys):
+    """Real data: BROAD trial 02 (tests/data/broad_trial02) against tools/broad_to_csv.py's reading."""
+    pytest.importorskip("h5py", reason="h5py (the logs extra) reads HDF5")
+    import sys
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data" / "broad_trial02" / "02_undisturbed_slow_rotation_B.hdf5"
+    sys.path.insert(0, str(Path(__file__).parents[1] / "tools"))
+    try:
+        from broad_to_csv import read_broad
+    finally:
+        sys.path.pop(0)
+    ref = read_broad(data)
+    out, err = _convert(tmp_path, data, capsys, "--streams", "quaternion=wxyz-enu")
+    assert "--units" in err  # BROAD does not record its unit (µT)
+    survey = read_table(out, units="uT")
+    rate = 285.714
+    got_rows = np.round((survey.t_s + 4.3155) * rate).astype(int)
+    import h5py
+
+    with h5py.File(data) as f:
+        q = np.asarray(f["opt_quat"])
+    ref_rows = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+    common, ia, ib = np.intersect1d(got_rows, ref_rows, return_indices=True)
+    assert common.size == ref_rows.size  # every row the tool keeps, plus a few across short gaps
+    np.testing.assert_allclose(survey.b[ia], ref["mag"][ib], atol=1e-12)
+    from seamag._attitude import body_to_ned
+
+    np.testing.assert_allclose(body_to_ned(*survey.attitude[ia].T), ref["c_nb"][ib], atol=1e-9)
+
+
+def test_netcdf4_and_netcdf3_round_trip(tmp_path, sim, capsys):
+    pytest.importorskip("h5py", reason="h5py (the logs extra) reads NetCDF-4")
+    from scipy.io import netcdf_file
+
+    t, raw, att, bat, m = _parts(sim)
+    # NetCDF-3, written by scipy: one dimension per stream, CF time units with an epoch.
+    src = tmp_path / "dive3.nc"
+    with netcdf_file(src, "w") as nc:
+        nc.createDimension("time_mag", t[m].size)
+        nc.createDimension("time_nav", t.size)
+        nc.createDimension("time_bat", t[::BAT_EVERY].size)
+        v = nc.createVariable("time_mag", "d", ("time_mag",))
+        v[:] = t[m]
+        v.units = "seconds since 2024-05-01 12:00:00"
+        for k, ax in enumerate("xyz"):
+            v = nc.createVariable(f"mag_{ax}", "d", ("time_mag",))
+            v[:] = raw[m][:, k]
+            v.units = "nT"
+        v = nc.createVariable("time_nav", "d", ("time_nav",))
+        v[:] = t
+        v.units = "seconds since 2024-05-01 12:00:00"
+        for k, name in enumerate(("roll", "pitch", "heading")):
+            nc.createVariable(name, "d", ("time_nav",))[:] = att[:, k]
+        v = nc.createVariable("time_bat", "d", ("time_bat",))
+        v[:] = t[::BAT_EVERY]
+        v.units = "seconds since 2024-05-01 12:00:00"
+        nc.createVariable("bat_current_A", "d", ("time_bat",))[:] = bat[::BAT_EVERY]
+    out, _ = _convert(tmp_path, src, capsys)
+    survey, _ = _check_table(out, sim)
+    assert str(survey.time[0]) == "2024-05-01T12:00:00.000000000"
+    h5netcdf = pytest.importorskip("h5netcdf", reason="h5netcdf writes the NetCDF-4 test file")
+    src4 = tmp_path / "dive4.nc"
+    with h5netcdf.File(src4, "w") as nc:
+        nc.dimensions = {"time": t[m].size, "tnav": t.size}
+        v = nc.create_variable("time", ("time",), float)
+        v[:] = t[m]
+        v.attrs["units"] = "s"
+        for k, ax in enumerate("xyz"):
+            v = nc.create_variable(f"b{ax}", ("time",), float)
+            v[:] = raw[m][:, k]
+            v.attrs["units"] = "nT"
+        v = nc.create_variable("tnav", ("tnav",), float)
+        v[:] = t
+        v.attrs["units"] = "s"
+        for k, name in enumerate(("roll", "pitch", "yaw")):
+            nc.create_variable(name, ("tnav",), float)[:] = att[:, k]
+    out4 = tmp_path / "out4.csv"
+    assert main(["convert", str(src4), "-o", str(out4)]) == 0, capsys.readouterr().err
+    _check_table(out4, sim, current=False)
+
+
+def test_parquet_sparse_merge_of_streams(tmp_path, sim, capsys):
+    pa = pytest.importorskip("pyarrow", reason="pyarrow (the logs extra) reads Parquet")
+    import pyarrow.parquet as pq
+
+    t, raw, att, bat, m = _parts(sim)
+    n = t.size
+    nan = np.full(n, np.nan)
+    cols = {"timestamp": (np.datetime64("2024-05-01T12:00:00", "ns") + np.round(t * 1e9).astype("timedelta64[ns]"))}
+    is_mag = np.zeros(n, bool)
+    is_mag[m] = True
+    for k, ax in enumerate("xyz"):
+        v = nan.copy()
+        v[is_mag] = raw[is_mag, k]
+        cols[f"mag_{ax}_nT"] = v
+    for k, name in enumerate(("roll", "pitch", "heading")):
+        cols[name] = att[:, k]
+    b = nan.copy()
+    b[::BAT_EVERY] = bat[::BAT_EVERY]
+    cols["bat_current_A"] = b
+    src = tmp_path / "dive.parquet"
+    pq.write_table(pa.table(cols), src)
+    out, _ = _convert(tmp_path, src, capsys)
+    _check_table(out, sim)
+
+
+# --------------------------------------------------------------------------------------------------
+# Errors, extras, calibrate reading a log directly
+# --------------------------------------------------------------------------------------------------
+
+
+def test_missing_library_names_the_extra(tmp_path, sim, capsys, monkeypatch):
+    import importlib
+
+    src = tmp_path / "dive.bin"
+    src.write_bytes(b"\xa3\x95\x80" + b"\x00" * 86)
+    real = importlib.import_module
+
+    def fake(name, *a, **k):
+        if name.startswith("pymavlink"):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib, "import_module", fake)
+    assert main(["convert", str(src), "-o", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "seamag[logs]" in err and "pymavlink" in err
+
+
+def test_unknown_file_and_format_options(tmp_path, capsys):
+    src = tmp_path / "notes.txt"
+    src.write_text("hello\n")
+    assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--format", "parquet"]) == 3
+    assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--format", "ulog"]) in (2, 3)
+    capsys.readouterr()
