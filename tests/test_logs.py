@@ -606,3 +606,23 @@ def test_unknown_file_and_format_options(tmp_path, capsys):
     assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--format", "parquet"]) == 3
     assert main(["convert", str(src), "-o", str(tmp_path / "o.csv"), "--format", "ulog"]) in (2, 3)
     capsys.readouterr()
+
+
+def test_calibrate_reads_a_log_directly(tmp_path, sim, capsys):
+    """calibrate LOG gives the calibration of calibrate on the CSV that convert writes."""
+    import json
+
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim)
+    out, _ = _convert(tmp_path, src, capsys)
+    results = []
+    for path in (src, out):
+        assert main(["calibrate", str(path), "--reference", str(sim.truth["total_field_mean"]), "--json"]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    a, b = results
+    assert a["n_samples"] == b["n_samples"] == read_table(out).n
+    np.testing.assert_allclose(a["matrix"], b["matrix"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["offset"], b["offset"], rtol=0, atol=1e-9)
+    # The raw field came back: the offset is the simulated sensor's, not ArduPilot's corrected one.
+    assert a["rmse_after"] < 0.2 * a["rmse_before"]

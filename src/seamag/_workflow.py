@@ -99,6 +99,11 @@ class CalibrateOptions:
     holdout: int | None = None
     drop_missing: bool = False
     strict: bool = False
+    state: str | None = None
+    state_derivative: bool = False
+    temperature: str | None = None
+    temperature_model: str = "linear"
+    lag: str | None = None
 
     @classmethod
     def from_mapping(cls, values: dict) -> CalibrateOptions:
@@ -369,6 +374,56 @@ def _refuse_for_joint(opts: CalibrateOptions) -> None:
         raise UsageError("several inputs are calibrated jointly and need --reference or --site/--date")
 
 
+def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
+    """``--state``, ``--temperature`` (lm) and ``--lag`` (vector) against the methods (issue 13)."""
+    terms = opts.state is not None or opts.temperature is not None
+    if terms and any(m != "lm" for m in methods):
+        raise UsageError(
+            "--state/--temperature: fitted by --method lm only (docs/moving_field.md); the other methods "
+            f"({', '.join(m for m in methods if m != 'lm')}) fit the static correction"
+        )
+    if opts.state_derivative and opts.state is None:
+        raise UsageError("--state-derivative: needs --state COL[,COL…]")
+    if opts.lag is not None:
+        if any(m != "vector" for m in methods):
+            raise UsageError("--lag: the magnetometer-to-attitude lag needs --method vector (attitude)")
+        if opts.lag != "auto":
+            try:
+                float(opts.lag)
+            except ValueError:
+                raise UsageError(f"--lag: {opts.lag!r} is neither 'auto' nor a number of seconds") from None
+
+
+def term_inputs(path: str, survey, keep: np.ndarray, opts: CalibrateOptions) -> dict:
+    """The state and temperature columns of ``path`` on the kept rows, as ``calibrate``'s keywords."""
+    if opts.state is None and opts.temperature is None:
+        return {}
+    from .io._named import named_for_rows, read_named_columns
+
+    state_names = [c.strip() for c in (opts.state or "").split(",") if c.strip()]
+    if opts.state is not None and not state_names:
+        raise UsageError("--state: give one or more column names, comma-separated")
+    wanted = state_names + ([opts.temperature] if opts.temperature is not None else [])
+    pad = [survey.columns[r] for r in ("x", "y", "z")]
+    if any(c in pad for c in wanted):
+        raise UsageError(f"--state/--temperature: {', '.join(c for c in wanted if c in pad)} is a magnetometer column")
+    rows, values = read_named_columns(
+        path, wanted, pad=pad, delimiter=opts.delimiter, decimal=opts.decimal, allow_missing=opts.drop_missing
+    )
+    at = named_for_rows(path, rows, values, survey.row_numbers[keep])
+    out: dict[str, Any] = {}
+    if state_names:
+        out["state"] = {c: at[c] for c in state_names}
+        out["state_derivative"] = bool(opts.state_derivative)
+    if opts.temperature is not None:
+        out["temperature"] = at[opts.temperature]
+        out["temperature_model"] = opts.temperature_model
+        out["temperature_name"] = opts.temperature
+    if survey.t_s is not None:
+        out["times"] = survey.t_s[keep]
+    return out
+
+
 def prepare(opts: CalibrateOptions, *, n_inputs: int = 1) -> Plan:
     """Check every option and turn it into values, before any file is read.
 
@@ -443,6 +498,7 @@ def prepare(opts: CalibrateOptions, *, n_inputs: int = 1) -> Plan:
         common["cost"] = opts.cost
 
     methods = tuple(m for m in METHODS if m != "vector") if method == "all" else (method,)
+    check_term_options(opts, methods)
     stochastic = {
         "population": population,
         "iterations": iterations,
@@ -522,15 +578,19 @@ def reference_in_units(ref_value, ref_info: dict, units: str, where: str) -> tup
 def read_input(path: str, opts: CalibrateOptions):
     """Read one calibration record (``--columns``, ``--units``, ``--delimiter``, ``--decimal``, ``--drop-missing``)."""
     from .io import read_table
+    from .io.logs import detect_log_format, read_log_survey
 
-    survey = read_table(
-        path,
-        columns=opts.columns,
-        units=opts.units,
-        delimiter=opts.delimiter,
-        decimal=opts.decimal,
-        allow_missing=opts.drop_missing,
-    )
+    if detect_log_format(path) is not None:  # an autopilot/robot/array log (docs/logs.md), read as its CSV
+        survey = read_log_survey(path, columns=opts.columns, units=opts.units, allow_missing=opts.drop_missing)
+    else:
+        survey = read_table(
+            path,
+            columns=opts.columns,
+            units=opts.units,
+            delimiter=opts.delimiter,
+            decimal=opts.decimal,
+            allow_missing=opts.drop_missing,
+        )
     if survey.dropped_rows:
         rows = survey.dropped_rows
         log.warning(
@@ -706,13 +766,14 @@ def fit_file(
     if plan.drawn_seed is not None:
         prov["seed_drawn"] = plan.drawn_seed  # no --seed was given: this one reproduces the run
     attitude = None if survey.attitude is None else survey.attitude[keep]
+    terms = term_inputs(path, survey, keep, opts)
     fit = FileFit(str(path), survey, keep, ref_value, [])
     progress = progress or _no_progress
     for name in plan.methods:
         kwargs = dict(plan.settings[name])
         accepted = accepted_settings(METHODS[name])
         if name == "vector":
-            cal = _fit_vector(path, survey, keep, field_vec, ref_value, units, prov, kwargs)
+            cal = _fit_vector(path, survey, keep, field_vec, ref_value, units, prov, kwargs, opts.lag)
         else:
             total = kwargs.get("iterations", 200) if "iterations" in accepted else None
             with _silenced(quiet_warnings), progress(name, units, total) as callback:
@@ -720,7 +781,7 @@ def fit_file(
                     kwargs["callback"] = callback
                 run = _guarded(path, run_calibration)
                 common = dict(reference=ref_value, method=name, units=units, provenance=prov, field_ned=field_vec)
-                cal = run(b, attitude=attitude, **common, **kwargs)
+                cal = run(b, attitude=attitude, **common, **kwargs, **terms)
                 if opts.n_seeds > 1 and "seed" in accepted:
                     again = functools.partial(run, b, attitude=attitude, **common)
                     cal = _over_seeds(cal, opts.n_seeds, kwargs, again)
@@ -782,12 +843,36 @@ def _guarded(path: str, run: Callable) -> Callable:
     return wrapped
 
 
-def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwargs):
+def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwargs, lag=None):
     from .estimators._vector import calibrate_vector
 
     if survey.attitude is None:
         raise UsageError(f"{path}: --method vector needs roll, pitch and heading columns (see --columns)")
     run = _guarded(path, calibrate_vector)
+    if lag is not None:
+        from ._lag import calibrate_with_lag
+
+        if survey.t_s is None:
+            raise UsageError(f"{path}: --lag needs a time column (t, time, ...; see --columns t=COL)")
+        settings = {k: v for k, v in kwargs.items() if k in ("fix_matrix", "loss", "f_scale")}
+
+        def fit_vector(b_k, att_k, w_k, m_k):
+            return run(
+                b_k,
+                att_k,
+                field_ned=m_k,
+                estimate_field=m_k is None,
+                reference=ref_value if m_k is None else None,
+                weights=w_k,
+                units=units,
+                provenance=provenance,
+                **settings,
+            )
+
+        value = lag if lag == "auto" else float(lag)
+        return _guarded(path, calibrate_with_lag)(
+            fit_vector, survey.b[keep], survey.attitude[keep], survey.t_s[keep], field_vec, value, units=units
+        )
     return run(
         survey.b[keep],
         survey.attitude[keep],

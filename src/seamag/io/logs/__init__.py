@@ -27,7 +27,17 @@ from pathlib import Path
 from ...errors import InputDataError, UsageError
 from ._record import LogRecord, Stream, synchronise
 
-__all__ = ["LOG_FORMATS", "LogRecord", "Stream", "convert_log", "detect_log_format", "log_table", "read_log"]
+__all__ = [
+    "LOG_FORMATS",
+    "LogRecord",
+    "Stream",
+    "convert_log",
+    "detect_log_format",
+    "log_table",
+    "parse_streams",
+    "read_log",
+    "read_log_survey",
+]
 
 LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")
 
@@ -194,3 +204,40 @@ def convert_log(
     comments = [f"converted by seamag {__version__} from {Path(path).name}"] + notes
     write_table(output, cols, overwrite=overwrite, comments=comments)
     return cols, notes
+
+
+def read_log_survey(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None, **read):
+    """A log read as :func:`seamag.io.read_table` reads a CSV: what ``seamag calibrate LOG`` uses.
+
+    The log goes through :func:`log_table` into a temporary CSV that ``read_table``
+    reads with ``read`` (``columns=``, ``units=``, ``allow_missing=``), so a log and
+    its converted CSV give the same :class:`~seamag.io.Survey`; its ``path`` is the
+    log and ``sha256`` the log file's bytes.
+
+    Returns
+    -------
+    seamag.io.Survey
+    """
+    import dataclasses
+    import hashlib
+    import logging
+    import tempfile
+
+    from .._reading import read_table
+    from .._writing import write_table
+
+    cols, notes = log_table(path, format=format, streams=streams)
+    for note in notes:
+        logging.getLogger("seamag").info("%s: %s", path, note)
+    with tempfile.TemporaryDirectory(prefix="seamag-log-") as tmp:
+        csv = Path(tmp) / (Path(path).name + ".csv")
+        write_table(csv, cols, comments=[f"converted from {Path(path).name}"] + notes)
+        survey = read_table(csv, **read)
+    digest = None
+    if Path(path).is_file():
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        digest = h.hexdigest()
+    return dataclasses.replace(survey, path=Path(path), sha256=digest)
