@@ -50,6 +50,7 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
     cal = calibration_for(calibration, input, piece=piece)
     by_time = isinstance(cal, PiecewiseCalibration)
     checked = []
+    terms = _term_reader(cal, input, delimiter, decimal, columns, units)
 
     def compute(chunk):
         if not checked:  # the first chunk: before anything is written
@@ -59,6 +60,8 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
             checked.append(True)
         if by_time:
             return corrected_columns(cal, chunk.b, t_s=chunk.t_s, rows=chunk.row_numbers)
+        if terms is not None:
+            return corrected_columns(cal, chunk.b, **terms(chunk))
         return corrected_columns(cal, chunk.b)
 
     append_columns(
@@ -73,3 +76,51 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
         allow_missing=drop_missing,
     )
     log.info("wrote %s", output)
+
+
+def _term_reader(cal, input, delimiter, decimal, columns, units):
+    """For a calibration with state/temperature terms: ``chunk → apply's keywords`` (else None).
+
+    The named columns (and time, for derivative terms) are read once over the whole file and
+    matched to each chunk by its data row numbers; a missing column is one error naming it.
+    """
+    import numpy as np
+
+    from ..errors import InputDataError
+    from ..io import read_table
+    from ..io._named import named_for_rows, read_named_columns
+
+    needed = getattr(cal, "term_columns", ())
+    if not needed:
+        return None
+    survey = read_table(input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
+    missing = [c for c in needed if c not in survey.header]
+    if missing:
+        raise InputDataError(
+            f"{input}: no column {', '.join(repr(c) for c in missing)}: the calibration was fitted with it "
+            "(--state/--temperature) and needs it to correct; add it to the survey file"
+        )
+    pad = [survey.columns[r] for r in ("x", "y", "z")]
+    rows, values = read_named_columns(input, needed, pad=pad, delimiter=delimiter, decimal=decimal, allow_missing=True)
+    temp_name = (cal.temperature or {}).get("name") if cal.temperature else None
+    if any(src is not None for src in cal.state.get("derivative_of") or []):
+        # d/dt terms: differentiated over the whole record (chunk edges would need one-sided differences).
+        if survey.t_s is None:
+            raise InputDataError(f"{input}: the calibration's d/dt state terms need a time column (see --columns)")
+        every = np.asarray(survey.row_numbers, dtype=np.int64)
+        values = named_for_rows(input, rows, values, every)
+        rows = every
+        for nm, src in zip(cal.state["names"], cal.state["derivative_of"]):
+            if src is not None:
+                values[nm] = np.gradient(values[src], survey.t_s)
+
+    def terms(chunk):
+        at = named_for_rows(input, rows, values, chunk.row_numbers)
+        out = {}
+        if cal.state:
+            out["state"] = at
+        if temp_name is not None:
+            out["temperature"] = at[temp_name]
+        return out
+
+    return terms

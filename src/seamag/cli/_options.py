@@ -241,6 +241,36 @@ def calibrate_options(f):
             "(the paper's eq. 22).",
         ),
         click.option(
+            "--state",
+            default=None,
+            metavar="COL[,COL…]",
+            help="State columns (currents, throttles, RPM, PWM...): one coefficient vector each, fitted with the "
+            "correction (lm; docs/moving_field.md). apply reads the same columns.",
+        ),
+        click.option(
+            "--state-derivative", is_flag=True, help="With --state: also each column's time derivative (time column)."
+        ),
+        click.option(
+            "--temperature",
+            default=None,
+            metavar="COL",
+            help="Sensor temperature column (°C): offset and per-axis scale drift (lm). apply reads it too.",
+        ),
+        click.option(
+            "--temperature-model",
+            type=click.Choice(["linear", "quadratic"]),
+            default="linear",
+            show_default=True,
+            help="Order of the temperature drift in T − T₀.",
+        ),
+        click.option(
+            "--lag",
+            default=None,
+            metavar="auto|SECONDS",
+            help="Magnetometer lag behind the attitude (--method vector; time column): estimated with its σ "
+            "(auto), or given.",
+        ),
+        click.option(
             "--windows", default=None, metavar="FILE", help="Time windows to include/exclude (start,end[,action])."
         ),
         click.option(

@@ -389,7 +389,8 @@ def apply_terms(
         Raw readings.
     state : mapping of column name → array (n,)
         The state columns the calibration names (``state_block["names"]``; derivatives are
-        computed from their source column and ``time``).
+        computed from their source column and ``time``, unless given under their own name,
+        ``d/dt COL``).
     temperature : array_like (n,)
         Sensor temperature (°C).
     time : array_like (n,)
@@ -412,9 +413,12 @@ def apply_terms(
                 f"state column {col!r}: the calibration was fitted with it (--state) and needs it to correct; "
                 f"give the survey file a {col!r} column"
             )
-        v = _column(state[col], n, f"state column {col!r}")
-        if src is not None:
-            v = _derivative(v, validate_time(time, n, f"the derivative term {nm!r}"))
+        if src is not None and nm in state:
+            v = _column(state[nm], n, f"state term {nm!r}")  # differentiated by the caller
+        else:
+            v = _column(state[col], n, f"state column {col!r}")
+            if src is not None:
+                v = _derivative(v, validate_time(time, n, f"the derivative term {nm!r}"))
         cols.append(v)
     u = np.array(cols, dtype=float).reshape(len(cols), n)
     c = np.asarray(state_block.get("coefficients") if names else np.zeros((0, 3)), dtype=float).reshape(-1, 3)

@@ -1,0 +1,120 @@
+"""Named numeric columns beside the magnetometer's: state (currents, throttles) and temperature.
+
+``--state COL[,COL…]`` and ``--temperature COL`` name columns that no header role matches. They
+are read by the one table reader (:func:`seamag.io.read_table`, with the named columns in the
+magnetometer's place, three at a time), so every input the reader accepts — delimiters,
+decimal commas, compressed files, comments, ``NA`` cells — is accepted here too, with its
+messages. Values are matched to the record's samples by their data row numbers.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputDataError, UsageError
+
+__all__ = ["read_named_columns", "named_for_rows"]
+
+
+def read_named_columns(
+    path: str | os.PathLike,
+    names: Sequence[str],
+    *,
+    pad: Sequence[str],
+    delimiter: str | None = None,
+    decimal: str = ".",
+    allow_missing: bool = False,
+) -> tuple[NDArray[np.int64], dict[str, NDArray[np.float64]]]:
+    """The values of the columns ``names`` of a table, with their 1-based data row numbers.
+
+    Parameters
+    ----------
+    path : path-like
+        The table (as :func:`seamag.io.read_table` reads it).
+    names : sequence of str
+        Column names, exactly as in the header.
+    pad : sequence of str
+        Three other numeric columns of the file (the magnetometer's x, y, z names:
+        ``Survey.columns``) that fill a last group of fewer than three.
+    delimiter, decimal, allow_missing :
+        As for :func:`seamag.io.read_table`; with ``allow_missing`` a row with a missing cell in
+        any named column is left out (its row number is absent).
+
+    Returns
+    -------
+    rows : ndarray of int64
+        Data row numbers (1 = the first line after the header) of the values.
+    values : dict of name → ndarray
+        One array per name, aligned with ``rows``.
+
+    Raises
+    ------
+    UsageError
+        A named column is not in the file (the message lists the header).
+    InputDataError
+        Text or a missing cell in a named column (line and column named by the reader).
+    """
+    from ._reading import read_table
+
+    names = list(dict.fromkeys(names))
+    if not names:
+        return np.zeros(0, np.int64), {}
+    groups = [names[i : i + 3] for i in range(0, len(names), 3)]
+    rows: NDArray[np.int64] | None = None
+    parts: list[tuple[NDArray[np.int64], dict[str, NDArray[np.float64]]]] = []
+    for group in groups:
+        fill = [c for c in pad if c not in group]
+        triple = (group + fill)[:3]
+        try:
+            survey = read_table(
+                path,
+                columns={"x": triple[0], "y": triple[1], "z": triple[2]},
+                delimiter=delimiter,
+                decimal=decimal,
+                allow_missing=allow_missing,
+                units="nT",
+            )
+        except UsageError as exc:
+            text = re.sub(r" \(for [xyz]\)", "", str(exc)).replace("--columns: ", "")
+            raise UsageError(f"--state/--temperature {', '.join(group)}: {text}") from None
+        part_rows = np.asarray(survey.row_numbers, dtype=np.int64)
+        parts.append((part_rows, {nm: survey.b[:, triple.index(nm)].copy() for nm in group}))
+        rows = part_rows if rows is None else np.intersect1d(rows, part_rows)
+    assert rows is not None
+    values: dict[str, NDArray[np.float64]] = {}
+    for part_rows, vals in parts:
+        idx = np.searchsorted(part_rows, rows)
+        for nm, v in vals.items():
+            values[nm] = v[idx]
+    return rows, values
+
+
+def named_for_rows(
+    path: str | os.PathLike,
+    rows: NDArray[np.int64],
+    values: dict[str, NDArray[np.float64]],
+    want: NDArray[np.int64],
+) -> dict[str, NDArray[np.float64]]:
+    """The named values at the data rows ``want`` (the record's kept samples).
+
+    Raises
+    ------
+    InputDataError
+        A wanted row has no value (a missing cell in a named column; the row is named).
+    """
+    want = np.asarray(want, dtype=np.int64)
+    idx = np.searchsorted(rows, want)
+    idx_c = np.minimum(idx, max(rows.size - 1, 0))
+    bad = (idx >= rows.size) | (rows[idx_c] != want) if rows.size else np.ones(want.size, bool)
+    if np.any(bad):
+        first = int(want[np.flatnonzero(bad)[0]])
+        raise InputDataError(
+            f"{path}: data row {first}: a state or temperature column (--state/--temperature) is empty there; "
+            "fill it, or drop the row"
+        )
+    return {nm: v[idx_c] for nm, v in values.items()}
