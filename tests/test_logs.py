@@ -626,3 +626,25 @@ def test_calibrate_reads_a_log_directly(tmp_path, sim, capsys):
     np.testing.assert_allclose(a["offset"], b["offset"], rtol=0, atol=1e-9)
     # The raw field came back: the offset is the simulated sensor's, not ArduPilot's corrected one.
     assert a["rmse_after"] < 0.2 * a["rmse_before"]
+
+
+def test_ulog_real_px4_log(tmp_path, capsys):
+    """Real data: pyulog's sample_log_small.ulg (tests/data/pyulog_sample_log_small, a Cube Orange log)."""
+    pyulog = pytest.importorskip("pyulog", reason="pyulog (the logs extra) reads PX4 logs")
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "pyulog_sample_log_small" / "sample_log_small.ulg"
+    out, err = _convert(tmp_path, src, capsys)
+    survey = read_table(out)
+    d = next(x for x in pyulog.ULog(str(src), ["sensor_mag"]).data_list if x.name == "sensor_mag" and x.multi_id == 0)
+    mag = np.column_stack([d.data[k] for k in "xyz"]).astype(float) * 1e5
+    assert survey.n == mag.shape[0] == 6
+    np.testing.assert_allclose(survey.b, mag, rtol=0, atol=1e-9)
+    roll, pitch, heading = survey.attitude.T
+    assert np.all(np.abs(roll) < 5) and np.all(np.abs(pitch) < 5)  # standing on the ground
+    assert np.all((heading >= 0) & (heading < 360))
+    header = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")][0].split(",")
+    assert "bat_current_A" in header and "actuator_output_1" in header
+    # The second magnetometer by --streams.
+    assert main(["convert", str(src), "-o", str(tmp_path / "m1.csv"), "--streams", "mag=sensor_mag:1"]) == 0
+    assert not np.allclose(read_table(tmp_path / "m1.csv").b, survey.b)
