@@ -35,6 +35,7 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix src tests benchmarks
 
 check: $(STAMP)
+	$(BIN)/python tools/check_imports.py src
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 

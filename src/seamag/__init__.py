@@ -43,7 +43,7 @@ _EXPORTS = {
     "Simulation": "_simulate",
     "simulate": "_simulate",
     "attitude_uncertainty": "_uncertainty",
-    "bootstrap_uncertainty": "_uncertainty",
+    "bootstrap_uncertainty": "_bootstrap",
     "coverage_gap_profile": "_uncertainty",
     "METHODS": "estimators",
     "LMCalibrator": "estimators",
@@ -70,6 +70,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
     from ._attitude import body_to_ned, enu_to_ned, ned_to_body
     from ._batch import BatchResult, batch
+    from ._bootstrap import bootstrap_uncertainty
     from ._calibrate import available_methods, calibrate
     from ._calibration import Calibration, load_calibration
     from ._dives import JointCalibration, calibrate_dives
@@ -87,7 +88,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         soft_iron_matrix,
     )
     from ._simulate import SCENARIOS, SensorErrors, Simulation, simulate
-    from ._uncertainty import attitude_uncertainty, bootstrap_uncertainty, coverage_gap_profile
+    from ._uncertainty import attitude_uncertainty, coverage_gap_profile
     from .estimators import METHODS, LMCalibrator
     from .estimators._vector import VectorCalibrator, calibrate_vector
 

@@ -20,10 +20,13 @@ centre and shape, so neither formula has a second copy.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..estimators._quadric import QuadricFit, _from_coefficients, quadric_to_correction
+if TYPE_CHECKING:  # the estimators (and scipy) load when a fit is asked for, not on import seamag.acquisition
+    from ..estimators._quadric import QuadricFit
 
 __all__ = ["RecursiveEllipsoid", "DirectionCoverage"]
 
@@ -95,6 +98,8 @@ class RecursiveEllipsoid:
         # the batch fit's own conversion so that the formula lives in one place.
         a = np.array([1 + th[0], th[2], th[3], 1 + th[1], th[4], 1 - th[0] - th[1], *th[5:9]])
         sv = np.sqrt(np.clip(np.linalg.eigvalsh(self._s)[::-1], 0.0, None))
+        from ..estimators._quadric import _from_coefficients
+
         fit = _from_coefficients(a, np.zeros(3), float(self.scale), sv)
         return fit if fit.is_ellipsoid else None
 
@@ -112,6 +117,8 @@ class RecursiveEllipsoid:
             return None
         if magnitude is None:
             magnitude = self.unit_magnitude(fit)
+        from ..estimators._quadric import quadric_to_correction
+
         return quadric_to_correction(fit, magnitude)
 
     def unit_magnitude(self, fit: QuadricFit | None = None) -> float | None:
