@@ -427,3 +427,32 @@ def test_stochastic_search_is_unit_invariant(method):
         ut = seamag.calibrate(sim.b_raw / 1000, sim.reference / 1000, method=method, seed=3, iterations=40, units="uT")
     np.testing.assert_allclose(ut.offset * 1000, nt.offset, rtol=0, atol=1e-6)
     np.testing.assert_allclose(ut.matrix, nt.matrix, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("scenario", ["level-spin", "tilted-spin"])
+def test_undetermined_spin_predicts_its_error_at_survey_tilts(scenario):
+    """Issue 10 item 5: a spin with no prior, the reference vector known (--site): ≤ 50 iterations, and the
+    predicted error at ±10° of tilt (--survey-attitudes) matches the held-out error within a factor of 2.
+
+    The IGRF's down component is the field's component along the spin's axis: an observation that
+    splits the in-plane scale from the vertical part, which the anchor alone put at scale 1 (the
+    simulator's x scale is 10.6 % from 1: held-out 275 nT against 64 nT predicted, 4.3× too small).
+    """
+    from seamag._uncertainty import attitude_uncertainty
+
+    rng = np.random.default_rng(5)
+    for seed in range(3):
+        sim = seamag.simulate(scenario, seed=seed, duration_s=600)
+        field = np.asarray(sim.field_ned)[0]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = seamag.calibrate(sim.b_raw, sim.reference, field_ned=field)
+        assert cal.fit["state"] == "converged" and cal.fit["nit"] <= 50 and cal.fit["anchored"]
+        assert cal.identifiability["ambiguity"]["resolved_by"] != "plausibility"
+        w, h = np.asarray(sim.truth["W"]), np.asarray(sim.truth["h"])
+        k = 3000
+        body = ned_to_body(field, rng.uniform(-10, 10, k), rng.uniform(-10, 10, k), rng.uniform(0, 360, k))
+        raw = body @ np.linalg.inv(w).T + h  # noise-free survey: the error is the calibration's alone
+        held_out = float(np.sqrt(np.mean((np.linalg.norm(cal.apply(raw), axis=1) - np.linalg.norm(field)) ** 2)))
+        predicted = attitude_uncertainty(cal, field, pitch_deg=10.0, roll_deg=10.0)["total_std_rms"]
+        assert 0.5 < held_out / predicted < 2.0, (seed, held_out, predicted)

@@ -364,10 +364,21 @@ class ScalarEstimator:
         # Single-axis data are anchored from the start (their valley has no end); otherwise the
         # residual variance the decision needs is known only after a first fit.
         single_axis = geometry.ratio < SINGLE_AXIS_RATIO
-        self.anchor_ = _anchor(problem, theta0, free, single_axis=True) if anchor_wanted and single_axis else None
+        # On a spin about the vertical the field's component along the rotation axis is the reference's
+        # down component: an observation that splits the in-plane scale from that component.
+        axis_field = None
+        if anchor_wanted and geometry.planar and field_ned is not None:
+            expected = _expected_component(geometry.normal, field_ned, attitude, n)
+            axis_field = None if expected is None else abs(expected) / problem.scale
+        self.axis_field_, self.anchor_single_ = axis_field, single_axis
+        self.anchor_ = (
+            _anchor(problem, theta0, free, single_axis=True, axis_field=axis_field)
+            if anchor_wanted and single_axis
+            else None
+        )
         outcome = self._run(problem, theta0, free, units)
         if anchor_wanted and self.anchor_ is None:
-            self.anchor_ = _anchor(problem, outcome.theta, free)
+            self.anchor_ = _anchor(problem, outcome.theta, free, axis_field=axis_field)
         if self.anchor_ is not None and outcome.extra.get("prior") != "anchor":
             again = self._run(problem, outcome.theta, free, units)
             again.nit += outcome.nit
@@ -514,7 +525,18 @@ class ScalarEstimator:
                 candidates.append(outcome)
                 continue
             if self.refines_start and free[6:].any():
-                cand = self._run(problem, theta, free, units)
+                anchor = getattr(self, "anchor_", None)
+                if anchor is not None and getattr(self, "axis_field_", None) is not None:
+                    # The observation of the axis component is linearised at one root: the other root
+                    # needs its own (its component has the other sign).
+                    self.anchor_ = (
+                        _anchor(problem, theta, free, single_axis=self.anchor_single_, axis_field=self.axis_field_)
+                        or anchor
+                    )
+                try:
+                    cand = self._run(problem, theta, free, units)
+                finally:
+                    self.anchor_ = anchor
                 if not free[:6].any():
                     cand.theta[:6] = outcome.theta[:6]
             else:
@@ -916,7 +938,11 @@ NOISE_CURVATURE = 3.0
 
 
 def _anchor(
-    problem: ScalarProblem, theta: NDArray[np.float64], free: NDArray[np.bool_], single_axis: bool = False
+    problem: ScalarProblem,
+    theta: NDArray[np.float64],
+    free: NDArray[np.bool_],
+    single_axis: bool = False,
+    axis_field: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Anchor for the parameters the data leave undetermined at ``theta``, or None if there are none.
 
@@ -928,8 +954,16 @@ def _anchor(
     (1σ :data:`ANCHOR_SCALE` on scales and :data:`ANCHOR_SHEAR_DEG` on shears,
     restricted to the same subspace). Directions the data determine carry no
     penalty, so nothing they determine is biased.
+
+    ``axis_field`` (normalised units): the reference field's component along
+    the rotation axis of a single-axis record (a spin about the vertical: the
+    IGRF's down component), known to :data:`AXIS_FIELD_SIGMA` of the field. It
+    is information, not a default: one more observation of ``c = n̂ᵀR(b̄ − h)``
+    in the comparison and in both penalties, which splits the in-plane scale
+    from the field's vertical part, a split the spin alone leaves open.
     """
-    basis, gram = _weak_basis(problem, theta, free, single_axis)
+    obs = None if axis_field is None else _axis_observation(problem, theta, free, axis_field)
+    basis, gram = _weak_basis(problem, theta, free, single_axis, obs)
     if basis is None:
         return None
     tau = _anchor_tau()
@@ -940,7 +974,44 @@ def _anchor(
     sigma_u = basis.T @ np.diag(tau**2) @ basis  # prior covariance along the anchored directions
     p_prior = u_full @ np.linalg.inv(sigma_u) @ u_full.T
     mask = np.outer(free, free)
-    return pack(np.eye(3), np.zeros(3)), p_fit * mask, p_prior * mask
+    mu = pack(np.eye(3), np.zeros(3))
+    if obs is not None:
+        grad, target, _ = obs
+        p_c = np.outer(grad, grad) / AXIS_FIELD_SIGMA**2  # per unit residual variance, as p_prior
+        mu_c = theta + grad * target / float(grad @ grad)  # a θ on the observed value (first order)
+        # The fit is pinned on the observed value like the anchor (the data's curvature along that
+        # direction is the noise's own); the covariance takes the observation at its 1σ.
+        strength = 1e-3 * float(np.trace(gram)) / max(int(free.sum()), 1) / float(grad @ grad)
+        p_pin = strength * np.outer(grad, grad)
+        p_both = p_fit + p_pin
+        inv = np.linalg.pinv(p_both)
+        mu = inv @ (p_fit @ mu + p_pin @ mu_c) + (np.eye(N_PARAMS) - inv @ p_both) @ theta
+        return mu, p_both * mask, (p_prior + p_c) * mask
+    return mu, p_fit * mask, p_prior * mask
+
+
+#: 1σ of the reference's component along a spin's axis, as a fraction of the field (IGRF, anomalies).
+AXIS_FIELD_SIGMA = 0.005
+
+
+def _axis_observation(problem, theta, free, axis_field):
+    """Gradient, residual and robust σ̂² of the observation ``|c(θ)| = axis_field`` (normalised units).
+
+    ``c = n̂ᵀR(b̄ − h)``, ``n̂`` the corrected readings' plane normal at ``θ`` (held
+    fixed): the corrected field's mean component along the rotation axis.
+    """
+    r, h = unpack(theta[:N_PARAMS])
+    normal = plane_of((problem.b - h) @ r.T).normal
+    d = problem.b.mean(axis=0) - h
+    c = float(normal @ r @ d)
+    sign = 1.0 if c >= 0 else -1.0
+    grad = np.zeros(N_PARAMS)
+    grad[:6] = sign * np.outer(normal, d)[np.triu_indices(3)]
+    grad[6:9] = -sign * (r.T @ normal)
+    grad[~free[:N_PARAMS]] = 0.0
+    res = problem.residual(theta)
+    sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
+    return grad, axis_field - abs(c), sigma2
 
 
 def _anchor_tau() -> NDArray[np.float64]:
@@ -949,7 +1020,7 @@ def _anchor_tau() -> NDArray[np.float64]:
     return np.array([ANCHOR_SCALE, shear, shear, ANCHOR_SCALE, shear, ANCHOR_SCALE])
 
 
-def _weak_basis(problem, theta, free, single_axis=False):
+def _weak_basis(problem, theta, free, single_axis=False, obs=None):
     """Orthonormal basis (6, m) of the matrix directions the data know less well than the defaults.
 
     The data's information on the matrix, the offset marginalised out (Schur
@@ -969,18 +1040,32 @@ def _weak_basis(problem, theta, free, single_axis=False):
     h_sel = np.flatnonzero(free_idx >= 6)
     if r_sel.size == 0:
         return None, gram
-    g_rr = gram[np.ix_(r_sel, r_sel)]
-    if h_sel.size:
-        g_rh = gram[np.ix_(r_sel, h_sel)]
-        g_rr = g_rr - g_rh @ np.linalg.pinv(gram[np.ix_(h_sel, h_sel)]) @ g_rh.T
+
+    def schur(g):
+        g_rr = g[np.ix_(r_sel, r_sel)]
+        if h_sel.size:
+            g_rh = g[np.ix_(r_sel, h_sel)]
+            g_rr = g_rr - g_rh @ np.linalg.pinv(g[np.ix_(h_sel, h_sel)]) @ g_rh.T
+        return g_rr
+
     tau = _anchor_tau()[free_idx[r_sel]]
-    whitened = (tau[:, None] * g_rr * tau[None, :]) / sigma2
+    whitened = (tau[:, None] * schur(gram) * tau[None, :]) / sigma2
     evals, evecs = np.linalg.eigh((whitened + whitened.T) / 2)
     # At a single-axis start, noise alone gives the plane/axis split of the field a curvature of
     # about n·τ² in these units (the Jacobian at noisy samples; 0.9 n·τ² measured on exactly level
     # spins): below NOISE_CURVATURE times that it is not information either. At a fitted point
     # only the prior comparison counts (a ±3° spin's weakest direction is at 7–9 n·τ², real).
     floor = NOISE_CURVATURE * problem.n * float(np.mean(tau**2)) if single_axis else 1.0
+    if obs is not None:
+        # The observation's information on the matrix (the offset marginalised with it), added to the
+        # data's beyond the noise floor; directions below the prior's after that are anchored.
+        g_obs = np.outer(obs[0][free_idx], obs[0][free_idx]) * sigma2 / AXIS_FIELD_SIGMA**2
+        w_obs = (tau[:, None] * (schur(gram + g_obs) - schur(gram)) * tau[None, :]) / sigma2
+        kept = np.where(evals < max(1.0, floor), 0.0, evals)
+        clean = (evecs * kept) @ evecs.T + (w_obs + w_obs.T) / 2
+        evals, evecs = np.linalg.eigh(clean)
+        floor = 1.0
+        gram = gram + g_obs
     weak = evals < max(1.0, floor)
     if not weak.any():
         return None, gram
