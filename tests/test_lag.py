@@ -86,3 +86,27 @@ def test_lag_needs_attitude_and_times():
         seamag.calibrate(sim.b_raw, method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0], lag="auto")
     with pytest.raises(UsageError, match="neither 'auto'"):
         _vector(sim, lag="soon")
+
+
+def test_broad_trial02_lag_and_vector_residual():
+    """BROAD trial 02 (slow rotations, optical attitude at 286 Hz): the magnetometer is 15 ms late."""
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("h5py")
+    root = Path(__file__).parents[1]
+    sys.path.insert(0, str(root / "tools"))
+    try:
+        from broad_to_csv import read_broad
+    finally:
+        sys.path.pop(0)
+    data = read_broad(next((root / "tests" / "data" / "broad_trial02").glob("*.hdf5")))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kw = dict(method="vector", attitude=data["attitude"], estimate_field=True, units="uT")
+        with_lag = seamag.calibrate(data["mag"], times=data["t"], lag="auto", **kw)
+        without = seamag.calibrate(data["mag"], **kw)
+    assert 0.010 < with_lag.lag_s < 0.020  # 3–6 samples at 286 Hz
+    assert with_lag.lag_std_s < 0.001
+    gain = 1 - with_lag.metrics["vector_rmse_after"] / without.metrics["vector_rmse_after"]
+    assert gain > 0.10

@@ -198,3 +198,78 @@ def test_state_derivative_terms_are_named_and_applied():
     assert np.all(np.abs(d) < 4 * np.array(cal.state["std"])[4:] + 1e-9)  # no eddy term in the truth
     out = cal.apply(sim.b_raw, state=_state(sim), times=sim.columns["t"])
     assert _rms(np.linalg.norm(out, axis=1) - sim.reference) < 1.1 * sim.truth["noise_nt"]
+
+
+def _cli(capsys, *args):
+    from seamag.cli import main
+
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_state_and_temperature_round_trip(tmp_path, capsys):
+    import json
+
+    thr, held = tmp_path / "thr.csv", tmp_path / "held.csv"
+    assert _cli(capsys, "simulate", "thrusters", "-o", thr, "--seed", 21, "--truth", tmp_path / "t.json")[0] == 0
+    assert _cli(capsys, "simulate", "thrusters", "-o", held, "--seed", 22, "--duration", 300)[0] == 0
+    truth = json.loads((tmp_path / "t.json").read_text())
+    cal_path, out_path = tmp_path / "cal.json", tmp_path / "out.csv"
+    cols = ",".join(truth["state"]["names"])
+    code, out, err = _cli(
+        capsys, "calibrate", thr, "--reference", truth["total_field_mean"], "--state", cols, "-o", cal_path, "--json"
+    )
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["state"]["names"] == truth["state"]["names"]
+    np.testing.assert_allclose(doc["state"]["coefficients"], truth["state"]["coefficients"], atol=0.3)
+    assert _cli(capsys, "apply", cal_path, held, "-o", out_path)[0] == 0
+    table = np.genfromtxt(out_path, delimiter=",", names=True)
+    assert _rms(table["f_cal"] - truth["total_field_mean"]) < 1.1 * truth["noise_nt"]
+    # A survey file without the state columns: exit 3, naming the column.
+    bare = tmp_path / "bare.csv"
+    lines = held.read_text().splitlines()
+    keep = [i for i, c in enumerate(lines[0].split(",")) if not c.startswith("current_")]
+    bare.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n")
+    code, _, err = _cli(capsys, "apply", cal_path, bare, "-o", tmp_path / "o2.csv")
+    assert code == 3 and "current_1" in err
+    # Options that cannot be honoured are usage errors before any work.
+    code, _, err = _cli(capsys, "calibrate", thr, "--method", "ellipsoid", "--state", cols)
+    assert code == 2 and "--method lm" in err
+    code, _, err = _cli(capsys, "calibrate", thr, "--state", "current_9")
+    assert code == 2 and "current_9" in err
+
+
+def test_cli_temperature_and_lag(tmp_path, capsys):
+    import json
+
+    desc = tmp_path / "descent.csv"
+    assert _cli(capsys, "simulate", "descent", "-o", desc, "--seed", 23, "--duration", 1200)[0] == 0
+    code, out, err = _cli(
+        capsys, "calibrate", desc, "--igrf-track", "--date", "2019-01-01", "--temperature", "temperature", "--json"
+    )
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["temperature"]["name"] == "temperature" and doc["rmse_after"] < 1.1 * 1.5
+    lagged = tmp_path / "lag.csv"
+    assert _cli(capsys, "simulate", "tumble", "-o", lagged, "--seed", 24, "--lag", 0.25)[0] == 0
+    code, out, err = _cli(
+        capsys,
+        "calibrate",
+        lagged,
+        "--method",
+        "vector",
+        "--site",
+        "-37.65,50.40,3000",
+        "--date",
+        "2019-01-01",
+        "--lag",
+        "auto",
+        "--json",
+    )
+    assert code == 0, err
+    doc = json.loads(out)
+    assert abs(doc["lag_s"] - 0.25) < 0.01 and doc["lag_std_s"] > 0
+    code, _, err = _cli(capsys, "calibrate", lagged, "--lag", "auto")
+    assert code == 2 and "--method vector" in err
