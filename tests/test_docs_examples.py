@@ -171,3 +171,16 @@ def test_examples_page_exists_and_states_the_convention():
     for word in ("console", "python", "text", "<!-- setup:", "<!-- no-run:", "tests/test_docs_examples.py"):
         assert word in text, word
     assert shutil.which("bash"), "the shell examples need bash"
+
+
+def test_the_robustness_table_names_tests_that_exist():
+    """docs/robustness.md backs each bad-input row with a test; every test it names must exist."""
+    text = (ROOT / "docs" / "robustness.md").read_text(encoding="utf-8")
+    named = re.findall(r"`(test_\w+\.py)::(test_\w+)`", text)
+    assert len(named) >= 40, len(named)
+    missing = [
+        f"{f}::{t}"
+        for f, t in named
+        if not re.search(rf"^def {t}\(", (ROOT / "tests" / f).read_text(encoding="utf-8"), re.M)
+    ]
+    assert not missing, missing

@@ -216,8 +216,12 @@ def test_given_delimiters(tmp_path, engine, delim):
 
 def test_pipe_separated_file_needs_the_delimiter_named(tmp_path):
     p = put(tmp_path, "t|x|y|z\n0|1|2|3\n", "p.txt")
-    with pytest.raises(InputDataError, match="no magnetometer x, y, z columns"):
+    with pytest.raises(InputDataError) as info:
         read_table(p)
+    assert str(info.value) == (
+        f"{p}: no magnetometer x, y, z columns in the header (line 1: 't|x|y|z'); is the file separated by '|'? "
+        "pass --delimiter '|', or name them with --columns x=COL,y=COL,z=COL"
+    )
     assert read_table(p, delimiter="|").b.tolist() == [[1, 2, 3]]
 
 

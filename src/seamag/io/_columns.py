@@ -341,6 +341,9 @@ def _resolve_roles(
         if not groups:
             partial = [header[i] for p in _VECTOR_PREFIXES for c in "xyz" for i in find(c, (p + c,))]
             found = f"found only {_header_list(partial)}; " if partial else ""
+            other = [c for c in "|:^~/!" if len(header) == 1 and c in header[0]]
+            if other:  # one column: the file is separated by something the detection does not try
+                found += f"is the file separated by {other[0]!r}? pass --delimiter '{other[0]}', or "
             raise InputDataError(
                 f"{name}: no magnetometer x, y, z columns in the header (line {header_line}: "
                 f"{_header_list(header)}); {found}name them with --columns x=COL,y=COL,z=COL"
