@@ -101,8 +101,20 @@ _KNOWN_PAIRS = {
 
 
 def describe_parameter(name: str) -> str:
-    """Plain words for one parameter name (``R_zz`` → ``z scale``)."""
-    return _PLAIN.get(name, name)
+    """Plain words for one parameter name (``R_zz`` → ``z scale``, ``c_x[amps]`` → ``x coefficient of amps``)."""
+    if name in _PLAIN:
+        return _PLAIN[name]
+    if name.startswith("c_") and name.endswith("]") and "[" in name:  # state terms (docs/moving_field.md)
+        return f"{name[2]} coefficient of {name[4:-1]}"
+    for prefix, words in (
+        ("h_T2_", "offset drift per °C²"),
+        ("s_T2_", "scale drift per °C²"),
+        ("h_T_", "offset drift per °C"),
+        ("s_T_", "scale drift per °C"),
+    ):
+        if name.startswith(prefix):
+            return f"{name[len(prefix) :]} {words}"
+    return name
 
 
 def describe_direction(vector: NDArray[np.float64], names: tuple[str, ...], threshold: float = 0.25) -> str:
@@ -124,7 +136,7 @@ def describe_direction(vector: NDArray[np.float64], names: tuple[str, ...], thre
     known = _KNOWN_PAIRS.get(frozenset(involved[:2])) if len(involved) >= 2 else None
     if known is not None and len(involved) == 2:
         return known
-    words = [f"{_PLAIN.get(n, n)} ({n})" for n in sorted(involved, key=names.index)]
+    words = [f"{describe_parameter(n)} ({n})" for n in sorted(involved, key=names.index)]
     if len(words) == 1:
         return f"{words[0]} is not determined by this manoeuvre"
     return (

@@ -1,0 +1,135 @@
+"""Monte Carlo and timing of the terms of the vehicle's field that moves (issue 13).
+
+* **Coverage**: ``--repeats`` records (default 100) of each kind, fresh noise, attitude and
+  current schedules per repeat (the simulator's seed): the share of estimates within ±2 reported
+  σ of the truth (target 90–98 %), and the bias in units of the mean σ, for
+  - the 12 thruster coefficients ``c_j`` (``thrusters``, 4 thrusters, 600 s at 10 Hz, 1.5 nT);
+  - the 6 temperature coefficients ``h₁``, ``s₁`` (``descent``, 1500 s, 20 → 11 °C);
+  - the lag ``τ`` (``tumble`` with ``lag_s=0.25``, 300 s, vector method).
+* **Time**: each term against plain lm (or the plain vector method) on the same 36 000-sample
+  record, best of 3 (issue 13's target: ≤ 2×).
+
+No pass/fail: ``docs/moving_field.md`` quotes the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+import seamag
+
+
+def _coverage(errors: np.ndarray, stds: np.ndarray) -> tuple[float, float]:
+    z = errors / stds
+    return float(np.mean(np.abs(z) <= 2.0)), float(np.mean(errors) / np.mean(stds))
+
+
+def thrusters(repeats: int) -> None:
+    errs, stds = [], []
+    for seed in range(repeats):
+        sim = seamag.simulate("thrusters", seed=1000 + seed, duration_s=600)
+        state = {k: sim.columns[k] for k in sim.truth["state"]["names"]}
+        cal = seamag.calibrate(sim.b_raw, sim.reference, state=state)
+        errs.append(np.array(cal.state["coefficients"]) - np.array(sim.truth["state"]["coefficients"]))
+        stds.append(np.array(cal.state["std"]))
+    e, s = np.array(errs).reshape(repeats, -1), np.array(stds).reshape(repeats, -1)
+    cover = np.mean(np.abs(e / s) <= 2.0, axis=0)
+    print(f"thrusters: {repeats} repeats × 12 coefficients (nT/A)")
+    print(f"  ±2σ coverage, all coefficients: {100 * np.mean(np.abs(e / s) <= 2):.1f} %")
+    print(f"  per coefficient: {100 * cover.min():.0f}–{100 * cover.max():.0f} %")
+    print(f"  |bias| / mean σ: max {np.max(np.abs(e.mean(axis=0)) / s.mean(axis=0)):.2f}")
+    print(f"  mean σ: {s.mean():.4f} nT/A; RMS error {np.sqrt(np.mean(e**2)):.4f} nT/A")
+
+
+def descent(repeats: int) -> None:
+    errs, stds = [], []
+    for seed in range(repeats):
+        sim = seamag.simulate("descent", seed=2000 + seed, duration_s=1500)
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, temperature=sim.columns["temperature"], temperature_reference=20.0
+        )
+        tr = sim.truth["temperature"]
+        c = cal.temperature["coefficients"]
+        errs.append(np.concatenate([np.subtract(c[k], tr[k]) for k in ("offset_drift", "scale_drift")]))
+        stds.append(np.concatenate([cal.temperature["std"][k] for k in ("offset_drift", "scale_drift")]))
+    e, s = np.array(errs), np.array(stds)
+    z = e / s
+    print(f"descent: {repeats} repeats × 6 coefficients (h₁ nT/°C, s₁ 1/°C)")
+    for k, name in enumerate(["h1_x", "h1_y", "h1_z", "s1_x", "s1_y", "s1_z"]):
+        bias = np.mean(e[:, k]) / np.mean(s[:, k])
+        print(f"  {name}: ±2σ coverage {100 * np.mean(np.abs(z[:, k]) <= 2):5.1f} %, bias {bias:+.2f}σ")
+    print(f"  all: {100 * np.mean(np.abs(z) <= 2):.1f} %")
+
+
+def lag(repeats: int) -> None:
+    errs, stds = [], []
+    for seed in range(repeats):
+        sim = seamag.simulate("tumble", seed=3000 + seed, duration_s=300, lag_s=0.25)
+        cal = seamag.calibrate(
+            sim.b_raw,
+            method="vector",
+            attitude=sim.attitude,
+            field_ned=sim.field_ned[0],
+            times=sim.columns["t"],
+            lag="auto",
+        )
+        errs.append(cal.lag_s - 0.25)
+        stds.append(cal.lag_std_s)
+    e, s = np.array(errs), np.array(stds)
+    cover, bias = _coverage(e, s)
+    print(f"lag: {repeats} repeats, τ = 0.25 s at 10 Hz, tumble (≤ 30 °/s)")
+    print(f"  ±2σ coverage {100 * cover:.1f} %, bias {bias:+.2f}σ, max |error| {np.max(np.abs(e)) * 1e3:.3f} ms")
+    print(f"  mean σ {np.mean(s) * 1e3:.4f} ms")
+
+
+def _best(f, k: int = 3) -> float:
+    times = []
+    for _ in range(k):
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def timing() -> None:
+    print("time on 36 000 samples (best of 3; ratio to the plain fit of the same record)")
+    thr = seamag.simulate("thrusters", seed=1, duration_s=3600)
+    state = {k: thr.columns[k] for k in thr.truth["state"]["names"]}
+    plain = _best(lambda: seamag.calibrate(thr.b_raw, thr.reference))
+    terms = _best(lambda: seamag.calibrate(thr.b_raw, thr.reference, state=state))
+    print(f"  lm, 4 state columns (thrusters): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}×")
+    de = seamag.simulate("descent", seed=1, duration_s=3600)
+    temp = de.columns["temperature"]
+    plain = _best(lambda: seamag.calibrate(de.b_raw, de.reference))
+    terms = _best(lambda: seamag.calibrate(de.b_raw, de.reference, temperature=temp))
+    print(f"  lm, linear temperature (descent): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}×")
+    tu = seamag.simulate("tumble", seed=1, duration_s=3600, lag_s=0.25)
+    kw = dict(method="vector", attitude=tu.attitude, field_ned=tu.field_ned[0])
+    plain = _best(lambda: seamag.calibrate(tu.b_raw, **kw))
+    terms = _best(lambda: seamag.calibrate(tu.b_raw, times=tu.columns["t"], lag="auto", **kw))
+    lm = _best(lambda: seamag.calibrate(tu.b_raw, tu.reference))
+    print(
+        f"  vector, lag auto (tumble): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}× "
+        f"(plain lm on it: {lm:.3f} s, {terms / lm:.2f}×)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=100)
+    parser.add_argument("--only", choices=["thrusters", "descent", "lag", "timing"], default=None)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    for name, run in (("thrusters", thrusters), ("descent", descent), ("lag", lag)):
+        if args.only in (None, name):
+            run(args.repeats)
+    if args.only in (None, "timing"):
+        timing()
+
+
+if __name__ == "__main__":
+    main()
