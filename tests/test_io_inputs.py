@@ -282,3 +282,19 @@ def test_errors_are_seamag_errors(tmp_path):
     for kw in ({"decimal": ";"}, {"delimiter": "ab"}):
         with pytest.raises(SeamagError):
             read_table(put(tmp_path, TABLE, "d.csv"), **kw)
+
+
+def test_calibrate_writes_its_calibration_file_to_stdout(tmp_path, capsys):
+    from seamag.cli import main
+
+    data = tmp_path / "tumble.csv"
+    write_table(data, seamag.simulate("tumble", seed=1, duration_s=60).columns)
+    assert main(["calibrate", str(data), "--reference", "37023", "-o", "-"]) == 0
+    out = capsys.readouterr().out
+    (tmp_path / "cal.json").write_text(out)  # stdout holds the file itself, nothing else
+    cal = seamag.load_calibration(tmp_path / "cal.json")
+    assert cal.rmse_after < cal.rmse_before
+    for extra in (["--json"], ["--method", "all"]):
+        assert main(["calibrate", str(data), "--reference", "37023", "-o", "-", *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("seamag: error: -o -") and len(err.strip().splitlines()) == 1, err

@@ -56,9 +56,11 @@ def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, a
     Example: seamag calibrate dive3.csv --site -37.65,50.40,3000 --date 2019-01-01 -o dive3.cal.json
     """
     from .._workflow import CalibrateOptions, fit_file, judge, prepare
-    from ..errors import NotTrustworthyError
+    from ..errors import NotTrustworthyError, UsageError
     from ._progress import progress_factory
 
+    if output == "-" and as_json:
+        raise UsageError("-o - and --json both print on stdout; give -o a file name, or leave out --json")
     opts = CalibrateOptions.from_mapping(options)
     plan = prepare(opts, n_inputs=len(inputs))
     outputs = _plan(plan, inputs, output, report_path, overwrite)
@@ -71,7 +73,8 @@ def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, a
         _write_report(report_path, fit, verdict.applicable, overwrite, convergence_axis)
     elif report_path:
         log.warning("%s not written: every estimate was refused", report_path)
-    _print(fit, verdict, as_json, show_table1)
+    if output != "-":  # -o -: stdout carries the calibration file itself
+        _print(fit, verdict, as_json, show_table1)
     if not as_json:
         if output is None:
             click.echo("(no calibration file written: add -o CAL.json to keep it)")
@@ -93,6 +96,8 @@ def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
             "--report: a report shows one record; for several inputs report each dive on its own "
             "(seamag report CAL.json DIVE.csv)"
         )
+    if output == "-" and (len(plan.methods) > 1 or plan.joint):
+        raise UsageError("-o -: stdout takes one calibration file; give a file name for several methods or dives")
     outputs = []
     if output is not None:
         outputs = [output] if len(plan.methods) == 1 else [method_path(output, m) for m in plan.methods]
