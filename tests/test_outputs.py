@@ -36,6 +36,9 @@ from seamag.io._atomic import _LIVE_TEMPS, remove_live_temps
 posix_only = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals, links and FIFOs")
 
 
+REFERENCE = "37023.26"  # the simulated tumbles' field (nT): a batch without one lists its files 'untrusted'
+
+
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     """A 60-s tumble, its calibration, a frame file and a window file, in one folder."""
@@ -217,17 +220,19 @@ def test_batch_resumes_a_file_interrupted_mid_write(work, tmp_path, monkeypatch)
 
     monkeypatch.setattr(sio, "append_columns", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        b.batch([work / "dive.csv"], out_dir=out, workers=1)
+        b.batch([work / "dive.csv"], out_dir=out, workers=1, reference=float(REFERENCE))
     assert (out / "dive.cal.json").is_file() and not (out / "dive.corrected.csv").exists()
     assert json.loads((out / "dive.done.json").read_text())["state"] == "started"
     assert not list(out.glob(".*.part"))
     assert read_summary(out)["dive"]["status"] == "interrupted"
     monkeypatch.undo()
-    result = b.batch([work / "dive.csv"], out_dir=out, workers=1)  # no overwrite needed
+    result = b.batch([work / "dive.csv"], out_dir=out, workers=1, reference=float(REFERENCE))  # no overwrite needed
     assert [r["status"] for r in result.rows] == ["ok"], result.rows
     assert json.loads((out / "dive.done.json").read_text())["state"] == "done"
     assert "resuming" in (out / "dive.log").read_text()
-    assert [r["status"] for r in b.batch([work / "dive.csv"], out_dir=out, workers=1).rows] == ["skipped"]
+    assert [
+        r["status"] for r in b.batch([work / "dive.csv"], out_dir=out, workers=1, reference=float(REFERENCE)).rows
+    ] == ["skipped"]
 
 
 def read_summary(out: Path) -> dict[str, dict]:
@@ -299,7 +304,7 @@ def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path):
     big = tmp_path / "big.csv"
     big.write_text(lines[0] + "".join(lines[1:]) * 100)  # 60 000 rows: the same tumble, many times
     out = tmp_path / "out"
-    argv = ["batch", str(work / "dive.csv"), str(big), "--out", str(out), "--workers", "1"]
+    argv = ["batch", str(work / "dive.csv"), str(big), "--out", str(out), "--workers", "1", "--reference", REFERENCE]
     proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     wait_for(lambda: any(out.glob(".big.corrected.csv.*.part")), proc, "big's corrected file is being written")
     proc.send_signal(signal.SIGTERM)
@@ -331,13 +336,20 @@ def test_ctrl_c_stops_the_batch_pool_and_writes_the_summary(work, tmp_path):
         str(out),
         "--workers",
         "2",
+        "--reference",
+        REFERENCE,
     ]
     proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(ln.decode() for ln in proc.stderr), daemon=True)
     reader.start()
-    # -v logs each file as its result reaches the parent: wait until both readable files are in.
-    wait_for(lambda: {"seamag: dive: ok\n", "seamag: sim: ok\n"} <= set(lines), proc, "two files finished")
+
+    # Each file is logged as its result reaches the parent ("seamag: [k/3] dive: ok"): wait for both readable ones.
+    def finished() -> set[str]:
+        return {ln.split("] ", 1)[-1] for ln in lines if ln.startswith("seamag: [")}
+
+    # (sim is 20 s of tumble: too short to determine every parameter, so the trust rule lists it 'untrusted')
+    wait_for(lambda: {"dive: ok\n", "sim: untrusted\n"} <= finished(), proc, "two files finished")
     proc.send_signal(signal.SIGINT)
     try:
         rc = proc.wait(timeout=60)  # a guard against a hang only
@@ -348,7 +360,7 @@ def test_ctrl_c_stops_the_batch_pool_and_writes_the_summary(work, tmp_path):
     err = "".join(lines)
     assert rc == 130, err
     summary = read_summary(out)
-    assert [summary[n]["status"] for n in ("dive", "stuck", "sim")] == ["ok", "interrupted", "ok"]
+    assert [summary[n]["status"] for n in ("dive", "stuck", "sim")] == ["ok", "interrupted", "untrusted"]
     assert not list(out.glob(".*.part")) and "Traceback" not in err
 
 

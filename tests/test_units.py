@@ -365,7 +365,7 @@ def test_batch_units_uT_with_site(capsys, record, nt_result, tmp_path):
     row = dict(zip(head, summary[1].split(",")))
     assert row["units"] == "uT" and float(row["reference"]) == pytest.approx(nt_result.reference["total"] / 1e3)
     line = next(x for x in out.splitlines() if x.startswith("ut_plain"))
-    assert line.split()[-1] == "uT"  # the printed table says the unit
+    assert line.split()[-2:] == ["uT", "ok"]  # the printed table says the unit (then the trust column)
 
 
 def test_batch_raw_unit_with_site_fails_that_file(capsys, record, tmp_path):
