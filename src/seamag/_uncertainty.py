@@ -79,7 +79,7 @@ def _std(g: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArray[np.float64
     """sqrt(gᵀΣg) per row; inf where an undetermined parameter enters."""
     finite = np.isfinite(np.diag(cov))
     c = np.where(np.isfinite(cov), cov, 0.0)
-    var = np.einsum("...k,kl,...l->...", g, c, g)
+    var = np.sum((g @ c) * g, axis=-1)
     bad = np.any(np.abs(g[..., ~finite]) > 1e-12, axis=-1) if (~finite).any() else np.zeros(var.shape, bool)
     out = np.sqrt(np.clip(var, 0.0, None))
     return np.where(bad, np.inf, out)
@@ -160,7 +160,11 @@ def coverage_gap_profile(cal: Calibration, b_raw: ArrayLike, *, n_directions: in
     magnitude = float(np.mean(norms))
     seen /= norms
     dirs = fibonacci_sphere(n_directions)
-    gap = np.degrees(np.arccos(np.clip(np.max(dirs @ seen.T, axis=1), -1.0, 1.0)))
+    # Angle to the nearest covered direction from the chord length to the nearest neighbour.
+    from scipy.spatial import cKDTree
+
+    chord, _ = cKDTree(seen).query(dirs)
+    gap = np.degrees(2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
     df, _ = _gradients(cal, dirs * magnitude, names)
     s_f = _std(df, cov)
     per_bin = []

@@ -74,6 +74,10 @@ class EstimateOutcome:
         ``(μ, P)`` of a Gaussian prior used (MAP), for the posterior covariance.
     weights : ndarray, optional
         Final sample weights of a reweighted (robust) fit.
+    normal : (ndarray, float, ndarray), optional
+        ``(JᵀWJ, rᵀWr, r)`` of the data at ``theta`` (free parameters, normalised
+        units, ``W`` the final weights) when the search has them: the finishing
+        steps reuse them instead of evaluating the Jacobian again.
     """
 
     theta: NDArray[np.float64]
@@ -85,6 +89,7 @@ class EstimateOutcome:
     extra: dict = field(default_factory=dict)
     penalty: tuple | None = None
     weights: NDArray[np.float64] | None = None
+    normal: tuple | None = None
 
 
 def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.float64]:
@@ -378,7 +383,8 @@ class ScalarEstimator:
         )
         outcome = self._run(problem, theta0, free, units)
         if anchor_wanted and self.anchor_ is None:
-            self.anchor_ = _anchor(problem, outcome.theta, free, axis_field=axis_field)
+            reuse = outcome.normal if outcome.weights is None else None
+            self.anchor_ = _anchor(problem, outcome.theta, free, axis_field=axis_field, normal=reuse)
         if self.anchor_ is not None and outcome.extra.get("prior") != "anchor":
             again = self._run(problem, outcome.theta, free, units)
             again.nit += outcome.nit
@@ -631,7 +637,7 @@ class ScalarEstimator:
         # Information analysis on the estimated parameters, in data units (h in units, R dimensionless).
         names = tuple(n for n, f in zip(problem.param_names, free) if f)
         weights = outcome.weights if outcome.weights is not None else problem.weights
-        gram, rss = _gram(problem, theta, free, weights)
+        gram, rss = outcome.normal[:2] if outcome.normal is not None else _gram(problem, theta, free, weights)
         # Data units: r [units] = s·r̃; ∂r/∂R = s·∂r̃/∂R; ∂r/∂h [units/units] = ∂r̃/∂h̃.
         unit = np.array([1.0 if in_data_units(n) else s for n in names])
         gram = gram * np.outer(unit, unit)
@@ -943,6 +949,7 @@ def _anchor(
     free: NDArray[np.bool_],
     single_axis: bool = False,
     axis_field: float | None = None,
+    normal: tuple | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Anchor for the parameters the data leave undetermined at ``theta``, or None if there are none.
 
@@ -963,7 +970,7 @@ def _anchor(
     from the field's vertical part, a split the spin alone leaves open.
     """
     obs = None if axis_field is None else _axis_observation(problem, theta, free, axis_field)
-    basis, gram = _weak_basis(problem, theta, free, single_axis, obs)
+    basis, gram = _weak_basis(problem, theta, free, single_axis, obs, normal)
     if basis is None:
         return None
     tau = _anchor_tau()
@@ -1020,7 +1027,7 @@ def _anchor_tau() -> NDArray[np.float64]:
     return np.array([ANCHOR_SCALE, shear, shear, ANCHOR_SCALE, shear, ANCHOR_SCALE])
 
 
-def _weak_basis(problem, theta, free, single_axis=False, obs=None):
+def _weak_basis(problem, theta, free, single_axis=False, obs=None, normal=None):
     """Orthonormal basis (6, m) of the matrix directions the data know less well than the defaults.
 
     The data's information on the matrix, the offset marginalised out (Schur
@@ -1031,9 +1038,12 @@ def _weak_basis(problem, theta, free, single_axis=False, obs=None):
     """
     if not np.all(np.isfinite(theta)):
         return None, None
-    gram, _ = _gram(problem, theta, free, problem.weights)
+    if normal is not None:  # the search's own (JᵀJ, rᵀr, r) at theta
+        gram, _, res = normal
+    else:
+        gram, _ = _gram(problem, theta, free, problem.weights)
+        res = problem.residual(theta)
     # A robust residual variance: spikes must not make the data look uninformative.
-    res = problem.residual(theta)
     sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
     free_idx = np.flatnonzero(free)
     r_sel = np.flatnonzero(free_idx < 6)

@@ -62,6 +62,12 @@ class LMResult:
         Residual at ``x``, unweighted.
     history : dict
         ``cost`` per iteration (the start first).
+    normal : (ndarray, float) or None
+        ``(JᵀWJ, rᵀWr)`` of the data alone (free parameters, no penalty) at
+        the last evaluated point: ``x`` itself, or after a quadratic-convergence
+        stop (status 3) the point one Gauss–Newton step (relative ≤ √xtol) before
+        it. The estimator's covariance and identifiability reuse it instead of
+        evaluating the Jacobian again.
     """
 
     x: NDArray[np.float64]
@@ -72,6 +78,7 @@ class LMResult:
     jac: NDArray[np.float64]
     residual: NDArray[np.float64]
     history: dict = field(default_factory=dict)
+    normal: tuple | None = None
 
     @property
     def success(self) -> bool:
@@ -189,6 +196,7 @@ def levenberg_marquardt(
                 rc, jc = problem.residual_jacobian(th, rows, out=out)
                 c, ac, gc = normal_equations(rc, jc, rows)
                 cost, a, g = cost + c, a + ac, g + gc
+        data[0] = (a, cost)  # the data's own normal matrix and cost at th, before any penalty
         if pen is not None:
             dev = th[free] - pen_mu
             pd = pen @ dev
@@ -210,6 +218,7 @@ def levenberg_marquardt(
             total += float(dev @ (pen @ dev))
         return total
 
+    data: list = [None]
     r, jac, cost, a, g = evaluate(theta, current)
     fresh = True  # r and jac belong to theta
     nfev = 1
@@ -294,7 +303,10 @@ def levenberg_marquardt(
             r, jac = problem.residual_jacobian(theta)
         else:
             r, jac = problem.residual(theta), None
-    return LMResult(theta, cost, status, nit, nfev, jac, r, history)
+    # After the quadratic-convergence stop the last evaluation is one Gauss–Newton step (relative size
+    # ≤ √xtol) before x: its normal matrix serves the covariance to that accuracy.
+    normal = data[0] if fresh or status == 3 else None
+    return LMResult(theta, cost, status, nit, nfev, jac, r, history, normal)
 
 
 def _gauss_newton_decrement(a: NDArray[np.float64], g: NDArray[np.float64], dg: NDArray[np.float64]) -> float:
@@ -498,6 +510,7 @@ class LMCalibrator(ScalarEstimator):
             extra,
             penalty=penalty,
             weights=weights,
+            normal=None if res.normal is None else (*res.normal, res.residual),
         )
 
     def _irls(self, problem, res, free, penalty, cb):
