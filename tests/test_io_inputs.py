@@ -298,3 +298,39 @@ def test_calibrate_writes_its_calibration_file_to_stdout(tmp_path, capsys):
         assert main(["calibrate", str(data), "--reference", "37023", "-o", "-", *extra]) == 2
         err = capsys.readouterr().err
         assert err.startswith("seamag: error: -o -") and len(err.strip().splitlines()) == 1, err
+
+
+def test_delimiter_decimal_and_minus_v_from_the_command_line(tmp_path, capsys):
+    """``--delimiter`` and ``--decimal`` on calibrate, apply and report; ``-v`` after the sub-command."""
+    from seamag.cli import main
+
+    cols = seamag.simulate("tumble", seed=2, duration_s=60).columns
+    plain = tmp_path / "plain.csv"
+    write_table(plain, cols)
+    text = plain.read_text()
+    piped = put(tmp_path, text.replace(",", "|"), "piped.txt")
+    comma = put(tmp_path, text.replace(",", ";").replace(".", ","), "comma.csv")
+    ref = ["--reference", "37023", "--json"]
+    assert main(["calibrate", str(plain), *ref]) == 0
+    want = capsys.readouterr().out
+    assert main(["calibrate", str(piped), *ref, "--delimiter", "pipe"]) == 0
+    assert capsys.readouterr().out.split('"elapsed_s"')[0] == want.split('"elapsed_s"')[0]
+    assert main(["calibrate", str(comma), *ref]) == 3
+    assert "pass --decimal ," in capsys.readouterr().err
+    cal = tmp_path / "cal.json"
+    assert main(["calibrate", str(comma), "--reference", "37023", "--decimal", ",", "-o", str(cal)]) == 0
+    out = tmp_path / "out.csv"
+    assert main(["apply", str(cal), str(comma), "--decimal", ",", "-o", str(out)]) == 0
+    assert out.read_text().splitlines()[0].endswith(";x_cal;y_cal;z_cal;f_cal")
+    report = tmp_path / "r.html"
+    assert main(["report", str(cal), str(piped), "--delimiter", "|", "-o", str(report)]) == 0
+    assert report.stat().st_size > 10_000
+    capsys.readouterr()
+    proc = subprocess.run(
+        [sys.executable, "-m", "seamag", "calibrate", str(piped), "--delimiter", "|", "--reference", "37023", "-v"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"seamag: {piped}: '|'-separated, header line 1; x, y, z = 'x', 'y', 'z' in nT (the default)" in proc.stderr
