@@ -166,3 +166,126 @@ def test_dask_local_cluster(dives, tmp_path):
     done = json.loads((out / "dive0.done.json").read_text())
     assert done["sha256"] == seamag.io.read_table(dives[0]).sha256
     np.testing.assert_allclose(done["row"]["rmse_after"], result.rows[0]["rmse_after"])
+
+
+# --- batch = calibrate over many files (issue 11) -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--method", "nope"], "unknown method"),
+        (["--method", "pso", "--population", "0"], "--population"),
+        (["--population", "10"], "method 'lm' takes no population"),
+        (["--method", "all"], "one method per file"),
+        (["--fix-matrix", "[[1,0],[0,1]]"], "3×3"),
+        (["--field-ned", "1,2"], "--field-ned"),
+        (["--reference", "37000", "--site", SITE, "--date", DATE], "not both"),
+    ],
+)
+def test_cli_batch_checks_every_option_once_before_any_file(dives, tmp_path, capsys, args, words):
+    out = tmp_path / "out"
+    code = main(["batch", *map(str, dives), "--out", str(out), *args])
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    assert words in err and len(err.strip().splitlines()) == 1  # one usage error, not one failure per file
+    assert not out.exists()  # before any work: not even the output folder
+
+
+def test_batch_takes_calibrates_options_and_honours_strict(tmp_path, capsys):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    write_table(folder / "tumble.csv", seamag.simulate("tumble", seed=4, duration_s=120).columns)
+    write_table(folder / "level.csv", seamag.simulate("level-spin", seed=4, duration_s=300).columns)
+    (folder / "windows.csv").write_text("start,end,action\n0,100,include\n")
+    inputs = [str(folder / "tumble.csv"), str(folder / "level.csv")]
+    common = ["--reference", "37023.26", "--windows", str(folder / "windows.csv"), "--drop-missing"]
+    out = tmp_path / "plain"
+    assert main(["batch", *inputs, "--out", str(out), *common, "--workers", "1"]) == 0
+    stdout, _ = capsys.readouterr()
+    summary = read_summary(out / "summary.csv")
+    # The level spin is written but not listed ok: the trust rule's reason is in its own column.
+    assert summary["tumble"]["status"] == "ok" and summary["tumble"]["trust"] == ""
+    assert summary["level"]["status"] == "untrusted" and "undetermined" in summary["level"]["trust"]
+    assert (out / "level.cal.json").is_file() and "untrusted" in stdout and "undetermined" in stdout
+    cal = seamag.load_calibration(out / "tumble.cal.json")
+    assert cal.provenance["input"]["windows"].endswith("windows.csv") and cal.metrics["n_samples"] == 1000
+    # --strict: the untrustworthy file fails with exit 4 and nothing of it is written.
+    out = tmp_path / "strict"
+    code = main(["batch", *inputs, "--out", str(out), *common, "--workers", "1", "--strict"])
+    _, err = capsys.readouterr()
+    assert code == 4, err
+    summary = read_summary(out / "summary.csv")
+    assert summary["level"]["status"] == "failed" and summary["level"]["exit_code"] == "4"
+    assert not (out / "level.cal.json").exists() and not (out / "level.corrected.csv").exists()
+    assert summary["tumble"]["status"] == "ok"
+
+
+def test_batch_without_reference_is_not_ok_and_stochastic_seeds_are_recorded(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for k in range(2):
+        write_table(folder / f"d{k}.csv", seamag.simulate("tumble", seed=20 + k, duration_s=60).columns)
+    result = batch(str(folder / "d*.csv"), out_dir=tmp_path / "est", workers=1)
+    assert {r["status"] for r in result.rows} == {"untrusted"} and result.exit_code == 0
+    assert all("no reference field" in r["trust"] for r in result.rows)
+    from seamag._workflow import CalibrateOptions
+
+    opts = CalibrateOptions(method="pso", population=12, iterations=6, reference=37023.26)
+    first = batch(str(folder / "d*.csv"), out_dir=tmp_path / "pso", workers=1, options=opts)
+    seeds = {r["seed"] for r in first.rows}
+    assert len(seeds) == 1 and isinstance(seeds.pop(), int)  # drawn once for the batch, recorded per file
+    seed = first.rows[0]["seed"]
+    cal = seamag.load_calibration(tmp_path / "pso" / "d0.cal.json")
+    assert cal.provenance["settings"]["seed"] == seed
+    # The recorded seed reproduces the file's calibration.
+    again = batch(
+        str(folder / "d0.csv"),
+        out_dir=tmp_path / "again",
+        workers=1,
+        options=opts.__class__(**{**opts.given(), "seed": seed}),
+    )
+    np.testing.assert_array_equal(seamag.load_calibration(tmp_path / "again" / "d0.cal.json").matrix, cal.matrix)
+    assert again.rows[0]["seed"] == seed
+    # A rerun without a seed draws another one, but the finished files are still finished.
+    assert {
+        r["status"] for r in batch(str(folder / "d*.csv"), out_dir=tmp_path / "pso", workers=1, options=opts).rows
+    } == {"skipped"}
+
+
+def test_batch_vector_method_uses_the_igrf_field_vector(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    write_table(folder / "t.csv", seamag.simulate("tumble", seed=7, duration_s=120).columns)
+    result = batch([folder / "t.csv"], out_dir=tmp_path / "out", site=SITE, date=DATE, method="vector", workers=1)
+    assert result.rows[0]["status"] == "ok", result.rows[0]
+    assert seamag.load_calibration(tmp_path / "out" / "t.cal.json").mode == "vector"
+
+
+def _python_blocks(markdown: str) -> list[str]:
+    blocks, inside, current = [], False, []
+    for line in markdown.splitlines():
+        if line.strip() == "```python":
+            inside, current = True, []
+        elif inside and line.strip() == "```":
+            inside = False
+            blocks.append("\n".join(current) + "\n")
+        elif inside:
+            current.append(line)
+    return blocks
+
+
+def test_docs_batch_python_example_runs_as_a_script(tmp_path):
+    """docs/batch.md's example, run as written in a fresh interpreter (spawn pool: it needs its __main__ guard)."""
+    import subprocess
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "batch.md"
+    script = next(b for b in _python_blocks(doc.read_text(encoding="utf-8")) if "__main__" in b)
+    (tmp_path / "dives").mkdir()
+    for k in range(2):
+        write_table(tmp_path / "dives" / f"dive{k}.csv", seamag.simulate("tumble", seed=30 + k, duration_s=60).columns)
+    (tmp_path / "example.py").write_text(script, encoding="utf-8")
+    run = subprocess.run([sys.executable, "example.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "calibrated" / "dive1.cal.json").is_file() and "2 ok" in run.stdout
