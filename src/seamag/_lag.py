@@ -37,7 +37,7 @@ __all__ = ["LagResult", "estimate_lag", "shift_attitude", "MAX_LAG_S"]
 #: Default half-width of the lag search (s).
 MAX_LAG_S = 2.0
 #: Points of the residual-vs-lag curve (for the report), either side of the estimate.
-CURVE_POINTS = 20
+CURVE_POINTS = 12
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,7 @@ class LagResult:
     curve_rmse: NDArray[np.float64]
     max_rate_deg_s: float
     warnings: tuple[str, ...] = field(default=())
+    spline: object = field(default=None, repr=False, compare=False)  # the attitude's RotationSpline
 
     def to_dict(self) -> dict:
         """The calibration's ``fit["lag"]`` block (JSON-ready)."""
@@ -106,7 +107,7 @@ def _spline(t: NDArray[np.float64], attitude: NDArray[np.float64]):
 
 
 def shift_attitude(
-    times: ArrayLike, attitude: ArrayLike, lag_s: float, keep: ArrayLike | None = None
+    times: ArrayLike, attitude: ArrayLike, lag_s: float, keep: ArrayLike | None = None, *, spline=None
 ) -> NDArray[np.float64]:
     """The attitude at ``t − τ`` (roll, pitch, heading in degrees) on the rows ``keep``.
 
@@ -120,6 +121,8 @@ def shift_attitude(
         ``τ`` (s; positive: the magnetometer is late).
     keep : array_like of bool, shape (n,), optional
         Rows to return (default: those with ``t − τ`` inside the record).
+    spline : RotationSpline, optional
+        The attitude's spline when already built (:attr:`LagResult.spline`).
 
     Returns
     -------
@@ -132,8 +135,17 @@ def shift_attitude(
     if keep is None:
         keep = (t - lag_s >= t[0]) & (t - lag_s <= t[-1])
     keep = np.asarray(keep, bool)
-    rot = _spline(t, att)(t[keep] - lag_s)
+    rot = (spline if spline is not None else _spline(t, att))(t[keep] - lag_s)
     return np.column_stack(attitude_from_rotations(rot))
+
+
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row-wise cross product of (n, 3) arrays (numpy's ``cross`` is several times slower)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 class _Profile:
@@ -144,6 +156,8 @@ class _Profile:
         self.spline = spline
         m = np.asarray(field_ned, dtype=float)
         self.m = m if m.ndim == 1 else m[keep]
+        self.r_knots = spline.rotations.as_matrix()
+        self.w_knots = np.einsum("nji,j->ni", self.r_knots, m) if m.ndim == 1 else None
         scale = float(np.mean(np.linalg.norm(b[keep], axis=1)))
         x = np.column_stack([b[keep] / scale, np.ones(int(keep.sum()))])
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])[:, None]
@@ -152,11 +166,31 @@ class _Profile:
         self.n = int(keep.sum())
 
     def reference(self, lag: float) -> NDArray[np.float64]:
-        """``C_nb(t − τ)ᵀ·m`` on the kept rows, (m, 3)."""
-        rot = self.spline(self.t - lag)
+        """``C_nb(t − τ)ᵀ·m`` on the kept rows, (m, 3).
+
+        The spline's value is ``R_k·exp([δ]×)`` (``R_k`` the attitude sample before ``t − τ``,
+        ``δ`` its cubic rotation vector), so ``C_nbᵀ·m = exp(−[δ]×)·(R_kᵀ·m)``: Rodrigues'
+        formula on arrays, instead of composing one scipy Rotation per sample (30× slower).
+        """
+        times = self.t - lag
+        sp = self.spline
+        delta = sp.interpolator(times)
+        k = np.clip(np.searchsorted(sp.times, times, side="right") - 1, 0, len(sp.times) - 2)
         if self.m.ndim == 1:
-            return rot.inv().apply(self.m)
-        return rot.inv().apply(self.m)
+            w = self.w_knots[k]
+        else:
+            w = np.einsum("nji,nj->ni", self.r_knots[k], self.m)
+        theta = np.sqrt(np.einsum("ni,ni->n", delta, delta))
+        small = theta < 1e-6
+        th = np.where(small, 1.0, theta)
+        a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(th) / th)
+        b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(th)) / th**2)
+        cross = _cross(delta, w)
+        out = _cross(delta, cross)
+        out *= b[:, None]
+        out -= a[:, None] * cross
+        out += w
+        return out
 
     def cost(self, lag: float) -> float:
         y = self.reference(lag)
@@ -199,6 +233,34 @@ def _xcorr_start(profile: _Profile, max_lag: float) -> float:
         if den < 0:
             start += float(0.5 * (y0 - y2) / den) * dt
     return start
+
+
+def _refine(cost, start: float, dt: float, bound: float, max_steps: int = 8):
+    """Newton steps on a parabola through three points of ``cost`` around ``start``.
+
+    Returns ``(τ, S(τ), S''(τ))``; steps are limited to one sample, and stop below 1e-5 of one.
+    ``S`` is smooth (a cubic rotation spline), so two or three steps reach the minimum.
+    """
+    tau = float(np.clip(start, -bound, bound))
+    h = 0.1 * dt
+    s0 = cost(tau)
+    curvature = 0.0
+    for _ in range(max_steps):
+        sp, sm = cost(tau + h), cost(tau - h)
+        curvature = (sp - 2 * s0 + sm) / (h * h)
+        if not curvature > 0:
+            return tau, s0, curvature
+        step = float(np.clip(-(sp - sm) / (2 * h) / curvature, -dt, dt))
+        new = float(np.clip(tau + step, -bound, bound))
+        s_new = cost(new)
+        if s_new > s0 and abs(step) > 1e-5 * dt:
+            h *= 0.5
+            continue
+        tau, s0 = new, min(s_new, s0) if s_new <= s0 else s0
+        if abs(step) < 1e-5 * dt:
+            break
+        h = max(min(h, 4 * abs(step)), 0.01 * dt)
+    return tau, s0, curvature
 
 
 def estimate_lag(
@@ -245,8 +307,6 @@ def estimate_lag(
     >>> abs(res.lag_s - 0.25) < 0.01
     True
     """
-    from scipy.optimize import minimize_scalar
-
     arr = np.asarray(b, dtype=float)
     n = arr.shape[0]
     att = np.asarray(attitude, dtype=float)
@@ -282,18 +342,12 @@ def estimate_lag(
     std = None
     if given is None:
         start = _xcorr_start(profile, max_lag_s)
-        lo, hi = max(start - 1.5 * dt, -max_lag_s), min(start + 1.5 * dt, max_lag_s)
-        opt = minimize_scalar(profile.cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt + 1e-9})
-        tau = float(opt.x)
-        if tau - lo < 0.01 * dt or hi - tau < 0.01 * dt:
+        tau, s_min, curvature = _refine(profile.cost, start, dt, max_lag_s)
+        if not curvature > 0 or abs(tau - start) > 1.5 * dt:
             # The start was off by more than a sample: search the whole window on the profile itself.
-            grid = np.linspace(-max_lag_s, max_lag_s, int(2 * max_lag_s / dt) * 2 + 1)
-            best = grid[int(np.argmin([profile.cost(g) for g in grid]))]
-            opt = minimize_scalar(profile.cost, bounds=(best - dt, best + dt), method="bounded")
-            tau = float(opt.x)
-        s_min = profile.cost(tau)
-        h = 0.05 * dt
-        curvature = (profile.cost(tau + h) - 2 * s_min + profile.cost(tau - h)) / (h * h)
+            grid = np.arange(-max_lag_s, max_lag_s + 1e-12, max(dt, max_lag_s / 200))
+            best = float(grid[int(np.argmin([profile.cost(g) for g in grid]))])
+            tau, s_min, curvature = _refine(profile.cost, best, dt, max_lag_s)
         sigma2 = s_min / dof
         std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
         if not std < 0.1 * dt:
@@ -308,7 +362,7 @@ def estimate_lag(
     curve = np.linspace(max(tau - half, -window), min(tau + half, window), 2 * CURVE_POINTS + 1)
     rmse = np.sqrt(np.maximum([profile.cost(c) for c in curve], 0.0) / (3 * profile.n))
     final_keep = (t - tau >= t[0]) & (t - tau <= t[-1])
-    return LagResult(tau, std, start, final_keep, curve, rmse, max_rate, tuple(warn))
+    return LagResult(tau, std, start, final_keep, curve, rmse, max_rate, tuple(warn), spline)
 
 
 def calibrate_with_lag(
@@ -354,7 +408,7 @@ def calibrate_with_lag(
     m = np.asarray(field_ned, dtype=float)
     res = estimate_lag(arr, att, times, m, lag=lag, max_lag_s=max_lag_s, weights=w, units=units)
     keep = res.keep
-    shifted = shift_attitude(times, att, res.lag_s, keep)
+    shifted = shift_attitude(times, att, res.lag_s, keep, spline=res.spline)
     cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep])
     fit = {**cal.fit, "lag": res.to_dict()}
     if res.lag_std_s is not None:
