@@ -21,12 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import calibrate
 from ._calibration import Calibration
 from ._igrf import igrf_reference
 from ._simulate import PAPER_DATE, PAPER_SITE, simulate
 from ._tables import format_comparison, format_summary
-from ._workflow import accepted_settings, corrected_columns
+from ._workflow import accepted_settings, calibrate_readings, corrected_columns
 from .estimators import METHODS
 from .estimators._base import _rms
 from .io import append_columns, atomic_write, plan_outputs, read_table, write_table
@@ -52,6 +51,8 @@ def run_demo(
     overwrite: bool = False,
     progress: Callable | None = None,
     step: Callable[[str], contextlib.AbstractContextManager] | None = None,
+    title: str | None = None,
+    meta: dict | None = None,
 ) -> str:
     """Run the demo into ``out_dir`` and return the summary text.
 
@@ -69,6 +70,8 @@ def run_demo(
     step : callable, optional
         ``step(message)`` → context manager around each other long step (simulating,
         writing, rendering the report).
+    title, meta : optional
+        The report's title and metadata fields (``--title``, ``--meta``).
     """
     progress = progress or _no_progress
     step = step or _no_step
@@ -111,8 +114,11 @@ def run_demo(
             with progress(method, "nT", total_it) as callback:
                 if callback is not None and "callback" in accepted:
                     settings["callback"] = callback
-                c = calibrate(survey_in.b, reference=total, method=method, provenance=provenance, **settings)
-            results.append(c.with_updates(reference={**c.reference, **ref_info}))
+                c = calibrate_readings(
+                    survey_in.b, reference=total, reference_info=ref_info, method=method, provenance=provenance,
+                    **settings,
+                )  # fmt: skip
+            results.append(c)
     cal = results[0]
     cal.save(names["cal"], overwrite=overwrite)
 
@@ -166,8 +172,27 @@ def run_demo(
             reference=total,
             t_s=survey_in.t_s,
             attitude=survey_in.attitude,
-            title="seamag demo — the paper's dive (simulated paper-spin)",
+            title=title or "seamag demo — the paper's dive (simulated paper-spin)",
             input_name=names["spin"].name,
+            input_info={"sha256": survey_in.sha256, "rows": survey_in.n_rows_read, "path": str(names["spin"])},
+            calibration_files=[names["cal"]] + [None] * (len(results) - 1),
+            meta=meta,
+            noise=noise_floor,
+            checks=[
+                {
+                    "name": "simulated survey lines",
+                    "what": "pitch ±6.0°, roll ±4.0°",
+                    "rmse": _rms(cal_err),
+                    "true_rmse": _rms(true_err),
+                    "outside_manoeuvre": False,
+                },
+                {
+                    "name": "a simulated tumble",
+                    "what": "pitch ±85°, roll ±180°",
+                    "rmse": _rms(tumble_err),
+                    "true_rmse": _rms(tumble_true),
+                },
+            ],
             overwrite=overwrite,
         )
     text = "\n".join(lines)

@@ -110,7 +110,7 @@ def status_word(cal) -> str:
 
 
 def format_comparison(results, label: str) -> str:
-    """One line per method (``--method all``); the status wraps under its column, never cut mid-word."""
+    """One line per method (``--method all``); a long status continues on indented lines, never cut mid-word."""
     u, d = results[0].units, decimals(results[0])
     lines = [f"method comparison — {label} (rmse of |B| − F, {u})"]
     lines.append(
@@ -125,9 +125,17 @@ def format_comparison(results, label: str) -> str:
             f"{c.method:<22}{m['rmse_before']:12.{d}f}{m['rmse_after']:12.{d}f}{red:10.1f}%"
             f"{m['max_abs_error_after']:17.{d}f}{c.fit.get('elapsed_s', 0.0):10.2f}  "
         )
-        status = textwrap.wrap(status_word(c), width=max(20, width() - indent), break_long_words=False) or [""]
-        lines.append(cells + status[0])
-        lines += [" " * indent + more for more in status[1:]]
+        # The status continues on indented full-width lines, broken between words only.
+        status = textwrap.wrap(
+            status_word(c),
+            width=max(indent + 20, width()),
+            initial_indent=" " * indent,
+            subsequent_indent="    ",
+            break_long_words=False,
+            break_on_hyphens=False,
+        ) or [""]
+        lines.append(cells + status[0].lstrip())
+        lines += status[1:]
     return "\n".join(lines)
 
 

@@ -799,6 +799,42 @@ def fit_file(
     return fit
 
 
+def calibrate_readings(
+    b: np.ndarray,
+    *,
+    reference: float | np.ndarray | None,
+    reference_info: dict,
+    method: str = "lm",
+    units: str = "nT",
+    provenance: dict | None = None,
+    **settings: Any,
+):
+    """:func:`seamag.calibrate` on readings that come from no file (``live``, ``demo``), with the reference record.
+
+    Parameters
+    ----------
+    b : ndarray, shape (n, 3)
+        Readings, ``units``.
+    reference, reference_info
+        From :func:`reference_from_options` (already in ``units``).
+    method, units, provenance, **settings
+        As :func:`seamag.calibrate`.
+
+    Returns
+    -------
+    Calibration
+        Its ``reference`` is the record of where the reference came from (IGRF site and date…).
+    """
+    from ._calibrate import calibrate
+
+    _check_magnitudes("the readings", np.asarray(b, dtype=float))
+    run = _guarded("the readings", calibrate)
+    cal = run(b, reference=reference, method=method, units=units, provenance=provenance, **settings)
+    if reference_info.get("kind") != "estimated":
+        cal = cal.with_updates(reference={**cal.reference, **reference_info})
+    return cal
+
+
 def _check_magnitudes(path: str, b: np.ndarray) -> None:
     """Readings so large that their squares overflow (1e300) cannot be calibrated: a data error, not a crash."""
     with np.errstate(over="ignore", invalid="ignore"):

@@ -19,7 +19,7 @@ import sys
 
 import click
 
-from . import _acquisition, _apply, _batch, _calibrate, _demo, _igrf, _report, _simulate  # noqa: F401 (commands)
+from . import _acquisition, _apply, _batch, _calibrate, _demo, _igrf, _live, _report, _simulate  # noqa: F401
 from ._app import StdoutClosed, cli
 
 __all__ = ["main", "cli"]

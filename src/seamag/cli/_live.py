@@ -1,0 +1,197 @@
+"""``seamag live``: calibrate from the MCU's serial stream while the vehicle turns."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import sys
+
+import click
+
+from ._app import cli
+from ._options import json_option, overwrite_option, quiet_from, reference_options, verbosity_options
+
+log = logging.getLogger("seamag")
+
+_CONFIG_HELP = "Sensor file (JSON, see seamag/data/sensor_example.json). Default: the nominal sensor."
+
+
+@cli.command()
+@click.option("--port", required=True, metavar="DEVICE", help="Serial port (/dev/ttyUSB0, COM3) or a pyserial URL.")
+@click.option("--baud", type=click.IntRange(min=1), default=115200, show_default=True, help="Baud rate.")
+@click.option(
+    "--record",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Append every raw byte received to this file (convert it later with seamag convert).",
+)
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None, help=_CONFIG_HELP)
+@reference_options
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Stop after this many seconds (default: until the port closes or Ctrl-C).",
+)
+@click.option("--stop-when-converged", is_flag=True, help="Stop as soon as the stopping rule holds.")
+@click.option(
+    "--coverage",
+    "coverage_target",
+    type=click.FloatRange(0, 1),
+    default=0.5,
+    show_default=True,
+    help="Stopping rule: fraction of the 72 direction cells to visit.",
+)
+@click.option(
+    "--stable-nt",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Stopping rule: largest change of the estimate over the last 10 s of data, nT.",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="At the end, calibrate all received data (batch lm) and write the calibration here.",
+)
+@json_option
+@overwrite_option
+@verbosity_options
+@click.pass_context
+def live(ctx, port, baud, record, config_path, reference, site, date, duration, stop_when_converged, coverage_target,
+         stable_nt, output, as_json, overwrite):  # fmt: skip
+    """Calibrate live from the MCU's serial stream while the vehicle turns.
+
+    Records the raw bytes (--record) before decoding them, shows the attitude
+    coverage and a running (recursive least-squares ellipsoid) calibration,
+    and says when the manoeuvre has covered enough to stop. Results go to
+    stdout at the end; progress to stderr.
+
+    Example: seamag live --port /dev/ttyUSB0 --record dive3.bin --reference 36141 -o dive3.cal.json
+    """
+    from .._workflow import reference_from_options
+    from ..acquisition import load_sensor_config
+    from ..acquisition._live import LiveCalibration, StopRule, run_live
+    from ..errors import InputDataError, UsageError
+    from ..io import plan_outputs
+
+    try:
+        import serial
+    except ImportError:
+        raise UsageError("seamag live needs pyserial: pip install 'seamag[serial]'") from None
+    plan_outputs(inputs=[config_path, port], outputs=[record, output], overwrite=overwrite)
+    ref_value, ref_info = reference_from_options(reference, site, date)
+    session = LiveCalibration(
+        load_sensor_config(config_path),
+        reference=ref_value,
+        rule=StopRule(coverage=coverage_target, stable_nt=stable_nt),
+    )
+    try:
+        conn = serial.serial_for_url(port, baudrate=baud, timeout=0.05)
+    except (serial.SerialException, ValueError) as exc:
+        raise UsageError(f"--port {port}: cannot open the port ({exc})") from None
+    if record is None:
+        log.warning("no --record: the raw stream is not kept")
+    # The recording is created once the port is open (no empty file for a port that failed).
+    with contextlib.closing(conn), _recording(record, overwrite) as rec, _display(ctx) as (progress, interval):
+        reason = run_live(
+            conn.read, session, record=rec, duration_s=duration, stop_when_converged=stop_when_converged,
+            on_progress=progress, progress_interval_s=interval,
+        )  # fmt: skip
+    status = session.status()
+    if not quiet_from(ctx):
+        click.echo(f"seamag: stopped ({reason}); {status.stats.summary()}", err=True)
+    if status.samples == 0:
+        raise InputDataError(
+            f"--port {port}: no valid frame in {status.stats.bytes_in} bytes received; "
+            "check --baud and that the MCU sends seamag frames (docs/acquisition.md)"
+        )
+    result, text = _live_summary(status, reason, record)
+    if output is not None:
+        _final_calibration(session, status, port, record, ref_value, ref_info, output, overwrite, result, text)
+    click.echo(json.dumps(result, indent=2, allow_nan=False) if as_json else "\n".join(text))
+
+
+@contextlib.contextmanager
+def _recording(record, overwrite: bool):
+    """The raw-byte recording (None without ``--record``), closed at the end whatever happens."""
+    if record is None:
+        yield None
+        return
+    with open(record, "wb" if overwrite else "xb") as fh:
+        yield fh
+
+
+@contextlib.contextmanager
+def _display(ctx):
+    """(progress callback or None, seconds between updates): a rich panel on a terminal, lines otherwise."""
+    from ..acquisition._live import format_status
+
+    if quiet_from(ctx):
+        yield None, 1.0
+    elif sys.stderr.isatty():
+        from rich.console import Console
+        from rich.live import Live
+
+        with Live(console=Console(stderr=True), refresh_per_second=4) as display:
+            yield (lambda s: display.update(_rich_view(s))), 0.25
+    else:
+        yield (lambda s: click.echo("seamag: " + format_status(s), err=True)), 1.0
+
+
+def _live_summary(status, reason: str, record) -> tuple[dict, list[str]]:
+    result = {"stop_reason": reason, "record": record, "live": status.to_dict()}
+    text = [f"seamag live: {status.samples} samples, coverage {100 * status.coverage:.0f} %: {status.message}"]
+    if status.offset is not None:
+        text.append("live offset h     " + "  ".join(f"{v:10.2f}" for v in status.offset) + "  nT")
+    return result, text
+
+
+def _final_calibration(session, status, port, record, ref_value, ref_info, output, overwrite, result, text) -> None:
+    """``-o``: all received data calibrated by lm (the workflow's one path), judged, written, compared with live."""
+    import numpy as np
+
+    from .._tables import wrap
+    from .._workflow import calibrate_readings, judge
+
+    b = session.b
+    source = {"kind": "serial", "port": port, "record": record, "samples_used": int(b.shape[0])}
+    source["decode"] = status.stats.to_dict()
+    provenance = {"input": source, "command": "seamag " + " ".join(sys.argv[1:])}
+    cal = calibrate_readings(b, reference=ref_value, reference_info=ref_info, provenance=provenance)
+    verdict = judge([cal], strict=False)
+    if verdict.problems:  # refused: outside the physical region
+        text.append(f"batch lm: not written — {verdict.message}")
+        result["batch"] = cal.summary()
+        return
+    cal.save(output, overwrite=overwrite)
+    result["batch"] = cal.summary()
+    if status.matrix is not None:
+        diff = np.linalg.norm(cal.apply(b) - (b - status.offset) @ status.matrix.T, axis=1)
+        result["live_vs_batch_max_nt"] = float(diff.max())
+        text.append(f"live vs batch lm: largest difference of corrected vectors {diff.max():.2f} nT")
+    text.append(f"batch lm: rmse |B|-F {cal.rmse_before:.2f} -> {cal.rmse_after:.2f} nT; wrote {output}")
+    text += [wrap(w) for w in cal.warnings]
+
+
+def _rich_view(s):
+    from rich.table import Table
+
+    table = Table(show_header=False, box=None, title="seamag live")
+    bar = "█" * int(round(20 * s.coverage)) + "·" * (20 - int(round(20 * s.coverage)))
+    table.add_row("samples", f"{s.samples}  ({s.span_s:.0f} s of data)")
+    table.add_row("coverage", f"{bar} {100 * s.coverage:.0f} %  ({s.cells_hit}/72 cells)")
+    if s.offset is not None:
+        table.add_row("offset h", "  ".join(f"{v:9.1f}" for v in s.offset) + "  nT")
+        table.add_row("diag W", "  ".join(f"{v:9.5f}" for v in s.matrix.diagonal()))
+        change = f"{s.change_nt:.2f} nT" if s.change_nt != float("inf") else "(after a full window)"
+        table.add_row("change", f"{change} over the last 10 s of data")
+    table.add_row(
+        "frames",
+        f"dropped {s.stats.dropped}, corrupt {s.stats.corrupt}, out of sequence {s.stats.out_of_sequence}",
+    )
+    table.add_row("status", s.message)
+    return table
