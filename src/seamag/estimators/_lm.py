@@ -101,6 +101,7 @@ def levenberg_marquardt(
     penalty: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     callback: Callable[[int, NDArray[np.float64], float], None] | None = None,
     need_jacobian: bool = True,
+    mu0: float = 1e-3,
 ) -> LMResult:
     """Minimise ``Σ w_i r_i(θ)² [+ (θ − μ)ᵀP(θ − μ)]`` by Levenberg–Marquardt with Marquardt scaling.
 
@@ -137,6 +138,10 @@ def levenberg_marquardt(
     need_jacobian : bool
         Return the Jacobian at the solution (``LMResult.jac``); callers that
         recompute what they need (the estimator classes) pass False.
+    mu0 : float
+        Initial damping (relative to ``diag(JᵀWJ)``). A start already at the
+        minimum of a subset takes a smaller one: with weakly determined terms a
+        damping of 1e-3 crawls along them, a factor 3 per step.
 
     Notes
     -----
@@ -224,7 +229,7 @@ def levenberg_marquardt(
     nfev = 1
     history = {"cost": [cost]}
     diag_floor = 1e-12 * max(float(np.max(np.diag(a))), 1e-300)
-    mu = 1e-3
+    mu = float(mu0)
     nu = 2.0
     status = 0
     nit = 0
@@ -438,6 +443,10 @@ class LMCalibrator(ScalarEstimator):
             nfev, nit = sub.nfev, sub.nit
             if sub.status >= 0:
                 theta0 = sub.x
+        if nfev and sub.status > 0 and problem.n_params != N_PARAMS:
+            # State/temperature terms (issue 13): the subset's minimum is a Gauss–Newton start for the full
+            # record; the default damping would crawl along their weak directions (8 steps instead of 2).
+            settings["mu0"] = 1e-6
         res = levenberg_marquardt(problem, theta0, callback=callback, **settings)
         if nfev:
             # The subset iterations' costs, scaled to the full record, come first in the history.
