@@ -64,6 +64,7 @@ def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, a
     opts = CalibrateOptions.from_mapping(options)
     plan = prepare(opts, n_inputs=len(inputs))
     outputs = _plan(plan, inputs, output, report_path, overwrite)
+    _refuse_unused(plan, report_path, convergence_axis, show_table1)
     if plan.joint:
         return _calibrate_joint(plan, inputs, output, overwrite, as_json)
     fit = fit_file(plan, inputs[0], progress=progress_factory(ctx))
@@ -106,6 +107,16 @@ def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
         inputs=[*inputs, opts.windows, opts.prior, matrix_file], outputs=[*outputs, report_path], overwrite=overwrite
     )
     return outputs
+
+
+def _refuse_unused(plan, report_path, convergence_axis, show_table1) -> None:
+    """Options that would change nothing here are refused by name, never silently ignored."""
+    from ..errors import UsageError
+
+    if convergence_axis != "iterations" and report_path is None:
+        raise UsageError("--convergence-axis sets the report's Fig. 10/11 axis: it goes with --report FILE")
+    if show_table1 and len(plan.methods) < 2:
+        raise UsageError("--table1 prints the method comparison's Table-1 sample: it goes with --method all")
 
 
 def _write_calibrations(fit, outputs, verdict, overwrite) -> list[str]:
