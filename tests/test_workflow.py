@@ -178,6 +178,8 @@ def test_huge_values_are_bad_data_not_a_crash(capsys, tmp_path):
         ["simulate", "tumble", "-o", "{t}/s.csv", "--rate", "-1"],
         ["calibrate", "{d}", "--f-scale", "inf"],
         ["igrf", "--lat", "nan", "--lon", "0", "--date", DATE],
+        ["calibrate", "{d}", "--convergence-axis", "evaluations"],  # changes nothing without --report
+        ["calibrate", "{d}", "--table1"],  # changes nothing with one method
     ],
 )
 def test_bad_options_are_usage_errors(capsys, dives, tmp_path, args):
