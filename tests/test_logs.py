@@ -648,3 +648,26 @@ def test_ulog_real_px4_log(tmp_path, capsys):
     # The second magnetometer by --streams.
     assert main(["convert", str(src), "-o", str(tmp_path / "m1.csv"), "--streams", "mag=sensor_mag:1"]) == 0
     assert not np.allclose(read_table(tmp_path / "m1.csv").b, survey.b)
+
+
+def test_synchronise_drops_samples_in_gaps_and_outside_streams():
+    from seamag.io.logs import LogRecord, Stream
+    from seamag.io.logs._record import synchronise
+
+    t_mag = np.arange(0.0, 20.0, 0.1)
+    mag = Stream("mag", t_mag, {a: np.full(t_mag.size, 1.0) for a in "xyz"})
+    # attitude at 20 Hz from 1 s on, with a 3 s hole at 10–13 s; heading crosses north
+    t_att = np.arange(1.0, 20.0, 0.05)
+    t_att = t_att[(t_att < 10.0) | (t_att > 13.0)]
+    heading = np.mod(350.0 + 2.0 * t_att, 360.0)
+    att = Stream("att", t_att, {"roll": 0 * t_att, "pitch": 0 * t_att, "heading": heading})
+    bat = Stream("bat", np.arange(0.0, 18.0, 1.0), {"bat_current_A": np.arange(18.0)})
+    cols, notes = synchronise(LogRecord("x", "test", mag, attitude=att, states=[bat]))
+    t = cols["t"]
+    assert t.min() >= 1.0 and t.max() <= 17.0
+    assert not np.any((t > 10.0) & (t < 13.0))  # inside the gap: dropped, not bridged
+    np.testing.assert_allclose(cols["bat_current_A"], t, atol=1e-12)
+    expect = np.mod(350.0 + 2.0 * t, 360.0)
+    d = (cols["heading"] - expect + 180) % 360 - 180
+    assert np.abs(d).max() < 1e-9  # across 359 -> 0 without passing through 180
+    assert any("gap" in n for n in notes)

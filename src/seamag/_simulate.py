@@ -45,9 +45,10 @@ convention).
 Every scenario uses the sensor errors of the paper's worked example, eq.
 (4)–(7) (misalignment [1.2, −1.4, 0.3]°, non-orthogonality α, β, γ = 1.2°,
 1.4°, 0.3°, scale [1.12, 1.01, 0.96]), a hard iron ``H_hard = [420, −260,
-610] nT`` and white noise of 3 nT per axis; the Earth's field is the IGRF-14
-vector at the site and date (2019-01-01), constant in time for the hovering
-scenarios and following the track for ``survey``. Raw total-field errors are
+610] nT`` and white noise of 3 nT per axis (1.5 nT in ``thrusters`` and
+``descent``); the Earth's field is the IGRF-14 vector at the site and date
+(2019-01-01), constant in time for the hovering scenarios and following the
+track for ``survey`` and ``descent``. Raw total-field errors are
 thousands of nT, far above Table 1's 96–292 nT: the paper's errors are
 after its system's own pre-scaling, ours are the full eq. (4)–(7) errors.
 """

@@ -394,6 +394,8 @@ def read_parquet(path: str, *, streams: dict[str, str] | None = None) -> LogReco
         if k.encode() in meta:
             c.rate_hz = float(meta[k.encode()])
     for name, col in zip(table.column_names, table.columns):
+        if name.startswith("__index_level_"):  # pandas' written index: row numbers, not data
+            continue
         typ = col.type
         if pa.types.is_timestamp(typ):
             c.arrays[name] = col.to_numpy().astype("datetime64[ns]")
