@@ -1,57 +1,57 @@
-"""The HTML report: content, self-containment, size, the CLI command, and a real browser."""
+"""The HTML report: content, verdicts, numbers, downloads, self-containment, size, the CLI command.
+
+The page in a real browser (phone width, print, screenshots) is tests/test_report_browser.py;
+the swing table's coefficients are tests/test_report_swing.py.
+"""
 
 from __future__ import annotations
 
+import base64
+import html
 import inspect
 import io
+import json
 import re
-import shutil
-import subprocess
 import warnings
 from html.parser import HTMLParser
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 import pytest
 
 import seamag
+from seamag._igrf import igrf_reference
+from seamag._simulate import PAPER_DATE, PAPER_SITE
+from seamag._trust import trust_problems
 from seamag.cli import main
 from seamag.cli._progress import progress, progress_enabled, status
-from seamag.errors import OutputExistsError
-from seamag.report import render_report, write_report
+from seamag.errors import OutputExistsError, UsageError
+from seamag.report import parse_meta, render_report, write_report
 from seamag.report._analysis import coverage_counts, envelope, table_indices
+from seamag.report._format import Numbers, insignificant_numbers
+from seamag.report._palette import method_style
 
 ROOT = Path(__file__).resolve().parents[1]
-ARTIFACTS = ROOT / "test-artifacts"
-FIGURES = ("total-field", "rmse-iterations", "relative-error-iterations", "residual-heading", "sphere", "coverage")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--hide-scrollbars",
-]
+SUNSIDED = ROOT / "tests" / "data" / "sunsided_hmc5883l_full_sphere" / "mag.csv"
+FIGURES = (
+    "total-field",
+    "convergence",
+    "residual-heading",
+    "heading-deviation",
+    "residual-histogram",
+    "sphere",
+    "coverage",
+)
 
 
-def _calibrate(b, f, method, **settings):
+def _calibrate(b, f, method, units="nT", **settings):
     accepted = set(inspect.signature(seamag.METHODS[method].__init__).parameters)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return seamag.calibrate(b, reference=f, method=method, **{k: v for k, v in settings.items() if k in accepted})
-
-
-def _calibrations(sim):
-    """lm, a short lm, and one more method when one is there (stochastic ones kept small)."""
-    cals = [_calibrate(sim.b_raw, sim.reference, "lm"), _calibrate(sim.b_raw, sim.reference, "lm", max_iterations=8)]
-    for name in ("psoga", "pso", "ga", "ellipsoid-segmented", "ellipsoid"):
-        if name in seamag.METHODS:
-            cals.append(_calibrate(sim.b_raw, sim.reference, name, population=20, iterations=15, seed=0))
-            break
-    return cals
+        return seamag.calibrate(
+            b, reference=f, method=method, units=units, **{k: v for k, v in settings.items() if k in accepted}
+        )
 
 
 def _record(sim) -> dict:
@@ -59,29 +59,43 @@ def _record(sim) -> dict:
     return {"b_raw": sim.b_raw, "reference": sim.reference, "t_s": sim.columns["t"], "attitude": sim.attitude}
 
 
+def _igrf_cals(sim, methods=("lm",), **settings):
+    """Calibrations against the IGRF at the paper's site, with its field vector (as --site gives)."""
+    total, info = igrf_reference(*PAPER_SITE, PAPER_DATE)
+    out = []
+    for m in methods:
+        c = _calibrate(sim.b_raw, total, m, **settings)
+        out.append(c.with_updates(reference={**c.reference, **info}))
+    return out, total
+
+
 @pytest.fixture(scope="module")
 def spin():
-    return seamag.simulate("paper-spin", seed=0, duration_s=240.0)
+    return seamag.simulate("paper-spin", seed=0, duration_s=300.0)
 
 
 @pytest.fixture(scope="module")
 def spin_cals(spin):
-    return _calibrations(spin)
+    cals, _ = _igrf_cals(spin, ("lm", "ga"), population=20, iterations=15, seed=0)
+    return cals
 
 
 class _Tables(HTMLParser):
-    """Rows per table id and every src/href attribute."""
+    """Rows per table id, every src/href attribute, and the download links."""
 
     def __init__(self):
         super().__init__()
         self.rows: dict[str, int] = {}
         self.links: list[str] = []
         self.images: list[str] = []
+        self.downloads: dict[str, str] = {}
         self._table: list[str] = []
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
         self.links += [v for k, v in attrs if k in ("src", "href") and v]
+        if tag == "a" and "download" in a:
+            self.downloads[a["download"]] = a["href"]
         if tag == "img":
             self.images.append(a.get("id", ""))
         if tag == "table":
@@ -100,6 +114,17 @@ def _parse(text: str) -> _Tables:
     return p
 
 
+def _decode(uri: str) -> str:
+    head, _, data = uri.partition(",")
+    return base64.b64decode(data).decode() if head.endswith(";base64") else unquote(data)
+
+
+def _visible_text(page: str) -> str:
+    """The page's text without markup, styles, literal code (settings, times, versions) and the copy block."""
+    t = re.sub(r"<style>.*?</style>|<code>.*?</code>|<pre[^>]*>.*?</pre>", " ", page, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", " ", t))
+
+
 def _assert_self_contained(text: str) -> None:
     p = _parse(text)
     outside = [v for v in p.links if not (v.startswith("data:") or v.startswith("#"))]
@@ -110,46 +135,157 @@ def _assert_self_contained(text: str) -> None:
     assert "default-src 'none'" in text  # and the browser would refuse any fetch
 
 
-# --- fast tests (no browser) ----------------------------------------------------------------------
+# --- numbers ------------------------------------------------------------------------------------
+def test_numbers_follow_the_data_magnitude():
+    g, n = Numbers("gauss", 0.532), Numbers("nT", 37023.3)
+    assert (g.value(0.53203296), g.error(0.0024511), g.error(0.0805)) == ("0.532033", "0.00245", "0.0805")
+    assert (n.value(37023.26), n.error(3.0949), n.error(1817.7)) == ("37023.3", "3.09", "1818")
+    assert n.pm(889.66, 7.26) == "889.7 ± 7.3" and n.pm(0.893792, 0.0000123, dimensionless=True) == (
+        "0.893792 ± 0.000012"
+    )
+    assert g.pm(0.0123456, None) == "0.012346"  # no ± where none is valid
+    assert insignificant_numbers("0.00 gauss, 0.0, 1 gauss, 2.0 %, 17 %, 000 heading, 3 of 4") == [
+        "0.00 gauss",
+        "0.0",
+        "1 gauss",
+    ]
+
+
+def test_method_styles_are_fixed_by_name_and_colour_blind_safe():
+    names = ["lm", "ellipsoid", "ellipsoid-segmented", "pso", "ga", "psoga", "vector"]
+    styles = [method_style(n) for n in names]
+    assert [method_style(n) for n in reversed(names)] == list(reversed(styles))  # not by position
+    assert len({s.color for s in styles}) == len(names)
+    assert len({s.marker for s in styles}) == len(names) and len({str(s.dash) for s in styles}) == len(names)
+
+    # Deuteranopia (Machado, Oliveira & Fernandes 2009, severity 1) on linear RGB: pso, ga and psoga
+    # (three identical olive lines once) stay apart.
+    m = np.array([[0.367322, 0.860646, -0.227968], [0.280085, 0.672501, 0.047413], [-0.01182, 0.04294, 0.968881]])
+
+    def seen(hex_colour):
+        c = np.array([int(hex_colour[i : i + 2], 16) / 255 for i in (1, 3, 5)])
+        lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+        return m @ lin
+
+    trio = [seen(method_style(n).color) for n in ("pso", "ga", "psoga")]
+    gaps = [np.linalg.norm(a - b) for i, a in enumerate(trio) for b in trio[i + 1 :]]
+    assert min(gaps) > 0.1, gaps
+
+
+# --- verdicts -----------------------------------------------------------------------------------
+def test_real_gauss_recording_selects_lm_and_accepts():
+    """The issue's case: lm converged cleanly, the segmented fit failed; the card says accept lm, in gauss."""
+    survey = seamag.io.read_table(SUNSIDED)
+    assert survey.units == "gauss"
+    cals = [
+        _calibrate(survey.b, None, m, units=survey.units, population=20, iterations=15, seed=0)
+        for m in ("ellipsoid-segmented", "ellipsoid", "lm", "psoga")
+    ]
+    rep = render_report(b_raw=survey.b, calibrations=cals, reference=None, t_s=survey.t_s, input_name="mag.csv")
+    assert rep.verdict.decision == "accept" and rep.verdict.selected == "lm"
+    assert rep.selected.method == "lm" and trust_problems(rep.selected) == []
+    seg = rep.verdicts[0]
+    assert seg.state == "failed" and not seg.selectable and "stitched" in seg.words
+    card = re.search(r'<section id="verdict".*?</section>', rep.html, re.S).group(0)
+    assert 'data-decision="accept"' in card and "Accept lm" in card and "gauss" in card
+    assert "within the noise, lm" in card  # ellipsoid's 0.1 % lower in-sample RMSE does not win
+    text = _visible_text(rep.html)
+    assert not insignificant_numbers(text), insignificant_numbers(text)[:10]
+    assert "0.00 gauss" not in text and "radius 1 gauss" not in text
+
+
+def test_paper_spin_card_is_not_valid_beyond_the_manoeuvres_tilt(spin, spin_cals):
+    rep = render_report(calibrations=spin_cals, input_name="spin.csv", **_record(spin))
+    v = rep.verdict
+    assert v.decision == "use with care" and v.selected == "lm"
+    assert "not valid beyond the manoeuvre's tilt" in v.headline and "±10° of tilt" in v.headline
+    assert v.valid_beyond_manoeuvre is False and v.manoeuvre_tilt_deg < 5
+    assert v.predicted["pitch_deg"] == 10 and v.predicted["total_std_max"] > 2 * spin_cals[0].rmse_after
+    card = re.search(r'<section id="verdict".*?</section>', rep.html, re.S).group(0)
+    assert Numbers("nT", 37000).error(v.predicted["total_std_max"]) in card
+    # The verdict download is the card as JSON; the calibration download is the selected file.
+    links = _parse(rep.html).downloads
+    doc = json.loads(_decode(links["verdict.json"]))
+    assert doc["decision"] == v.decision and doc["selected"] == "lm" and doc["state"] == spin_cals[0].fit["state"]
+    assert doc["trust_problems"] == trust_problems(spin_cals[0])
+    cal = seamag.Calibration.from_dict(json.loads(_decode(links["lm.cal.json"])))
+    assert np.allclose(cal.matrix, spin_cals[0].matrix) and np.allclose(cal.offset, spin_cals[0].offset)
+
+
+def test_budget_spent_above_the_optimum_says_so_and_hides_its_sigma():
+    sim = seamag.simulate("tumble", seed=3, duration_s=120.0)
+    cals = [
+        _calibrate(sim.b_raw, sim.reference, "lm"),
+        _calibrate(sim.b_raw, sim.reference, "ga", population=12, iterations=5, seed=0),
+    ]
+    assert cals[1].fit["state"] == "budget-spent" and cals[1].rmse_after > 1.05 * cals[0].rmse_after
+    rep = render_report(calibrations=cals, **_record(sim))
+    lm, ga = rep.verdicts
+    assert lm.level == "ok" and lm.words == "converged"
+    assert ga.words == "budget spent above the optimum" and ga.level == "care" and not ga.std_valid
+    assert rep.verdict.selected == "lm" and rep.verdict.decision == "accept"
+    row = re.search(r"offset h<sub>x</sub>.*?</tr>", rep.html, re.S).group(0)
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+    assert cells[0] == "nT" and "±" in cells[1] and "±" not in cells[2]  # lm's σ shown, ga's not
+
+
+def test_no_applicable_calibration_rejects():
+    sim = seamag.simulate("paper-spin", seed=0, duration_s=120.0)
+    cal = _calibrate(sim.b_raw, sim.reference, "lm")
+    failed = cal.with_updates(fit={**cal.fit, "status": -1, "state": "failed", "message": "test: no estimate"})
+    rep = render_report(calibrations=[failed], **_record(sim))
+    assert rep.verdict.decision == "reject" and rep.verdict.selected is None
+    assert "no calibration from this record can be applied" in rep.verdict.headline
+
+
+# --- the page -----------------------------------------------------------------------------------
 def test_hour_long_record_stays_small_and_complete():
-    """36,000 samples (1 h at 10 Hz): every figure, full tables, self-contained, under 3 MB."""
+    """36,000 samples (1 h at 10 Hz): every figure, the tables, downloads, self-contained, under 3 MB."""
     sim = seamag.simulate("paper-spin", seed=1)
     assert sim.b_raw.shape == (36_000, 3)
-    cals = [_calibrate(sim.b_raw, sim.reference, "lm"), _calibrate(sim.b_raw, sim.reference, "lm", max_iterations=5)]
-    rep = render_report(calibrations=cals, input_name="dive.csv", **_record(sim))
+    cals, _ = _igrf_cals(sim, ("lm",))
+    cals.append(_calibrate(sim.b_raw, sim.reference, "lm", max_iterations=5))
+    rep = render_report(calibrations=cals, input_name="dive.csv", meta={"vehicle": "AUV-3"}, **_record(sim))
     size = len(rep.html.encode())
     assert size < 3_000_000, f"page is {size / 1e6:.2f} MB"
     _assert_self_contained(rep.html)
     p = _parse(rep.html)
-    assert set(rep.figures) == set(FIGURES)
+    assert list(rep.figures) == list(FIGURES)
     assert [f"img-{k}" for k in FIGURES] == p.images
     assert p.rows["table1"] == 1 + 360  # header + one row per 10 s (0 … 3590 s)
-    assert p.rows["comparison"] == 1 + 2
-    assert p.rows["parameters"] > 20 and p.rows["provenance"] > 8
+    assert p.rows["table1-print"] == 1 + 24  # the printed summary
+    assert p.rows["comparison"] == 1 + 2 and p.rows["swing"] == 1 + 24
+    assert p.rows["parameters"] > 20 and p.rows["provenance"] > 8 and p.rows["scorecard"] == 1 + 5
+    residuals = _decode(p.downloads["residuals.csv"]).splitlines()
+    assert len(residuals) == 1 + 36_000 and residuals[0].startswith("t_s,error_raw_nT,error_lm")
+    assert len(_decode(p.downloads["table1.csv"]).splitlines()) == 1 + 360
     text = rep.html
-    for key in ("dive.csv", "heading column of the attitude", "of 72 cells are covered", "paper's Fig. 10"):
+    for key in ("dive.csv", "AUV-3", "heading column of the attitude", "of 72 cells hold", "paper's Fig. 10"):
         assert key in text, key
 
 
 def test_without_time_attitude_or_history():
     """A bare record and a result without iterations still give a full page, saying what is missing."""
-    sim = seamag.simulate("tumble", seed=2)
+    sim = seamag.simulate("tumble", seed=2, duration_s=180.0)
     cal = _calibrate(sim.b_raw, sim.reference, "lm")
     bare = cal.with_updates(fit={k: v for k, v in cal.fit.items() if k != "history"})
     rep = render_report(b_raw=sim.b_raw, calibrations=[bare], reference=float(sim.reference.mean()))
-    assert "rmse-iterations" not in rep.figures and "relative-error-iterations" not in rep.figures
+    assert "convergence" not in rep.figures and "heading-deviation" not in rep.figures  # no heading reference
+    assert rep.swing is None
     assert "no per-iteration history recorded" in rep.html
     assert "atan2(−y, x)" in rep.figures["residual-heading"].notes["source"]
-    assert "sample number" in rep.html or "samples (the record has no time column)" in rep.html
-    assert rep.figures["coverage"].notes["percent"] > 90  # ten minutes of tumbling reach every direction
+    assert "the record has no time column" in rep.html
+    assert rep.figures["coverage"].notes["percent"] > 80  # three minutes of tumbling reach most directions
     _assert_self_contained(rep.html)
 
 
 def test_write_report_atomic_png_and_overwrite(tmp_path, spin, spin_cals):
     out = tmp_path / "r.html"
     kw = dict(calibrations=spin_cals[:1], **_record(spin))
-    assert write_report(out, png_dir=tmp_path / "png", **kw) == out
+    steps = []
+    assert write_report(out, png_dir=tmp_path / "png", progress=lambda *a: steps.append(a), **kw) == out
     assert out.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+    assert steps[0] == ("verdicts", 0, 9) and steps[-1] == ("page", 8, 9)
     pngs = sorted(p.name for p in (tmp_path / "png").iterdir())
     assert pngs == sorted(f"{k}.png" for k in FIGURES)
     assert all((tmp_path / "png" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in pngs)
@@ -159,31 +295,45 @@ def test_write_report_atomic_png_and_overwrite(tmp_path, spin, spin_cals):
     assert not list(tmp_path.glob(".*.part"))
 
 
+def test_parse_meta():
+    assert parse_meta(["operator=me", "sensor = APS 1540", "vehicle=AUV=3"]) == {
+        "vehicle": "AUV=3",
+        "sensor": "APS 1540",
+        "operator": "me",
+    }
+    with pytest.raises(UsageError):
+        parse_meta(["vehicle"])
+
+
 def test_cli_report(tmp_path):
     csv, cal = tmp_path / "spin.csv", tmp_path / "cal.json"
     assert main(["simulate", "paper-spin", "--duration", "120", "-o", str(csv)]) == 0
     assert main(["-q", "calibrate", str(csv), "--reference", "37023.3", "-o", str(cal)]) == 0
     out = tmp_path / "report.html"
-    args = [
-        "-q",
-        "report",
-        str(cal),
-        str(cal),
-        str(csv),
-        "-o",
-        str(out),
-        "--png",
-        str(tmp_path / "figs"),
-        "--table-interval",
-        "30",
-    ]
+    args = ["-q", "report", str(cal), str(cal), str(csv), "-o", str(out), "--png", str(tmp_path / "figs")]
+    args += ["--table-interval", "30", "--title", "Dive 3", "--meta", "vehicle=AUV-3", "--meta", "operator=A. N."]
     assert main(args) == 0
     text = out.read_text(encoding="utf-8")
     assert "spin.csv" in text and "the same file as this report's input" in text
     assert _parse(text).rows["table1"] == 1 + 4  # 0, 30, 60, 90 s of a 120 s record
-    assert "lm #2" in text
+    assert "lm #2" in text and "<title>Dive 3</title>" in text
+    assert "<dt>vehicle</dt><dd>AUV-3</dd>" in text and "A. N." in text
+    assert f"saved as <code>{cal}</code>" in text
     assert main(args) == 2  # exists: refuses without --overwrite
     assert main(args + ["--overwrite"]) == 0
+    assert main(["-q", "report", str(cal), str(csv), "-o", str(tmp_path / "x.html"), "--meta", "novalue"]) == 2
+
+
+def test_calibrate_report_has_provenance_and_meta(tmp_path):
+    csv, cal, rep = tmp_path / "spin.csv", tmp_path / "cal.json", tmp_path / "r.html"
+    assert main(["simulate", "paper-spin", "--duration", "120", "-o", str(csv)]) == 0
+    args = ["-q", "calibrate", str(csv), "--reference", "37023.3", "-o", str(cal), "--report", str(rep)]
+    assert main(args + ["--title", "Dive 3", "--meta", "dive=3"]) == 0
+    text = rep.read_text(encoding="utf-8")
+    sha = seamag.io.read_table(csv).sha256
+    assert f"<code>{sha}</code>" in text and f"saved as <code>{cal}</code>" in text
+    assert "<title>Dive 3</title>" in text and "<dt>dive</dt><dd>3</dd>" in text
+    assert "not saved to a file yet" not in text and "_notes" not in text
 
 
 def test_envelope_table_and_cells():
@@ -215,80 +365,3 @@ def test_progress_helper_quiet_and_terminal():
     with status(False, "rendering", stream=stream):
         pass
     assert progress_enabled(False, stream)
-
-
-# --- in a real browser ----------------------------------------------------------------------------
-def _chromium() -> str:
-    exe = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None)
-    if exe is None:
-        pytest.skip(
-            "chromium is not installed (tools/ensure-chromium.sh installs Debian's package; "
-            "`make test` runs it): the browser check of the report is skipped"
-        )
-    return exe
-
-
-def _run_chromium(exe: str, profile: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args], capture_output=True, text=True, timeout=90
-    )
-
-
-CHECK_SCRIPT = """<script>window.addEventListener("load", function () {
-  var im = document.images, ok = 0;
-  for (var i = 0; i < im.length; i++) { if (im[i].complete && im[i].naturalWidth > 0) ok++; }
-  document.body.setAttribute("data-images", ok + "/" + im.length);
-  document.body.setAttribute("data-height", document.documentElement.scrollHeight);
-  document.body.setAttribute("data-width", document.documentElement.scrollWidth);
-});</script>"""
-
-
-def test_report_in_headless_chromium(tmp_path, spin, spin_cals):
-    exe = _chromium()
-    out = write_report(
-        tmp_path / "report.html",
-        calibrations=spin_cals,
-        input_name="paper-spin.csv",
-        table_interval_s=10.0,
-        **_record(spin),
-    )
-    page = out.read_text(encoding="utf-8")
-    # A copy with a checking script (the report itself has none); the CSP must admit it.
-    probe = tmp_path / "probe.html"
-    probe.write_text(
-        page.replace("default-src 'none';", "default-src 'none'; script-src 'unsafe-inline';").replace(
-            "</body>", CHECK_SCRIPT + "</body>"
-        ),
-        encoding="utf-8",
-    )
-    res = _run_chromium(
-        exe,
-        tmp_path / "profile1",
-        "--enable-logging=stderr",
-        "--v=0",
-        "--virtual-time-budget=5000",
-        "--dump-dom",
-        probe.as_uri(),
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
-    console = [ln for ln in res.stderr.splitlines() if ":CONSOLE" in ln]
-    assert not console, f"console messages: {console[:3]}"
-    body = re.search(r"<body([^>]*)>", res.stdout)
-    assert body, res.stdout[:500]
-    attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', body.group(1)))
-    n_img = len(_parse(page).images)
-    assert n_img == len(FIGURES)
-    assert attrs.get("images") == f"{n_img}/{n_img}", f"images decoded: {attrs.get('images')}"
-    assert int(attrs["width"]) <= 1400, "the page scrolls sideways at 1400 px"
-    dom = _parse(res.stdout)
-    assert dom.rows["table1"] == 1 + 24 and dom.rows["comparison"] == 1 + len(spin_cals)
-    assert dom.rows["parameters"] > 20 and dom.rows["provenance"] > 8
-    # A screenshot of the whole page, kept for people to look at.
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = ARTIFACTS / "report.png"
-    height = min(int(attrs["height"]) + 20, 16000)
-    res = _run_chromium(
-        exe, tmp_path / "profile2", f"--window-size=1400,{height}", f"--screenshot={shot}", out.as_uri()
-    )
-    assert res.returncode == 0 and shot.exists() and shot.stat().st_size > 50_000, res.stderr[-2000:]
-    shutil.copyfile(out, ARTIFACTS / "report.html")

@@ -9,6 +9,7 @@ import click
 
 from ._app import cli
 from ._options import calibrate_options, json_option, overwrite_option, verbosity_options
+from ._report import report_meta_options
 
 log = logging.getLogger("seamag")
 
@@ -42,12 +43,15 @@ log = logging.getLogger("seamag")
 )
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="Write the calibration file here.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None, help="Write an HTML report.")
+@report_meta_options
 @click.option("--table1", "show_table1", is_flag=True, help="With --method all: also print the Table-1 sample.")
 @json_option
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, as_json, overwrite, **options):
+def calibrate(
+    ctx, inputs, output, report_path, title, meta, show_table1, convergence_axis, as_json, overwrite, **options
+):
     """Estimate a correction from a calibration manoeuvre in INPUT (CSV/text with a header).
 
     Several INPUT files are calibrated jointly: one sensor matrix, one hard-iron offset per dive,
@@ -71,7 +75,7 @@ def calibrate(ctx, inputs, output, report_path, show_table1, convergence_axis, a
     verdict = judge(fit.results, strict=opts.strict)
     written = _write_calibrations(fit, outputs, verdict, overwrite)
     if report_path and verdict.applicable:
-        _write_report(report_path, fit, verdict.applicable, overwrite, convergence_axis)
+        _write_report(report_path, fit, verdict.applicable, overwrite, convergence_axis, title, meta, written, outputs)
     elif report_path:
         log.warning("%s not written: every estimate was refused", report_path)
     if output != "-":  # -o -: stdout carries the calibration file itself
@@ -143,9 +147,12 @@ def _write_calibrations(fit, outputs, verdict, overwrite) -> list[str]:
     return written
 
 
-def _write_report(path, fit, calibrations, overwrite, convergence_axis) -> None:
-    from ..report import write_report
+def _write_report(path, fit, calibrations, overwrite, convergence_axis, title, meta, written, outputs) -> None:
+    from ..report import parse_meta, write_report
+    from ._report import report_progress
 
+    saved = dict(zip(map(id, fit.results), outputs))  # the file each result was written to, if it was
+    survey = fit.survey
     write_report(
         path,
         b_raw=fit.b,
@@ -156,6 +163,16 @@ def _write_report(path, fit, calibrations, overwrite, convergence_axis) -> None:
         input_name=Path(fit.path).name,
         overwrite=overwrite,
         convergence_axis=convergence_axis,
+        title=title,
+        meta=parse_meta(meta),
+        input_info={
+            "path": str(fit.path),
+            "sha256": getattr(survey, "sha256", None),
+            "rows": getattr(survey, "n_rows_read", None),
+            "dropped_rows": list(getattr(survey, "dropped_rows", ()) or ()),
+        },
+        calibration_files=[saved.get(id(c)) if saved.get(id(c)) in written else None for c in calibrations],
+        progress=report_progress(click.get_current_context(silent=True)),
     )
     log.info("wrote %s", path)
 

@@ -8,6 +8,7 @@ import click
 
 from ._app import cli
 from ._options import overwrite_option, seed_option, verbosity_options
+from ._report import report_meta_options
 
 
 @cli.command()
@@ -20,18 +21,26 @@ from ._options import overwrite_option, seed_option, verbosity_options
     help="Folder for the demo's files.",
 )
 @seed_option
+@report_meta_options
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def demo(ctx, out_dir, seed, overwrite):
+def demo(ctx, out_dir, seed, title, meta, overwrite):
     """Simulate the paper's dive, calibrate it, check it on a survey, and write the files to --out."""
     from .._demo import run_demo
+    from ..report import parse_meta
     from ._progress import progress_factory, status
 
     def step(message: str):
         return status(ctx, message)
 
     text = run_demo(
-        Path(out_dir), seed=0 if seed is None else seed, overwrite=overwrite, progress=progress_factory(ctx), step=step
+        Path(out_dir),
+        seed=0 if seed is None else seed,
+        overwrite=overwrite,
+        progress=progress_factory(ctx),
+        step=step,
+        title=title,
+        meta=parse_meta(meta),
     )
     click.echo(text)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 
@@ -12,6 +13,34 @@ from ._options import columns_option, input_format_options, overwrite_option, un
 from ._progress import status
 
 log = logging.getLogger("seamag")
+
+
+def report_meta_options(f):
+    """``--title`` and ``--meta KEY=VALUE`` (repeatable): on every command that writes a report."""
+    f = click.option(
+        "--meta",
+        "meta",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="A metadata field shown under the report's title and in its provenance (repeat it): "
+        "vehicle=..., sensor=..., dive=..., operator=... or any other key.",
+    )(f)
+    return click.option("--title", default=None, help="Report title (default names the input).")(f)
+
+
+def report_progress(ctx):
+    """A ``progress(step, done, total)`` for :func:`seamag.report.write_report`: one line per figure on stderr."""
+    from ._progress import progress_enabled
+
+    if not progress_enabled(ctx):
+        return None
+
+    def show(step: str, done: int, total: int) -> None:
+        click.echo(f"\rrendering the report: {step} ({done + 1}/{total})\033[K", err=True, nl=False)
+        if done + 1 == total:
+            click.echo("", err=True)
+
+    return show
 
 
 def _reference_of(cals, override: float | None) -> float:
@@ -64,7 +93,30 @@ def _reference_of(cals, override: float | None) -> float:
     default=None,
     help="Reference total field (data units). Default: the one the calibration recorded.",
 )
-@click.option("--title", default=None, help="Page title (default names INPUT).")
+@report_meta_options
+@click.option(
+    "--survey-tilt",
+    type=click.FloatRange(min=0, max=90),
+    default=10.0,
+    show_default=True,
+    metavar="DEG",
+    help="The verdict's prediction: the error at pitch and roll within ±DEG over all headings "
+    "(needs the reference field vector the calibration recorded, e.g. from --site).",
+)
+@click.option(
+    "--noise",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="SIGMA",
+    help="Stated noise of the total field (data units) for the residual histogram (default: the fit's residual).",
+)
+@click.option(
+    "--holdout",
+    type=click.IntRange(min=2),
+    default=None,
+    metavar="K",
+    help="Score the selected calibration's method on K held-out time blocks for the verdict (refits K times).",
+)
 @click.option(
     "--table-interval",
     type=click.FloatRange(min=0, min_open=True),
@@ -86,6 +138,10 @@ def report(
     columns,
     reference,
     title,
+    meta,
+    survey_tilt,
+    noise,
+    holdout,
     table_interval,
     drop_missing,
     units,
@@ -95,21 +151,23 @@ def report(
 ):
     """Write a self-contained HTML report of CAL.json (one or more) applied to INPUT.
 
-    The page shows the paper's figures and table (total field before/after, RMSE and
-    relative error per iteration, samples every --table-interval seconds, the method
-    comparison) and the residual against heading, the readings against the reference
-    sphere, attitude coverage, identifiability, parameters with uncertainties and the
-    provenance. It loads nothing from the network. INPUT's unit (--units, else its column
-    names, else nT) must be the calibrations' unit: another unit is refused (exit 3).
+    The page opens with a verdict (accept, use with care or reject: the selected calibration,
+    the reasons, the predicted error at ±--survey-tilt degrees, what to do next) and a quality
+    scorecard; then downloads (residuals and Table 1 as CSV, the calibration, a parameter
+    block), the paper's figures and table, the heading deviation and compass swing table,
+    the residual histogram and map, coverage, identifiability, parameters and provenance.
+    It loads nothing from the network. INPUT's unit (--units, else its column names, else
+    nT) must be the calibrations' unit: another unit is refused (exit 3).
 
-    Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --png figures/
+    Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --meta vehicle=AUV-3 --meta dive=3
     """
     from .._units import canonical_unit, check_data_units
     from .._workflow import calibration_for
     from ..errors import UsageError
     from ..io import plan_outputs, read_table
-    from ..report import write_report
+    from ..report import parse_meta, write_report
 
+    fields = parse_meta(meta)
     plan_outputs(inputs=[*calibrations, input], outputs=[output], overwrite=overwrite)
     cals = [calibration_for(p, input, single=True) for p in calibrations]  # per-dive: INPUT's dive
     cal_units = {canonical_unit(c.units) for c in cals}
@@ -130,7 +188,8 @@ def report(
     }
     if getattr(survey, "time", None) is not None and len(survey.time):
         info["start"], info["end"] = str(survey.time[0]), str(survey.time[-1])
-    with status(ctx, "rendering the report"):
+    progress = report_progress(ctx)
+    with status(ctx, "rendering the report") if progress is None else contextlib.nullcontext():
         path = write_report(
             output,
             b_raw=survey.b,
@@ -144,5 +203,11 @@ def report(
             png_dir=png_dir,
             table_interval_s=table_interval,
             input_info=info,
+            meta=fields,
+            survey_tilt_deg=survey_tilt,
+            noise=noise,
+            holdout=holdout,
+            calibration_files=list(calibrations),
+            progress=progress,
         )
     log.info("wrote %s (%.1f MB)", path, path.stat().st_size / 1e6)

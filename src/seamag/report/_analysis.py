@@ -131,11 +131,6 @@ class RecordView:
         """RMSE reduction of ``m`` relative to the raw data, percent."""
         return 100.0 * (1.0 - m.rmse / self.rmse_raw) if self.rmse_raw > 0 else math.nan
 
-    def best(self) -> MethodView | None:
-        """The method with the smallest RMSE after calibration."""
-        ok = [m for m in self.methods if math.isfinite(m.rmse)]
-        return min(ok, key=lambda m: m.rmse) if ok else None
-
 
 def _rms(x: NDArray[np.float64]) -> float:
     x = x[np.isfinite(x)]
@@ -358,13 +353,13 @@ def table1_sample(view: RecordView, interval: float = 10.0) -> tuple[list[dict],
     return rows, how
 
 
-def heading_deg(view: RecordView) -> tuple[NDArray[np.float64], str]:
+def heading_deg(view: RecordView, selected: MethodView | None = None) -> tuple[NDArray[np.float64], str]:
     """Heading per sample and where it came from.
 
     From the attitude's heading column when present; else the magnetic heading of
-    a level vehicle, ``atan2(−y, x)`` of the best method's corrected horizontal
-    components (x forward, y starboard), which is relative to magnetic north and
-    ignores roll and pitch.
+    a level vehicle, ``atan2(−y, x)`` of the selected calibration's corrected
+    horizontal components (x forward, y starboard; the raw ones without a
+    selection), which is relative to magnetic north and ignores roll and pitch.
 
     Returns
     -------
@@ -375,9 +370,8 @@ def heading_deg(view: RecordView) -> tuple[NDArray[np.float64], str]:
     """
     if view.attitude is not None and np.isfinite(view.attitude[:, 2]).any():
         return np.mod(view.attitude[:, 2], 360.0), "heading column of the attitude data (degrees true, as recorded)"
-    best = view.best()
-    b = best.corrected if best is not None else view.b_raw
-    name = f"the {best.label} corrected" if best is not None else "the raw"
+    b = selected.corrected if selected is not None else view.b_raw
+    name = f"the {selected.label} corrected" if selected is not None else "the raw"
     psi = np.degrees(np.arctan2(-b[:, 1], b[:, 0]))
     return np.mod(psi, 360.0), (
         f"no attitude data: magnetic heading atan2(−y, x) from {name} horizontal components "

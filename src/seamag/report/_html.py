@@ -1,68 +1,135 @@
-"""The report page: one self-contained HTML document (inline CSS, figures as data URIs, no JS).
+"""The report page: one self-contained HTML document (inline CSS, figures and downloads as data URIs, no JS).
 
 A Content-Security-Policy meta tag forbids every outside resource, so a page that
-loads at all loads without the network.
+loads at all loads without the network. Layout: the verdict card first, then the
+quality scorecard and the downloads, then the evidence (methods, figures, the
+swing table, Table 1, identifiability, parameters, provenance). Phone CSS keeps
+the page within 390 px (wide tables scroll inside their box); print CSS pages it
+for A4 or Letter with repeated table headers, rows never split, and Table 1
+summarised (the full table is a download).
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import json
 import math
 import re
 from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from .._calibration import _jsonable
 from .._version import __version__
 from ._analysis import MethodView, RecordView, table1_sample, unique_weak_directions
+from ._downloads import Download, parameter_block
 from ._figures import RenderedFigure
+from ._format import Numbers, deg, pct, sig, sig_digits
+from ._palette import method_style
+from ._swing import SwingTable
+from ._verdict import MethodVerdict, ScoreRow, Verdict
 
-__all__ = ["build_html", "CSP"]
+__all__ = ["build_html", "CSP", "tidy_numbers", "PRINT_TABLE1_ROWS"]
 
 #: Nothing but inline styles and data-URI images may load.
 CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+#: Rows of Table 1 on paper (evenly spaced; the full table is the table1.csv download).
+PRINT_TABLE1_ROWS = 24
 
 CSS = """
 :root { --fg:#1b1f24; --muted:#57606a; --line:#d0d7de; --bg2:#f6f8fa; --ok:#1a7f37; --warn:#9a6700;
-        --bad:#cf222e; }
+        --bad:#cf222e; --okbg:#dafbe1; --warnbg:#fff8c5; --badbg:#ffebe9; }
 * { box-sizing: border-box; }
+html { -webkit-text-size-adjust: 100%; text-size-adjust: 100%; }
 body { margin:0; color:var(--fg); background:#fff; font: 15px/1.5 system-ui, -apple-system, "Segoe UI",
        Roboto, "Noto Sans", "DejaVu Sans", Arial, sans-serif; }
-main { max-width: 1360px; margin: 0 auto; padding: 24px 28px 48px; }
-h1 { font-size: 26px; margin: 0 0 4px; }
-h2 { font-size: 20px; margin: 36px 0 8px; padding-top: 8px; border-top: 1px solid var(--line); }
-h3 { font-size: 16px; margin: 20px 0 6px; }
-p { margin: 6px 0; max-width: 1100px; }
-.meta { color: var(--muted); }
-nav { margin: 14px 0; font-size: 14px; }
-nav { display:flex; flex-wrap:wrap; gap: 4px 16px; }
-nav a { color: #0969da; text-decoration: none; white-space: nowrap; }
-.cards { display:flex; flex-wrap:wrap; gap:12px; margin:16px 0; }
-.card { border:1px solid var(--line); border-radius:8px; padding:10px 14px; min-width:180px; background:var(--bg2); }
-.card .k { font-size:13px; color:var(--muted); }
-.card .v { font-size:20px; font-weight:600; }
+main { max-width: 1100px; margin: 0 auto; padding: 24px 28px 48px; }
+h1 { font-size: 26px; margin: 0 0 4px; line-height: 1.25; }
+h2 { font-size: 20px; margin: 32px 0 8px; padding-top: 8px; border-top: 1px solid var(--line); }
+h3 { font-size: 16px; margin: 18px 0 6px; }
+p, li { overflow-wrap: anywhere; }
+p { margin: 6px 0; }
+.meta { color: var(--muted); margin: 2px 0 10px; }
+dl.fields { display: grid; grid-template-columns: max-content 1fr; gap: 2px 14px; margin: 8px 0; }
+dl.fields dt { color: var(--muted); } dl.fields dd { margin: 0; overflow-wrap: anywhere; }
+nav { margin: 14px 0; font-size: 14px; display:flex; flex-wrap:wrap; gap: 4px 16px; }
+nav a { color: #0969da; text-decoration: none; }
+.verdict { border: 2px solid var(--line); border-radius: 10px; padding: 14px 18px; margin: 16px 0; }
+.verdict.ok { border-color: var(--ok); background: var(--okbg); }
+.verdict.care { border-color: var(--warn); background: var(--warnbg); }
+.verdict.bad { border-color: var(--bad); background: var(--badbg); }
+.decision { display:inline-block; font-weight: 700; letter-spacing: .04em; text-transform: uppercase;
+            padding: 2px 10px; border-radius: 6px; color: #fff; font-size: 14px; }
+.verdict.ok .decision { background: var(--ok); } .verdict.care .decision { background: var(--warn); }
+.verdict.bad .decision { background: var(--bad); }
+.headline { font-size: 18px; font-weight: 600; margin: 8px 0; }
+.verdict h3 { margin: 12px 0 4px; font-size: 15px; }
+dl.numbers { display:grid; grid-template-columns: minmax(0, 1fr) max-content; gap: 2px 16px; margin: 6px 0; }
+dl.numbers dt { overflow-wrap: anywhere; } dl.numbers dd { margin:0; font-weight: 600; text-align: right; }
 .ok { color: var(--ok); } .warn { color: var(--warn); } .bad { color: var(--bad); }
+.rating { font-weight: 600; white-space: nowrap; }
 figure { margin: 12px 0 20px; }
 figure img { display:block; max-width:100%; height:auto; border:1px solid var(--line); }
-figcaption { font-size:14px; color:var(--muted); margin-top:6px; max-width:1100px; }
-.pair { display:grid; grid-template-columns: 1fr 1fr; gap: 16px; }
+figcaption { font-size:14px; color:var(--muted); margin-top:6px; }
+.wide { max-width: 100%; overflow-x: auto; }
 table { border-collapse: collapse; font-size: 14px; margin: 8px 0 14px; }
 th, td { border: 1px solid var(--line); padding: 4px 9px; text-align: right; vertical-align: top; }
 th { background: var(--bg2); font-weight: 600; }
 td.l, th.l { text-align: left; }
-table.mono td:not(.l), span.mono { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace;
-  font-size: 13px; }
-.scroll { max-height: 460px; overflow: auto; border: 1px solid var(--line); display: inline-block; }
+td.sel { background: #eef6ff; }
+table.mono td:not(.l) { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: 13px;
+  white-space: nowrap; }
+code, pre { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: 13px; }
+code { overflow-wrap: anywhere; word-break: break-all; }
+pre { background: var(--bg2); border: 1px solid var(--line); padding: 8px 10px; white-space: pre-wrap;
+      overflow-wrap: anywhere; }
+.scroll { max-height: 460px; overflow: auto; border: 1px solid var(--line); }
 .scroll table { margin: 0; }
 .scroll th { position: sticky; top: 0; }
-#comparison td:last-child, #comparison th:last-child { text-align: left; }
-ul { margin: 4px 0 10px; padding-left: 22px; max-width: 1100px; }
+.swatch { display:inline-block; width: 22px; height: 0; border-top: 3px solid; vertical-align: middle;
+          margin-right: 5px; }
+ul, ol { margin: 4px 0 10px; padding-left: 22px; }
 .note { font-size: 14px; color: var(--muted); }
+.print-only { display: none; }
+ul.downloads { list-style: none; padding: 0; }
+ul.downloads li { margin: 4px 0; }
+ul.downloads a { font-weight: 600; color: #0969da; }
 footer { margin-top: 40px; font-size: 13px; color: var(--muted); }
-@media print { .scroll { max-height: none; overflow: visible; } nav { display:none; } }
+@media (max-width: 700px) {
+  body { font-size: 15px; }
+  main { padding: 12px 12px 32px; }
+  h1 { font-size: 21px; } h2 { font-size: 18px; }
+  .headline { font-size: 16px; }
+  .verdict { padding: 10px 12px; }
+  dl.numbers { grid-template-columns: 1fr; } dl.numbers dd { text-align: left; margin-bottom: 4px; }
+  table { font-size: 13px; } th, td { padding: 3px 5px; }
+  table.mono td:not(.l) { font-size: 12px; }
+  .opt { display: none; }
+}
+@page { margin: 14mm 12mm; }
+@media print {
+  body { font-size: 10pt; line-height: 1.35; }
+  main { max-width: none; padding: 0; }
+  nav, .screen-only, .downloads-section { display: none !important; }
+  .print-only { display: block; }
+  table.print-only { display: table; }
+  .wide, .scroll { overflow: visible; max-height: none; border: none; }
+  table { font-size: 8pt; margin: 4px 0 8px; }
+  th, td { padding: 2px 5px; }
+  table.mono td:not(.l) { font-size: 7.5pt; }
+  thead { display: table-header-group; }
+  tr, figure, .verdict, pre, dl.numbers > *, li { break-inside: avoid; page-break-inside: avoid; }
+  h2, h3 { break-after: avoid; page-break-after: avoid; }
+  h2 { margin-top: 16px; }
+  section { break-inside: auto; }
+  .keep { break-inside: avoid; page-break-inside: avoid; }
+  figure img { max-height: 120mm; width: auto; max-width: 100%; }
+  figcaption { font-size: 8.5pt; }
+  .nonsel { display: none; }
+  .verdict { background: none !important; }
+  .decision { background: none !important; border: 2px solid; }
+  .verdict.ok .decision { color: var(--ok); } .verdict.care .decision { color: var(--warn); }
+  .verdict.bad .decision { color: var(--bad); }
+}
 """
 
 
@@ -70,35 +137,59 @@ def _e(x: object) -> str:
     return html.escape(str(x), quote=True)
 
 
-def _f(v: object, fmt: str = ".2f", none: str = "—") -> str:
-    """A number for a table cell; NaN/None as ``none``, inf as 'undetermined'."""
-    if v is None:
-        return none
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return _e(v)
-    if math.isnan(x):
-        return none
-    if math.isinf(x):
-        return "undetermined"
-    return format(x, fmt)
+_NUMBER = re.compile(r"(?<![\w.])(-?\d+(?:\.\d+)?)(?:e[-+]?\d+)?(?=(\s?(?:(?:nT|uT|µT|mG|gauss|G|deg|Hz)\b|%|°))?)")
+
+
+def tidy_numbers(text: str) -> str:
+    """Give every decimal number, and every number with a unit, at least two significant digits.
+
+    The calibration's own messages (written by the estimators) state settings such
+    as ``scale 1 ± 0.05`` or ``shear 0 ± 2°``; on the page they read ``0.050`` and
+    ``2.0°`` so that no number there has a single significant digit. Exact zeros,
+    integers without a unit and numbers inside words are left alone.
+
+    >>> tidy_numbers("scale 1 ± 0.05, shear 0 ± 2°, 3 of 4 segments, 5 % of its radius, 2e+03 nT")
+    'scale 1 ± 0.050, shear 0 ± 2.0°, 3 of 4 segments, 5.0 % of its radius, 2.0e+03 nT'
+    """
+
+    def fix(m: re.Match) -> str:
+        num, unit = m.group(1), m.group(2)
+        whole = m.group(0)
+        if "e" in whole.lower():
+            mantissa, _, exp = whole.lower().partition("e")
+            return f"{mantissa}.0e{exp}" if "." not in mantissa and mantissa.strip("-0") else whole
+        if "." not in num and not unit:
+            return whole
+        if sig_digits(num) >= 2 or not num.strip("-0."):
+            return whole
+        return (num + "0") if "." in num else (num + ".0")
+
+    return _NUMBER.sub(fix, text)
 
 
 def _table(
-    headers: Sequence[str], rows: Iterable[Sequence[str]], *, left: int = 1, cls: str = "", tid: str = ""
+    headers: Sequence[str],
+    rows: Iterable[Sequence[str]],
+    *,
+    left: int = 1,
+    cls: str = "",
+    tid: str = "",
+    col_cls: Sequence[str] | None = None,
 ) -> str:
-    """A table; cells are already-escaped HTML; the first ``left`` columns are left-aligned."""
-    head = "".join(f'<th class="l">{h}</th>' if i < left else f"<th>{h}</th>" for i, h in enumerate(headers))
-    body = []
-    for r in rows:
-        body.append(
-            "<tr>"
-            + "".join(f'<td class="l">{c}</td>' if i < left else f"<td>{c}</td>" for i, c in enumerate(r))
-            + "</tr>"
-        )
+    """A table in a ``.wide`` box (it scrolls inside itself on a phone); cells are already-escaped HTML."""
+
+    def klass(i: int) -> str:
+        names = []
+        if i < left:
+            names.append("l")
+        if col_cls is not None and i < len(col_cls) and col_cls[i]:
+            names.append(col_cls[i])
+        return f' class="{" ".join(names)}"' if names else ""
+
+    head = "".join(f"<th{klass(i)}>{h}</th>" for i, h in enumerate(headers))
+    body = ["<tr>" + "".join(f"<td{klass(i)}>{c}</td>" for i, c in enumerate(r)) + "</tr>" for r in rows]
     attrs = (f' id="{tid}"' if tid else "") + (f' class="{cls}"' if cls else "")
-    return f"<table{attrs}><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    return f'<div class="wide"><table{attrs}><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table></div>'
 
 
 def _img(fig: RenderedFigure, alt: str) -> str:
@@ -116,122 +207,162 @@ def _figure(fig: RenderedFigure, number: int, caption: str, alt: str) -> str:
     )
 
 
-def _trust(mv: MethodView) -> tuple[str, str]:
-    """(css class, words) of a method's verdict."""
-    weak = unique_weak_directions(mv.cal.identifiability.get("weak_directions") or [])
-    status = int(mv.cal.fit.get("status", 1))
-    words, cls = [], "ok"
-    if status < 0:
-        words.append("fit failed")
-        cls = "bad"
-    elif status == 0:
-        words.append("iteration limit reached")
-        cls = "warn"
-    if weak:
-        words.append(f"{len(weak)} weakly determined combination{'s' if len(weak) > 1 else ''}")
-        cls = "bad" if cls == "bad" else "warn"
-    return cls, "; ".join(words) or "converged, all parameters determined"
+def _swatch(label: str) -> str:
+    st = method_style(label)
+    return f'<span class="swatch" style="border-top-color:{st.color};border-top-style:{st.css_dash}"></span>'
+
+
+def _level_class(level: str) -> str:
+    return {"ok": "ok", "care": "warn", "bad": "bad"}.get(level, "")
 
 
 def _duration(seconds: float) -> str:
     s = int(round(seconds))
-    return f"{seconds:.1f} s ({s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d})"
+    return f"{sig(seconds, 3)} s ({s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d})"
 
 
-def _reference_words(view: RecordView, mv: MethodView | None) -> str:
-    u = view.units
-    ref = (mv.cal.reference if mv is not None else {}) or {}
-    kind = ref.get("kind")
-    if not view.reference_is_constant:
-        text = f"per-sample reference, mean {view.reference.mean():.1f} {u} (range {np.ptp(view.reference):.1f} {u})"
-    else:
-        text = f"{view.reference[0]:.1f} {u}"
-    if kind == "igrf":
-        site = ref.get("site") or {}
-        text += (
-            f" — {ref.get('model', 'IGRF')} at {site.get('lat', '?')}°, {site.get('lon', '?')}°, "
-            f"depth {site.get('depth_m', '?')} m on {ref.get('date', '?')}"
+# --- the card, the scorecard, the downloads ----------------------------------------------------
+def _verdict_card(card: Verdict) -> str:
+    parts = [
+        f'<section id="verdict" class="verdict {card.level}" data-decision="{_e(card.decision)}" '
+        f'data-selected="{_e(card.selected or "")}" data-state="{_e(card.state or "")}">',
+        f'<span class="decision">{_e(card.decision)}</span>',
+        f'<p class="headline">{_e(tidy_numbers(card.headline))}</p>',
+    ]
+    if card.numbers:
+        parts.append(
+            "<h3>The numbers that matter</h3><dl class=numbers>"
+            + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in card.numbers)
+            + "</dl>"
         )
-    elif kind == "estimated":
-        text += " — estimated by the calibration (no reference given: only the shape is corrected)"
-    elif kind:
-        text += f" — {kind}" + (f" ({ref['source']})" if ref.get("source") else "")
-    return text
+    if card.reasons:
+        parts.append("<h3>Why</h3><ul>" + "".join(f"<li>{_e(tidy_numbers(r))}</li>" for r in card.reasons) + "</ul>")
+    if card.next_steps:
+        parts.append(
+            "<h3>What to do next</h3><ol>"
+            + "".join(f"<li>{_e(tidy_numbers(s))}</li>" for s in card.next_steps)
+            + "</ol>"
+        )
+    if card.selected is not None:
+        parts.append(
+            f'<p class="why-selected"><b>Selected calibration: {_e(card.selected)}</b> (fit state '
+            f"<code>{_e(card.state)}</code>). {_e(tidy_numbers(card.why_selected))}.</p>"
+        )
+    else:
+        parts.append(f"<p>{_e(tidy_numbers(card.why_selected))}.</p>")
+    if card.trust_problems:
+        parts.append(
+            "<p class=note>The trust rule (<code>--strict</code>) says: "
+            + "; ".join(_e(tidy_numbers(p)) for p in card.trust_problems)
+            + ".</p>"
+        )
+    elif card.selected is not None:
+        parts.append("<p class=note>The trust rule (<code>--strict</code>) finds no problem.</p>")
+    parts.append("</section>")
+    return "".join(parts)
+
+
+def _scorecard(rows: list[ScoreRow]) -> str:
+    marks = {"good": ("ok", "✓ good"), "fair": ("warn", "! fair"), "poor": ("bad", "✗ poor"), "n/a": ("", "n/a")}
+    body = []
+    for r in rows:
+        cls, word = marks.get(r.rating, ("", r.rating))
+        body.append(
+            [
+                _e(r.item),
+                _e(r.value),
+                f'<span class="rating {cls}">{_e(word)}</span>',
+                f'<span class="note">{_e(r.threshold)}</span>',
+            ]
+        )
+    table = _table(
+        ["check", "value", "rating", "thresholds"], body, left=4, tid="scorecard", col_cls=["", "", "", "opt"]
+    )
+    return f'<div class="keep">{table}</div>'
+
+
+def _downloads(downloads: list[Download], block: str | None) -> str:
+    items = []
+    for d in downloads:
+        items.append(
+            f'<li><a download="{_e(d.filename)}" href="{_e(d.uri())}">{_e(d.filename)}</a> — {_e(d.description)} '
+            f"({sig(d.size_bytes / 1000, 2)} kB)</li>"
+        )
+    out = '<ul class="downloads">' + "".join(items) + "</ul>"
+    if block:
+        out += (
+            "<h3>Parameters to copy</h3><p class=note>W and h of the selected calibration in full precision "
+            "(Python, NumPy and MATLAB read these lines).</p>"
+            f'<pre id="parameter-block">{_e(block)}</pre>'
+        )
+    return out
 
 
 # --- sections ----------------------------------------------------------------------------------
-def _summary(view: RecordView, figures: dict[str, RenderedFigure]) -> str:
-    best = view.best()
-    u = view.units
-    cards = []
-    if best is not None:
-        cls, words = _trust(best)
-        cards += [
-            ("best method", _e(best.label)),
-            ("RMSE before → after", f"{view.rmse_raw:.1f} → {best.rmse:.2f} {_e(u)}"),
-            ("reduction", f"{view.reduction_pct(best):.1f} %"),
-            ("max |error| after", f"{best.max_abs:.1f} {_e(u)}"),
-            ("trust", f'<span class="{cls}">{_e(words)}</span>'),
-        ]
-    cov = figures.get("coverage")
-    if cov is not None:
-        cards.append(("attitude coverage", f"{cov.notes['percent']:.0f} % of 72 cells"))
-    return (
-        '<div class="cards">'
-        + "".join(f'<div class="card"><div class="k">{k}</div><div class="v">{v}</div></div>' for k, v in cards)
-        + "</div>"
-    )
-
-
-def _comparison(view: RecordView) -> str:
+def _comparison(view: RecordView, verdicts: list[MethodVerdict], selected: int | None, nums: Numbers) -> str:
     u = _e(view.units)
     rows = []
     differs = False
-    for mv in view.methods:
-        cls, words = _trust(mv)
+    for k, (mv, v) in enumerate(zip(view.methods, verdicts)):
         fit = mv.cal.fit
         stored = mv.cal.metrics.get("rmse_after")
-        if stored is not None and math.isfinite(mv.rmse) and abs(float(stored) - mv.rmse) > 0.01 * max(mv.rmse, 1e-12):
+        if stored is not None and math.isfinite(mv.rmse) and abs(float(stored) - mv.rmse) > 0.01 * max(mv.rmse, 1e-300):
             differs = True
+        name = _swatch(mv.label) + _e(mv.label)
+        if k == selected:
+            name += " <b>(selected)</b>"
+        if mv.stitched:
+            name += " <span class=note>(stitched)</span>"
         rows.append(
             [
-                _e(mv.label) + (" <span class=note>(stitched)</span>" if mv.stitched else ""),
+                name,
                 _e(mv.cal.mode),
-                _f(view.rmse_raw),
-                _f(mv.rmse),
-                _f(view.reduction_pct(mv), ".1f"),
-                _f(view.max_abs_raw, ".1f"),
-                _f(mv.max_abs, ".1f"),
-                _f(stored),
+                nums.error(mv.rmse),
+                pct(view.reduction_pct(mv)),
+                nums.error(mv.max_abs),
+                nums.error(stored) if stored is not None else "—",
                 _e(fit.get("nit", "—")),
-                _f(fit.get("elapsed_s"), ".3f"),
-                f'<span class="{cls}">{_e(words)}</span>',
+                sig(fit.get("elapsed_s"), 2),
+                f'<span class="{_level_class(v.level)}">{_e(v.words)}</span>',
             ]
         )
     headers = [
         "method",
         "mode",
-        f"RMSE before ({u})",
         f"RMSE after ({u})",
         "reduction (%)",
-        f"max |error| before ({u})",
         f"max |error| after ({u})",
-        f"RMSE after at fit ({u})",
+        f"RMSE at fit ({u})",
         "iterations",
         "time (s)",
         "verdict",
     ]
     note = (
-        "<p class=note>Errors are |B| − F on this record, all samples. “RMSE after at fit” is the value "
-        "the calibration stored when it was fitted"
+        f"<p class=note>Before calibration: RMSE {nums.error(view.rmse_raw)} {u}, max |error| "
+        f"{nums.error(view.max_abs_raw)} {u}. Errors are |B| − F on this record, every sample. “RMSE at fit” is "
+        "the value the calibration stored when it was fitted"
     )
     note += (
-        ": it differs from this record's, so this record is not (only) the data the calibration was "
-        "fitted on — the page then shows a check on other data.</p>"
+        ": it differs from this record's, so this record is not (only) the data the calibration was fitted on."
         if differs
-        else "; it agrees with this record's.</p>"
+        else "; it agrees with this record's."
     )
-    return _table(headers, rows, left=2, tid="comparison") + note
+    note += (
+        " The verdict uses the fit's state (converged, budget spent, iteration limit reached, stopped, failed, "
+        "refused); a search that spent its budget above the optimum a converged method reached says so, and its ± "
+        "is not shown as valid.</p>"
+    )
+    reasons = [
+        f"<li><b>{_e(mv.label)}</b>: {_e(tidy_numbers('; '.join(v.reasons)))}</li>"
+        for mv, v in zip(view.methods, verdicts)
+        if v.reasons and v.level != "ok"
+    ]
+    more = "<ul>" + "".join(reasons) + "</ul>" if reasons else ""
+    return (
+        _table(headers, rows, left=2, tid="comparison", col_cls=["", "opt", "", "", "opt", "opt", "opt", "opt", "l"])
+        + note
+        + more
+    )
 
 
 def _convergence(view: RecordView, figures: dict[str, RenderedFigure], number: int) -> tuple[str, int]:
@@ -241,55 +372,134 @@ def _convergence(view: RecordView, figures: dict[str, RenderedFigure], number: i
         if n < 2:
             why = "closed-form fit, one step" if n == 1 else "no per-iteration history recorded"
             omitted.append(f"{_e(mv.label)} ({why})")
-    parts = []
-    for key, cap in (
-        (
-            "rmse-iterations",
-            "RMSE of |B| − F to the reference after each iteration (as the "
-            "paper's Fig. 10); iteration 0 is the starting point.",
-        ),
-        (
-            "relative-error-iterations",
-            "Relative error, RMSE divided by the mean reference field, after each iteration (as the paper's Fig. 11).",
-        ),
-    ):
-        if key in figures:
-            parts.append(_figure(figures[key], number, cap, cap))
-            number += 1
-    body = (
-        f'<div class="pair">{"".join(parts)}</div>'
-        if parts
-        else ("<p>No method recorded a per-iteration history, so the paper's Figs. 10–11 have nothing to show.</p>")
-    )
+    if "convergence" in figures:
+        cap = (
+            "RMSE of |B| − F to the reference after each iteration (left axis, as the paper's Fig. 10) and the "
+            "same curve relative to the mean reference field (right axis, as the paper's Fig. 11: it is Fig. 10 "
+            "divided by a constant, so one figure shows both). Iteration 0 is the starting point; a method run over "
+            "several seeds is its median with the interquartile range as a band."
+        )
+        body = _figure(figures["convergence"], number, cap, "RMSE and relative error per iteration")
+        number += 1
+    else:
+        body = "<p>No method recorded a per-iteration history, so the paper's Figs. 10–11 have nothing to show.</p>"
     if omitted:
         body += "<p class=note>Not drawn: " + "; ".join(omitted) + ".</p>"
     return body, number
 
 
-def _table1(view: RecordView, interval: float) -> str:
+def _table1(view: RecordView, interval: float, nums: Numbers, downloads: bool) -> str:
     u = _e(view.units)
     sample, how = table1_sample(view, interval)
     varying = not view.reference_is_constant
-    headers = ["position", "time (s)" if sample and sample[0]["t_s"] is not None else "sample"]
+    timed = bool(sample) and sample[0]["t_s"] is not None
+    headers = ["position", "time (s)" if timed else "sample"]
     headers += [f"reference F ({u})"] if varying else []
     headers += [f"total before ({u})", f"|error| before ({u})"]
-    headers += [f"|error| {_e(mv.label)} ({u})" for mv in view.methods]
+    headers += [f"{_swatch(mv.label)}|error| {_e(mv.label)} ({u})" for mv in view.methods]
+    whole = interval == int(interval)
+
+    def tcell(s) -> str:
+        if s["t_s"] is None:
+            return str(s["row"] - 1)
+        t = s["t_s"]
+        return str(int(round(t))) if whole and abs(t - round(t)) < 1e-6 else sig(t, 3)
+
     rows = []
     for s in sample:
-        r = [str(s["position"]), _f(s["t_s"], ".1f") if s["t_s"] is not None else str(s["row"] - 1)]
+        r = [str(s["position"]), tcell(s)]
         if varying:
-            r.append(_f(s["reference"], ".1f"))
-        r += [_f(s["total_before"], ".1f"), _f(s["abs_error_before"], ".1f")]
-        r += [_f(s[f"abs_error_{mv.label}"], ".1f") for mv in view.methods]
+            r.append(nums.value(s["reference"]))
+        r += [nums.value(s["total_before"]), nums.error(s["abs_error_before"])]
+        r += [nums.error(s[f"abs_error_{mv.label}"]) for mv in view.methods]
         rows.append(r)
-    ref = "" if varying else f" Reference F = {view.reference[0]:.1f} {u}."
+    ref = "" if varying else f" Reference F = {nums.value(view.reference[0])} {u}."
+    full = _table(headers, rows, left=0, tid="table1")
+    printed = ""
+    if len(rows) > PRINT_TABLE1_ROWS:
+        pick = np.unique(np.linspace(0, len(rows) - 1, PRINT_TABLE1_ROWS).round().astype(int))
+        printed = (
+            f'<div class="print-only"><p>Printed: {len(pick)} of the {len(rows)} rows, evenly spaced'
+            + (" (the full table is the table1.csv download in the HTML file)" if downloads else "")
+            + f".</p>{_table(headers, [rows[i] for i in pick], left=0, tid='table1-print')}</div>"
+        )
+    else:
+        printed = ""
+    screen_cls = "screen-only" if printed else ""
     return (
-        f"<p>Instantaneous samples {how}, as the paper's Table 1 ({len(sample)} rows).{ref} The table "
-        f"scrolls; it prints in full.</p><div class=scroll>{_table(headers, rows, left=0, tid='table1')}</div>"
+        f"<p>Instantaneous samples {_e(tidy_numbers(how))}, as the paper's Table 1 ({len(sample)} rows).{ref} "
+        f"The table scrolls on screen"
+        + ("; on paper it is summarised." if printed else ".")
+        + f'</p><div class="scroll {screen_cls}">{full}</div>{printed}'
     )
 
 
-def _identifiability(view: RecordView) -> str:
+def _swing(sw: SwingTable, label: str, figures: dict[str, RenderedFigure], number: int) -> tuple[str, int]:
+    rows = []
+    for r in sw.rows():
+        rows.append(
+            [
+                f"{int(round(r['heading'])):03d}",
+                str(r["n"]),
+                deg(r["before"]),
+                deg(r["after"]) if r["after"] is not None else "—",
+            ]
+        )
+    after_head = f"deviation after {_e(label)} (deg)" if sw.has_after else "after (deg)"
+    table = _table(["heading (deg)", "samples", "deviation before (deg)", after_head], rows, left=0, tid="swing")
+    coef_rows = []
+    names = {
+        "A": "constant",
+        "B": "sin ψ (hard iron, fore–aft)",
+        "C": "cos ψ (hard iron, athwartships)",
+        "D": "sin 2ψ (soft iron)",
+        "E": "cos 2ψ (soft iron)",
+    }
+    for i, k in enumerate("ABCDE"):
+        b = sw.fit_before.coefficients[i] if sw.fit_before else math.nan
+        bs = sw.fit_before.std[i] if sw.fit_before else math.nan
+        a = sw.fit_after.coefficients[i] if sw.fit_after else math.nan
+        as_ = sw.fit_after.std[i] if sw.fit_after else math.nan
+        coef_rows.append([f"{k}", _e(names[k]), _pm_deg(b, bs), _pm_deg(a, as_) if sw.fit_after else "—"])
+    coef_rows.append(
+        [
+            "max",
+            "largest |deviation| of the fit over all headings",
+            deg(sw.fit_before.max_abs) if sw.fit_before else "—",
+            deg(sw.fit_after.max_abs) if sw.fit_after else "—",
+        ]
+    )
+    coefs = _table(
+        ["", "term", "before (deg)", f"after {_e(label)} (deg)"], coef_rows, left=2, tid="swing-coefficients"
+    )
+    body = ""
+    if "heading-deviation" in figures:
+        cap = (
+            "Heading deviation (magnetic heading − the heading the magnetometer shows, positive east) against "
+            f"magnetic heading, before and after {_e(label)}, with the five-term fit A + B sin ψ + C cos ψ + "
+            f"D sin 2ψ + E cos 2ψ. Reference: {_e(sw.reference)}."
+        )
+        body += _figure(figures["heading-deviation"], number, cap, "Heading deviation against heading")
+        number += 1
+    body += (
+        f"<h3>Compass swing table</h3><p>Mean deviation per {deg(15)}° of magnetic heading (samples within ±7.5°); "
+        f"reference: {_e(sw.reference)}.</p>"
+        + f'<div class="keep">{table}</div>'
+        + "<h3>Deviation coefficients</h3><p>δ(ψ) = A + B sin ψ + C cos ψ + D sin 2ψ + E cos 2ψ, least squares over "
+        "every sample, ± one standard deviation.</p>" + f'<div class="keep">{coefs}</div>'
+    )
+    return body, number
+
+
+def _pm_deg(value: float, std: float) -> str:
+    if not math.isfinite(value):
+        return "—"
+    if not math.isfinite(std) or std <= 0:
+        return deg(value)
+    return Numbers("deg", 1.0).pm(value, std)
+
+
+def _identifiability(view: RecordView, verdicts: list[MethodVerdict]) -> str:
     weak = [unique_weak_directions(m.cal.identifiability.get("weak_directions") or []) for m in view.methods]
     common = [w for w in weak[0] if all(w in other for other in weak[1:])] if len(weak) > 1 else []
     out = []
@@ -297,14 +507,13 @@ def _identifiability(view: RecordView) -> str:
         out.append(
             "<p>Every method finds that the manoeuvre fixes only a combination of these parameters, not "
             "each one, so their individual values (and uncertainties) are not to be trusted:</p><ul>"
-            + "".join(f"<li>{_e(w)}</li>" for w in common)
+            + "".join(f"<li>{_e(tidy_numbers(w))}</li>" for w in common)
             + "</ul>"
         )
-    for mv, wk in zip(view.methods, weak):
+    for mv, wk, v in zip(view.methods, weak, verdicts):
         ident = mv.cal.identifiability or {}
         rank, npar = ident.get("rank"), ident.get("n_parameters")
-        cls, words = _trust(mv)
-        out.append(f'<h3>{_e(mv.label)} — <span class="{cls}">{_e(words)}</span></h3><ul>')
+        out.append(f'<h3>{_e(mv.label)} — <span class="{_level_class(v.level)}">{_e(v.words)}</span></h3><ul>')
         if rank is not None and npar is not None:
             if rank < npar:
                 out.append(
@@ -312,15 +521,18 @@ def _identifiability(view: RecordView) -> str:
                     f"{npar - rank} can take any value without changing the fit.</li>"
                 )
             else:
+                cond = ident.get("condition_number")
+                finite = isinstance(cond, (int, float)) and math.isfinite(cond)
+                cond_text = (sig(cond, 3) if cond < 1000 else f"{float(cond):.1e}") if finite else "—"
                 out.append(
                     f"<li>All {npar} parameters are constrained in principle (rank {rank} of {npar}); "
-                    f"condition number {_f(ident.get('condition_number'), '.3g')}.</li>"
+                    f"condition number {_e(cond_text)}.</li>"
                 )
         own = [w for w in wk if w not in common]
         if own:
             out.append(
                 "<li>Weakly determined (only a combination is fixed, not each one):<ul>"
-                + "".join(f"<li>{_e(w)}</li>" for w in own)
+                + "".join(f"<li>{_e(tidy_numbers(w))}</li>" for w in own)
                 + "</ul></li>"
             )
         elif common:
@@ -329,18 +541,13 @@ def _identifiability(view: RecordView) -> str:
             out.append("<li>No weakly determined direction was found.</li>")
         else:
             out.append("<li>The calibration carries no identifiability analysis.</li>")
+        if ident.get("attitude_extrapolation"):
+            out.append(f"<li>{_e(tidy_numbers(str(ident['attitude_extrapolation'])))}.</li>")
         for w in mv.cal.warnings:
             if not w.startswith("weakly determined by this manoeuvre"):
-                out.append(f'<li class="warn">{_e(w)}</li>')
+                out.append(f'<li class="warn">{_e(tidy_numbers(w))}</li>')
         out.append("</ul>")
     return "".join(out)
-
-
-def _pm(value: float, std: float | None, fmt: str) -> str:
-    """``value ± std``; no ± when the uncertainty is unknown (NaN) or the entry fixed (0)."""
-    if std is None or (isinstance(std, float) and (math.isnan(std) or std == 0)):
-        return _f(value, fmt)
-    return f"{_f(value, fmt)} ± {_f(std, fmt)}"
 
 
 def _weak_names(cal) -> set[str]:
@@ -351,20 +558,25 @@ def _weak_names(cal) -> set[str]:
     return names
 
 
-def _parameters(view: RecordView) -> str:
+def _parameters(view: RecordView, verdicts: list[MethodVerdict], selected: int | None, nums: Numbers) -> str:
     methods = view.methods
     u = _e(view.units)
-    headers = ["parameter", "unit"] + [f"{_e(m.label)} ({_e(m.cal.mode)})" for m in methods]
+    headers = ["parameter", "unit"] + [f"{_swatch(m.label)}{_e(m.label)} ({_e(m.cal.mode)})" for m in methods]
+    col_cls = ["", ""] + ["sel" if k == selected else "nonsel" for k in range(len(methods))]
     rows = []
     weak = [_weak_names(m.cal) for m in methods]
 
     def mark(text: str, k: int, *symbols: str) -> str:
         return f'<span class="warn">{text} *</span>' if any(s in weak[k] for s in symbols) else text
 
+    def std_of(k: int, s):
+        return s if verdicts[k].std_valid else None
+
     axes = "xyz"
     for i in range(3):
         cells = [
-            mark(_pm(m.cal.offset[i], m.cal.offset_std[i], ".2f"), k, f"h_{axes[i]}") for k, m in enumerate(methods)
+            mark(_e(nums.pm(m.cal.offset[i], std_of(k, m.cal.offset_std[i]))), k, f"h_{axes[i]}")
+            for k, m in enumerate(methods)
         ]
         rows.append([f"offset h<sub>{axes[i]}</sub>", u] + cells)
     for i in range(3):
@@ -376,7 +588,12 @@ def _parameters(view: RecordView) -> str:
                 cells.append(
                     "0 (fixed)"
                     if fixed and w == 0
-                    else mark(_pm(w, ws, ".5f"), k, f"R_{axes[i]}{axes[j]}", f"W_{axes[i]}{axes[j]}")
+                    else mark(
+                        _e(nums.pm(w, std_of(k, ws), dimensionless=True)),
+                        k,
+                        f"R_{axes[i]}{axes[j]}",
+                        f"W_{axes[i]}{axes[j]}",
+                    )
                 )
             rows.append([f"W<sub>{axes[i]}{axes[j]}</sub>", "—"] + cells)
     terms = []
@@ -390,27 +607,39 @@ def _parameters(view: RecordView) -> str:
         rows.append(
             [f"misalignment Δ{axes[i]} (eq. 2)", "deg"]
             + [
-                "—" if t is None else (_f(t.misalignment_deg[i], ".3f") if m.cal.mode == "vector" else "not observable")
+                "—" if t is None else (deg(t.misalignment_deg[i]) if m.cal.mode == "vector" else "not observable")
                 for m, t in zip(methods, terms)
             ]
         )
     for i in range(3):
         rows.append(
             [f"non-orthogonality {greek[i]} (eq. 3)", "deg"]
-            + ["—" if t is None else _f(t.nonorthogonality_deg[i], ".3f") for t in terms]
+            + ["—" if t is None else deg(t.nonorthogonality_deg[i]) for t in terms]
         )
     for i in range(3):
         rows.append(
             [f"scale factor s<sub>{axes[i].upper()}</sub> (eq. 6)", "—"]
-            + ["—" if t is None else _f(t.scale[i], ".5f") for t in terms]
+            + ["—" if t is None else sig(t.scale[i], 6, whole_from=None) for t in terms]
         )
-    rows.append(["decomposition residual", "—"] + ["—" if t is None else f"{t.residual:.1e}" for t in terms])
+    rows.append(
+        ["decomposition residual", "—"]
+        + ["—" if t is None else ("0" if t.residual == 0 else f"{t.residual:.1e}") for t in terms]
+    )
+    hidden = [m.label for m, v in zip(methods, verdicts) if not v.std_valid]
     notes = [
         "<p>Correction B<sub>cal</sub> = W·(B<sub>raw</sub> − h); ± is one standard deviation "
-        "(linearised covariance at the solution); no ± where the estimator gives none. "
-        "<span class=warn>*</span> marks parameters named in a weakly determined combination: their "
+        "(linearised covariance at the solution), rounded to two significant digits; no ± where the estimator "
+        "gives none"
+        + (
+            f" or where it is not valid ({_e(', '.join(hidden))}: not at a minimum, so a linearisation there means "
+            "nothing)"
+            if hidden
+            else ""
+        )
+        + ". <span class=warn>*</span> marks parameters named in a weakly determined combination: their "
         "individual values and uncertainties are not to be trusted. The paper's terms come from "
-        "A<sub>soft</sub> = W<sup>−1</sup> = C<sub>M</sub>·C<sub>NO</sub>·C<sub>SF</sub>.</p>"
+        "A<sub>soft</sub> = W<sup>−1</sup> = C<sub>M</sub>·C<sub>NO</sub>·C<sub>SF</sub>. On paper only the "
+        "selected calibration's column is printed.</p>"
     ]
     if any(m.cal.mode != "vector" for m in methods):
         notes.append(
@@ -418,16 +647,59 @@ def _parameters(view: RecordView) -> str:
             "observable: a rotation of the sensor axes (the Q of eq. 11) leaves magnitudes unchanged. "
             "Calibrate in vector mode (attitude and a reference vector) to estimate it.</p>"
         )
-    return notes[0] + _table(headers, rows, left=2, cls="mono", tid="parameters") + "".join(notes[1:])
+    return notes[0] + _table(headers, rows, left=2, cls="mono", tid="parameters", col_cls=col_cls) + "".join(notes[1:])
 
 
-def _provenance(view: RecordView, input_info: dict, created: str, title: str) -> str:
+def _reference_words(view: RecordView, mv: MethodView | None, nums: Numbers) -> str:
+    u = view.units
+    ref = (mv.cal.reference if mv is not None else {}) or {}
+    kind = ref.get("kind")
+    if not view.reference_is_constant:
+        text = (
+            f"per-sample reference, mean {nums.value(view.reference.mean())} {u} "
+            f"(range {nums.error(np.ptp(view.reference))} {u})"
+        )
+    else:
+        text = f"{nums.value(view.reference[0])} {u}"
+    if kind == "igrf":
+        site = ref.get("site") or {}
+        text += (
+            f" — {ref.get('model', 'IGRF')} at {site.get('lat', '?')}°, {site.get('lon', '?')}°, "
+            f"depth {sig(site.get('depth_m'), 3)} m on {ref.get('date', '?')}"
+        )
+    elif kind == "estimated":
+        text += " — estimated by the calibration (no reference given: only the shape is corrected)"
+    elif kind:
+        text += f" — {kind}" + (f" ({ref['source']})" if ref.get("source") else "")
+    return text
+
+
+def _settings_text(settings: dict) -> str:
+    """Settings as ``name=value`` code items (private keys and unset ones left out), as given to the method."""
+    parts = []
+    for k, v in (settings or {}).items():
+        if str(k).startswith("_") or v is None:
+            continue
+        if isinstance(v, float):
+            v = f"{v:g}"
+        elif isinstance(v, (list, tuple)) and len(v) > 6:
+            v = f"[{len(v)} values]"
+        parts.append(f"<code>{_e(k)}={_e(v)}</code>")
+    return ", ".join(parts) or "defaults"
+
+
+def _provenance(
+    view: RecordView, input_info: dict, created: str, title: str, meta: dict, selected: MethodView | None, nums: Numbers
+) -> str:
     rows = [["report title", _e(title)]]
+    for k, v in meta.items():
+        rows.append([_e(k), _e(v)])
     name = input_info.get("name")
     rows.append(["input file", _e(name) if name else "— (arrays given directly)"])
     if input_info.get("path") and input_info.get("path") != name:
-        rows.append(["input path", f'<span class="mono">{_e(input_info["path"])}</span>'])
-    rows.append(["input sha256", f'<span class="mono">{_e(input_info.get("sha256") or "—")}</span>'])
+        rows.append(["input path", f"<code>{_e(input_info['path'])}</code>"])
+    sha = input_info.get("sha256")
+    rows.append(["input sha256", f"<code>{_e(sha)}</code>" if sha else "— (not read from a file)"])
     if input_info.get("rows") is not None:
         rows.append(["data rows read", _e(input_info["rows"])])
     rows.append(["samples used", str(view.n)])
@@ -437,38 +709,41 @@ def _provenance(view: RecordView, input_info: dict, created: str, title: str) ->
         span = float(view.t[-1] - view.t[0])
         rows.append(["time span", _duration(span)])
         if span > 0:
-            rows.append(["mean sample rate", f"{(view.n - 1) / span:.3g} Hz"])
+            rows.append(["mean sample rate", f"{sig((view.n - 1) / span, 3)} Hz"])
     if input_info.get("start"):
-        rows.append(["first / last sample (UTC)", _e(f"{input_info['start']} / {input_info.get('end', '?')}")])
-    best = view.best()
-    rows.append(["reference field", _e(_reference_words(view, best))])
+        rows.append(
+            ["first / last sample", f"<code>{_e(input_info['start'])} / {_e(input_info.get('end', '?'))}</code>"]
+        )
+    rows.append(["reference field", _e(_reference_words(view, selected, nums))])
     for mv in view.methods:
         prov = mv.cal.provenance or {}
         fitted = (prov.get("input") or {}) if isinstance(prov.get("input"), dict) else {}
         bits = []
         if fitted.get("name"):
             bits.append(f"fitted on {_e(fitted['name'])}")
-        sha = fitted.get("sha256")
-        if sha and input_info.get("sha256") and sha != input_info.get("sha256"):
+        fsha = fitted.get("sha256")
+        if fsha and sha and fsha != sha:
             bits.append("<b>a different file than this report's input</b> (sha256 differs)")
-        elif sha and sha == input_info.get("sha256"):
+        elif fsha and fsha == sha:
             bits.append("the same file as this report's input")
-        settings = json.dumps(_jsonable(prov.get("settings") or {}), separators=(", ", ": "), allow_nan=True)
         cmd = prov.get("command")
-        made = f"created {_e(prov['created'])}" if prov.get("created") else "not saved to a file yet"
-        made += f" with seamag {_e(prov['seamag_version'])}" if prov.get("seamag_version") else ""
+        saved = prov.get("saved_as") or mv.cal.fit.get("saved_as")
+        made = f"created <code>{_e(prov['created'])}</code>" if prov.get("created") else "created in this run"
+        made += f" with seamag <code>{_e(prov['seamag_version'])}</code>" if prov.get("seamag_version") else ""
+        if saved:
+            made += f"; saved as <code>{_e(saved)}</code>"
         text = "; ".join(bits)
         rows.append(
             [
                 f"calibration {_e(mv.label)}",
                 (text + "<br>" if text else "")
-                + f'settings <span class="mono">{_e(settings)}</span>'
-                + (f'<br>command <span class="mono">{_e(cmd)}</span>' if cmd else "")
+                + f"settings: {_settings_text(prov.get('settings') or {})}"
+                + (f"<br>command <code>{_e(cmd)}</code>" if cmd else "")
                 + f"<br>{made}",
             ]
         )
-    rows.append(["report created (UTC)", _e(created)])
-    rows.append(["report made by", f"seamag {_e(__version__)}"])
+    rows.append(["report created (UTC)", f"<code>{_e(created)}</code>"])
+    rows.append(["report made by", f"seamag <code>{_e(__version__)}</code>"])
     return _table(["item", "value"], rows, left=2, tid="provenance")
 
 
@@ -481,6 +756,14 @@ def build_html(
     input_info: dict,
     created: str,
     table_interval_s: float,
+    nums: Numbers,
+    verdicts: list[MethodVerdict],
+    selected: int | None,
+    card: Verdict,
+    score: list[ScoreRow],
+    downloads: list[Download],
+    swing: SwingTable | None = None,
+    meta: dict | None = None,
 ) -> str:
     """The whole page as one string.
 
@@ -493,66 +776,106 @@ def build_html(
     title : str
         Page title.
     input_info : dict
-        ``name``, ``path``, ``sha256``, ``rows``, ``dropped_rows``, ``start``, ``end`` (any may be
-        missing).
+        ``name``, ``path``, ``sha256``, ``rows``, ``dropped_rows``, ``start``, ``end`` (any may be missing).
     created : str
         Creation time, ISO 8601 UTC.
     table_interval_s : float
         Spacing of the Table-1 samples, s of record time.
+    nums : Numbers
+        Number formatting of the record.
+    verdicts, selected, card, score
+        From :mod:`seamag.report._verdict`.
+    downloads : list of Download
+        Files offered on the page.
+    swing : SwingTable, optional
+        The compass swing table.
+    meta : dict, optional
+        Metadata fields (vehicle, sensor, dive, operator …), shown under the title.
 
     Returns
     -------
     str
         The HTML document.
     """
+    meta = dict(meta or {})
     u = _e(view.units)
     n = 1
     sections = []
+    sel = view.methods[selected] if selected is not None else None
 
-    def add(sid: str, heading: str, body: str) -> None:
-        sections.append((sid, heading, f'<section id="{sid}"><h2>{_e(heading)}</h2>{body}</section>'))
+    def add(sid: str, heading: str, body: str, cls: str = "") -> None:
+        klass = f' class="{cls}"' if cls else ""
+        sections.append((sid, heading, f'<section id="sec-{sid}"{klass}><h2>{_e(heading)}</h2>{body}</section>'))
 
-    add("comparison", "Methods compared", _comparison(view))
+    add("scorecard", "Quality scorecard", _scorecard(score))
+    if downloads:
+        add("downloads", "Downloads", _downloads(downloads, parameter_block(sel) if sel else None), "downloads-section")
+    add("comparison", "Methods compared", _comparison(view, verdicts, selected, nums))
+    fig = figures["total-field"]
     cap = (
-        f"Total field |B| over the record: raw readings first, then after each method, each panel on its own "
-        f"scale, with the reference field (dashed). As the paper's Figs. 5–9. Drawn from the min/max per "
-        f"{max(1, view.n // 1200)}-sample bucket, so spikes show; the numbers in the boxes use every sample "
-        f"({u})."
+        "Total field |B| over the record (as the paper's Figs. 5–9): the raw readings on their own scale, then each "
+        "method on one shared scale about the reference field (dashed), set by the selected calibration; a method "
+        "off that scale is clipped and its title says so. Drawn from the min/max per "
+        f"{max(1, view.n // 900)}-sample bucket, so spikes show; the numbers in the titles use every sample ({u})."
     )
-    body = _figure(figures["total-field"], n, cap, "Total field before and after calibration over time")
+    add("total-field", "Total field before and after", _figure(fig, n, cap, "Total field before and after calibration"))
     n += 1
-    add("total-field", "Total field before and after", body)
     body, n = _convergence(view, figures, n)
     add("convergence", "Convergence per iteration", body)
-    add("table1", "Sampled errors (Table 1)", _table1(view, table_interval_s))
     fig = figures["residual-heading"]
+    clipped = fig.notes.get("clipped") or []
     cap = (
-        f"Residual |B| − F against heading, before (left) and after (right) calibration; dots are up to "
-        f"4000 evenly spaced samples, lines the mean per 10° of heading. A residual that still follows "
-        f"heading after calibration points at heading-dependent (vehicle) fields the model does not hold. "
-        f"Heading: {_e(fig.notes['source'])}."
+        "Residual |B| − F against heading, before (top) and after (bottom) calibration. After calibration every "
+        "method's mean per 10° of heading shares one scale, set by the selected calibration's samples"
+        + (f" ({_e(', '.join(clipped))} clipped: off that scale)" if clipped else "")
+        + (f"; the dots are the {_e(sel.label)} samples" if sel else "")
+        + " (up to 4000, evenly spaced). A residual that still follows heading after calibration points at "
+        f"heading-dependent (vehicle) fields the model does not hold. Heading: {_e(fig.notes['source'])}."
     )
     add("heading", "Residual against heading", _figure(fig, n, cap, "Residual against heading"))
     n += 1
+    if swing is not None and sel is not None:
+        body, n = _swing(swing, sel.label, figures, n)
+        add("swing", "Heading deviation and compass swing", body)
+    if "residual-histogram" in figures:
+        fig = figures["residual-histogram"]
+        noise = fig.notes.get("noise")
+        cap = (
+            f"Distribution of |B| − F after {_e(sel.label)} over every sample"
+            + (
+                f", against a Gaussian of the stated noise σ = {nums.error(noise)} {u} "
+                f"({_e(fig.notes.get('noise_source'))})"
+                if noise
+                else ""
+            )
+            + ". A wider histogram than the Gaussian, or tails, point at a misfit or at spikes."
+        )
+        add("histogram", "Residual distribution", _figure(fig, n, cap, "Residual histogram"))
+        n += 1
     cap = (
-        "Raw and corrected readings projected on the sensor's xy, xz and yz planes, with the reference "
-        "sphere's outline (dashed). Corrected readings should lie on the circle; the spread of the xz and "
-        "yz views shows how much of the sphere the manoeuvre reached."
+        "Raw readings (grey)"
+        + (f" and the {_e(sel.label)} corrected readings" if sel else "")
+        + " projected onto the sensor's xy, xz and yz planes, with the reference sphere's outline (dashed). A "
+        "projection fills the disc: a corrected reading lies on the circle only when the field lies in that plane, "
+        "and inside it otherwise; the raw readings' offset and stretch show as a shifted, squashed cloud. How much "
+        "of each disc the points reach shows how much of the sphere the manoeuvre visited."
     )
     add(
         "sphere",
         "Readings against the reference sphere",
-        _figure(figures["sphere"], n, cap, "Readings against the reference sphere"),
+        _figure(figures["sphere"], n, cap, "Readings against the sphere"),
     )
     n += 1
     fig = figures["coverage"]
     nt = fig.notes
     cap = (
-        f"Direction of the field in the sensor frame ({_e(nt['source'])}) on an equal-area Mollweide map. "
-        f"The sphere is cut into 72 cells of equal area: 12 azimuth sectors of 30° (atan2(y, x)) by 6 "
-        f"elevation bands of equal width in sin(elevation) (elevation asin(z/|B|), +z down), the cells of "
-        f"the live acquisition view. A cell with at least one sample counts as covered: "
-        f"{nt['covered']} of {nt['cells']} cells are covered ({nt['percent']:.0f} %)."
+        f"Direction of the field in the sensor frame ({_e(nt['source'])}) on equal-area Mollweide maps of 72 "
+        "cells of equal area: 12 azimuth sectors of 30° (atan2(y, x)) by 6 elevation bands of equal width in "
+        "sin(elevation) (elevation asin(z/|B|), +z down), the cells of the live acquisition view. Top: samples per "
+        f"cell; {nt['covered']} of {nt['cells']} cells hold at least one ({pct(nt['percent'])} %). Bottom: the mean "
+        "|B| − F after calibration per cell (grey: no sample), the residual on the sphere"
+        + (f"; the largest cell mean is {nums.error(nt['worst_cell'])} {u}" if nt.get("worst_cell") is not None else "")
+        + "."
     )
     verdict = (
         "<p>The manoeuvre reached only a narrow band of directions: the parameters along the "
@@ -563,26 +886,38 @@ def build_html(
     )
     add("coverage", "Attitude coverage", _figure(fig, n, cap, "Attitude coverage map") + verdict)
     n += 1
-    add("identifiability", "Identifiability and warnings", _identifiability(view))
-    add("parameters", "Parameters and uncertainties", _parameters(view))
-    add("provenance", "Provenance", _provenance(view, input_info, created, title))
-    nav = "<nav>" + "".join(f'<a href="#{sid}">{_e(h)}</a>' for sid, h, _ in sections) + "</nav>"
-    meta = [f"{view.n} samples"]
+    add("table1", "Sampled errors (Table 1)", _table1(view, table_interval_s, nums, bool(downloads)))
+    add("identifiability", "Identifiability and warnings", _identifiability(view, verdicts))
+    add("parameters", "Parameters and uncertainties", _parameters(view, verdicts, selected, nums))
+    add("provenance", "Provenance", _provenance(view, input_info, created, title, meta, sel, nums))
+    nav = (
+        '<nav><a href="#verdict">Verdict</a>'
+        + "".join(f'<a href="#sec-{sid}">{_e(h)}</a>' for sid, h, _ in sections)
+        + "</nav>"
+    )
+    line = [f"{view.n} samples"]
     if input_info.get("name"):
-        meta.insert(0, f"input {_e(input_info['name'])}")
+        line.insert(0, f"input {_e(input_info['name'])}")
     if view.has_time:
-        meta.append(f"{float(view.t[-1] - view.t[0]):.0f} s of record")
-    meta.append(f"methods: {', '.join(_e(m.label) for m in view.methods)}")
-    meta.append(f"created {_e(created)} UTC")
+        line.append(f"{sig(float(view.t[-1] - view.t[0]), 3)} s of record")
+    line.append(f"methods: {', '.join(_e(m.label) for m in view.methods)}")
+    line.append(f"created <code>{_e(created)}</code> UTC")
+    fields = ""
+    if meta:
+        fields = (
+            '<dl class="fields" id="meta">'
+            + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in meta.items())
+            + "</dl>"
+        )
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f'<meta http-equiv="Content-Security-Policy" content="{CSP}">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f'<meta name="generator" content="seamag {_e(__version__)}">'
         f"<title>{_e(title)}</title><style>{CSS}</style></head><body><main>"
-        f"<header><h1>{_e(title)}</h1><p class=meta>{' · '.join(meta)}</p>"
-        f"{_summary(view, figures)}{nav}</header>"
+        f"<header><h1>{_e(title)}</h1>{fields}<p class=meta>{' · '.join(line)}</p></header>"
+        f"{_verdict_card(card)}{nav}"
         + "".join(s for _, _, s in sections)
-        + f"<footer>Made by seamag {_e(__version__)}. This page is self-contained: figures are embedded, "
-        "nothing is loaded from the network.</footer></main></body></html>\n"
+        + f"<footer>Made by seamag <code>{_e(__version__)}</code>. This page is self-contained: figures and downloads "
+        "are embedded, nothing is loaded from the network.</footer></main></body></html>\n"
     )

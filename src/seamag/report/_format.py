@@ -1,0 +1,225 @@
+"""Numbers on the page: significant digits from the data's magnitude, in the data's units.
+
+One rule for every card, table, legend and caption, so that a gauss recording
+(``F ≈ 0.53 G``) reads as well as an nT one (``F ≈ 37 000 nT``):
+
+* **field values** (totals, offsets, components) get a fixed number of
+  decimals from the field's magnitude, a resolution of about 10 ppm of ``F``
+  (``37023.3 nT``, ``0.532033 gauss``, ``44.0123 uT``), and never fewer than
+  two significant digits (a small offset keeps its digits);
+* **errors** (RMSE, ``|B| − F``, predicted errors) get three significant
+  digits, rounded to whole units from 100 up (``3.09 nT``, ``0.00245 gauss``,
+  ``1818 nT``);
+* **uncertainties** get two significant digits, and the value beside them is
+  rounded to the same decimal place (``889.7 ± 7.3``, ``1160 ± 430``);
+* **percentages and angles** get at least two significant digits
+  (``99.8 %``, ``8.3 %``, ``0.46 %``, ``±10°``).
+
+Exact integers (counts, positions, iterations) are printed as they are.
+Every function returns plain text (no HTML).
+
+Examples
+--------
+>>> n = Numbers(units="gauss", field=0.532)
+>>> n.value(0.53203296), n.error(0.0024511), n.pm(0.0123456, 0.000123)
+('0.532033', '0.00245', '0.01235 ± 0.00012')
+>>> Numbers(units="nT", field=37023.3).pm(1163.99, 428.55)
+'1160 ± 430'
+>>> pct(8.33), pct(99.81), pct(0.4567), deg(10)
+('8.3', '99.8', '0.46', '10')
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+__all__ = ["Numbers", "sig", "pct", "deg", "sig_digits", "insignificant_numbers", "NONE"]
+
+#: What a missing number (None or NaN) prints as.
+NONE = "—"
+
+
+def _finite(x: object) -> float | None:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _decimals_for(x: float, digits: int) -> int:
+    """Decimals that give ``x`` ``digits`` significant digits (0 for large numbers)."""
+    if x == 0:
+        return max(digits - 1, 0)
+    return max(0, digits - 1 - math.floor(math.log10(abs(x))))
+
+
+def _places(x: float, digits: int) -> int:
+    """Decimal place of the ``digits``-th significant digit (negative: tens, hundreds …)."""
+    return digits - 1 - math.floor(math.log10(abs(x))) if x else digits - 1
+
+
+def _fixed(x: float, decimals: int) -> str:
+    if decimals < 0:  # round to tens, hundreds …: printed as a whole number
+        x, decimals = round(x, decimals), 0
+    text = f"{x:.{decimals}f}"
+    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
+
+
+def sig(x: object, digits: int = 3, *, whole_from: float | None = 100.0) -> str:
+    """``x`` with ``digits`` significant digits (whole units from ``whole_from`` up).
+
+    NaN and None print as ``—``, infinities as ``undetermined``.
+    """
+    if x is None:
+        return NONE
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(v):
+        return NONE
+    if math.isinf(v):
+        return "undetermined"
+    if v == 0:
+        return "0"
+    if whole_from is not None and abs(v) >= whole_from:
+        return _fixed(v, 0)
+    d = _decimals_for(v, digits)
+    # Rounding may carry into a new digit (9.996 → 10.0): recompute on the rounded value.
+    r = round(v, d)
+    if r != 0:
+        d = _decimals_for(r, digits)
+    return _fixed(v, d)
+
+
+def pct(x: object) -> str:
+    """A percentage (no ``%`` sign) with at least two significant digits, one decimal from 10 up."""
+    v = _finite(x)
+    if v is None:
+        return sig(x)
+    if abs(v) >= 10:
+        return _fixed(v, 0 if abs(round(v, 1)) >= 100 else 1)
+    return sig(v, 2)
+
+
+def deg(x: object) -> str:
+    """An angle in degrees (no ``°`` sign): at least two significant digits, whole degrees from 10 up."""
+    v = _finite(x)
+    if v is None:
+        return sig(x)
+    if abs(v) >= 10:
+        return _fixed(v, 0) if abs(v - round(v)) < 0.05 or abs(v) >= 100 else _fixed(v, 1)
+    return sig(v, 2, whole_from=None)
+
+
+def sig_digits(text: str) -> int:
+    """Significant digits of a number as written: leading zeros do not count, trailing ones do.
+
+    >>> sig_digits("0.00245"), sig_digits("400"), sig_digits("0.0"), sig_digits("-3.09")
+    (3, 3, 0, 3)
+    """
+    digits = "".join(ch for ch in text.split("e")[0].split("E")[0] if ch.isdigit())
+    return len(digits.lstrip("0"))
+
+
+@dataclass(frozen=True)
+class Numbers:
+    """Number formatting for one record: its unit and its field magnitude.
+
+    Attributes
+    ----------
+    units : str
+        Unit of the readings (``nT``, ``uT``, ``gauss`` …).
+    field : float
+        Typical total field in ``units`` (the reference ``F``); sets the
+        resolution of field values.
+    """
+
+    units: str
+    field: float
+
+    @property
+    def decimals(self) -> int:
+        """Decimals of a field value: a resolution of about 10 ppm of the field (at least 0)."""
+        f = abs(float(self.field)) if self.field and math.isfinite(self.field) else 1.0
+        return max(0, 5 - math.floor(math.log10(f)))
+
+    def value(self, x: object) -> str:
+        """A field value (total, offset, component) at the field's resolution, ≥ 2 significant digits."""
+        v = _finite(x)
+        if v is None:
+            return sig(x)
+        if v == 0:
+            return "0"
+        text = _fixed(v, self.decimals)
+        if sig_digits(text) < 2:
+            return sig(v, 2, whole_from=None)
+        return text
+
+    def error(self, x: object) -> str:
+        """An error or RMSE: three significant digits, whole units from 100 up."""
+        return sig(x, 3)
+
+    def std(self, x: object) -> str:
+        """An uncertainty: two significant digits."""
+        v = _finite(x)
+        if v is None:
+            return sig(x)
+        return _fixed(v, _places(float(f"{v:.2g}"), 2)) if v != 0 else "0"
+
+    def pm(self, value: object, std: object, *, dimensionless: bool = False) -> str:
+        """``value ± std``: the uncertainty to two significant digits, the value to the same decimal.
+
+        Without a usable uncertainty (None, NaN, 0 for a fixed entry) the value alone, as a field
+        value (or with six significant digits when ``dimensionless``); an infinite one prints
+        ``± undetermined``.
+        """
+        v = _finite(value)
+        if v is None:
+            return sig(value)
+        s = _finite(std)
+        if std is not None and s is None and isinstance(std, float) and math.isinf(std):
+            return f"{self._plain(v, dimensionless)} ± undetermined"
+        if s is None or s <= 0:
+            return self._plain(v, dimensionless)
+        d = _places(float(f"{s:.2g}"), 2)
+        return f"{_fixed(v, d)} ± {_fixed(s, d)}"
+
+    def _plain(self, v: float, dimensionless: bool) -> str:
+        return sig(v, 6, whole_from=None) if dimensionless else self.value(v)
+
+    def with_unit(self, text: str) -> str:
+        """``text`` followed by the unit."""
+        return f"{text} {self.units}"
+
+
+#: A number as it appears in running text, with an optional unit after it (for :func:`insignificant_numbers`).
+_TOKEN = re.compile(
+    r"(?<![\w.\-])(?P<num>-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)(?![\w.]*\d)(?P<unit>\s?(?:(?:nT|uT|µT|mG|gauss|G|Hz|s)\b|%|°))?"
+)
+
+
+def insignificant_numbers(text: str) -> list[str]:
+    """Numbers in ``text`` written with fewer than two significant digits (the page's own check).
+
+    A number counts when it has a decimal point or an exponent, or a unit after it
+    (``nT``, ``gauss``, ``%``, ``°`` …); integers without a unit (counts, positions,
+    iterations) are exact and left out. An exact zero written ``0`` is left out too.
+
+    >>> insignificant_numbers("RMSE 0.1 -> 0.00 gauss; 12 of 72 cells (17 %); ±10°; 5 %; 0.05; 0 (fixed)")
+    ['0.1', '0.00 gauss', '5 %', '0.05']
+    """
+    bad = []
+    for m in _TOKEN.finditer(text):
+        num, unit = m.group("num"), m.group("unit")
+        mantissa = num.split("e")[0].split("E")[0]
+        if "." not in num and "e" not in num.lower() and not unit:
+            continue
+        if mantissa.lstrip("-") == "0":
+            continue
+        if sig_digits(mantissa) < 2:
+            bad.append(m.group(0).strip())
+    return bad

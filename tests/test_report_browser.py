@@ -1,0 +1,300 @@
+"""The report as a person sees it: headless Chromium at 1400 px and 390 px, and printed to PDF.
+
+Three reports — a short paper spin with the demo's methods and checks, a tumble, and the real
+gauss recording (tests/data/sunsided_hmc5883l_full_sphere) — are each
+
+* loaded at 1400 px and at 390 px (a phone): every image decodes, nothing is logged to the
+  console, and the page never scrolls sideways (``scrollWidth`` ≤ ``clientWidth``);
+* checked for numbers: every number on the page (outside literal code: settings, times,
+  versions, and the copy-paste block) has at least two significant digits;
+* checked against the JSON: the verdict card's decision, selected method, fit state and the
+  trust rule's problems are those of the page's ``verdict.json`` and the selected calibration;
+* printed to PDF on A4 and Letter: no table row is split across pages (each row's cells are
+  all found in the text of one page), and Table 1 prints as its summary.
+
+Screenshots (full page, JPEG) and the A4 PDFs go to test-artifacts/ for a person to look at.
+The system Chromium is driven through Playwright (``executable_path``; no browser download).
+Skips, saying why, when Playwright or Chromium is missing.
+"""
+
+from __future__ import annotations
+
+import base64
+import inspect
+import io
+import json
+import re
+import shutil
+import unicodedata
+import warnings
+from pathlib import Path
+from urllib.parse import unquote
+
+import numpy as np
+import pytest
+
+import seamag
+from seamag._igrf import igrf_reference
+from seamag._simulate import PAPER_DATE, PAPER_SITE
+from seamag._trust import trust_problems
+from seamag.report import render_report
+from seamag.report._format import insignificant_numbers
+from seamag.report._html import tidy_numbers
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts"
+SUNSIDED = ROOT / "tests" / "data" / "sunsided_hmc5883l_full_sphere" / "mag.csv"
+#: The CSS @page margins, given to page.pdf as well.
+MARGIN = {"top": "14mm", "bottom": "14mm", "left": "12mm", "right": "12mm"}
+
+sync_api = pytest.importorskip(
+    "playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]'): browser checks skipped"
+)
+pypdf = pytest.importorskip("pypdf", reason="pypdf is not installed (pip install -e '.[test]'): print checks skipped")
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        exe = shutil.which(name)
+        if exe:
+            return exe
+    if Path("/usr/bin/chromium").exists():
+        return "/usr/bin/chromium"
+    pytest.skip(
+        "chromium is not installed (tools/ensure-chromium.sh installs Debian's package; `make test` runs it): "
+        "the browser checks of the report are skipped"
+    )
+
+
+@pytest.fixture(scope="module")
+def browser():
+    exe = _chromium()
+    with sync_api.sync_playwright() as p:
+        try:
+            b = p.chromium.launch(executable_path=exe, args=["--no-sandbox", "--disable-gpu"])
+        except Exception as exc:  # noqa: BLE001 - any launch failure means: no browser here
+            pytest.skip(f"chromium at {exe} does not start under Playwright ({type(exc).__name__}): skipped")
+        yield b
+        b.close()
+
+
+def _calibrate(b, f, method, units="nT", **settings):
+    accepted = set(inspect.signature(seamag.METHODS[method].__init__).parameters)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return seamag.calibrate(
+            b, reference=f, method=method, units=units, **{k: v for k, v in settings.items() if k in accepted}
+        )
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.asarray(x) ** 2)))
+
+
+def _demo_like():
+    """The demo's dive, short: the six methods, IGRF at the site, the survey and tumble checks."""
+    spin = seamag.simulate("paper-spin", seed=0, duration_s=300.0)
+    total, info = igrf_reference(*PAPER_SITE, PAPER_DATE)
+    cals = []
+    for m in ("lm", "ellipsoid", "ellipsoid-segmented", "pso", "ga", "psoga"):
+        c = _calibrate(spin.b_raw, total, m, population=20, iterations=20, seed=0)
+        cals.append(c.with_updates(reference={**c.reference, **info}))
+    truth = seamag.Calibration(matrix=np.array(spin.truth["W"]), offset=np.array(spin.truth["h"]))
+    checks = []
+    for name, what, sim in (
+        ("simulated survey lines", "pitch ±6.0°, roll ±4.0°", seamag.simulate("survey", seed=1, duration_s=300.0)),
+        ("a simulated tumble", "pitch ±85°, roll ±180°", seamag.simulate("tumble", seed=2, duration_s=120.0)),
+    ):
+        err = np.linalg.norm(cals[0].apply(sim.b_raw), axis=1) - sim.reference
+        true = np.linalg.norm(truth.apply(sim.b_raw), axis=1) - sim.reference
+        checks.append({"name": name, "what": what, "rmse": _rms(err), "true_rmse": _rms(true)})
+    checks[0]["outside_manoeuvre"] = False
+    return render_report(
+        b_raw=spin.b_raw,
+        calibrations=cals,
+        reference=total,
+        t_s=spin.columns["t"],
+        attitude=spin.attitude,
+        input_name="paper_spin.csv",
+        title="seamag demo — the paper's dive (simulated, 5 min)",
+        meta={"vehicle": "simulated HOV", "sensor": "fluxgate", "dive": "demo", "operator": "pytest"},
+        noise=spin.truth["noise_nt"],
+        checks=checks,
+    )
+
+
+def _tumble():
+    sim = seamag.simulate("tumble", seed=4, duration_s=180.0)
+    cals = [
+        _calibrate(sim.b_raw, sim.reference, m, population=20, iterations=20, seed=0) for m in ("lm", "ellipsoid", "ga")
+    ]
+    return render_report(
+        b_raw=sim.b_raw,
+        calibrations=cals,
+        reference=sim.reference,
+        t_s=sim.columns["t"],
+        attitude=sim.attitude,
+        input_name="tumble.csv",
+    )
+
+
+def _gauss():
+    survey = seamag.io.read_table(SUNSIDED)
+    cals = [
+        _calibrate(survey.b, None, m, units=survey.units, population=20, iterations=20, seed=0)
+        for m in ("lm", "ellipsoid", "ellipsoid-segmented", "psoga")
+    ]
+    return render_report(
+        b_raw=survey.b,
+        calibrations=cals,
+        reference=None,
+        t_s=survey.t_s,
+        input_name=SUNSIDED.name,
+        input_info={"sha256": survey.sha256, "rows": survey.n_rows_read},
+        meta={"sensor": "HMC5883L"},
+    )
+
+
+BUILDERS = {"demo": _demo_like, "tumble": _tumble, "gauss": _gauss}
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("reports")
+    out = {}
+    for name, build in BUILDERS.items():
+        rep = build()
+        path = folder / f"{name}.html"
+        path.write_text(rep.html, encoding="utf-8")
+        out[name] = (rep, path)
+    return out
+
+
+def _decode(uri: str) -> str:
+    head, _, data = uri.partition(",")
+    return base64.b64decode(data).decode() if head.endswith(";base64") else unquote(data)
+
+
+#: Text of the page without literal code (settings, times, versions, sha256) and the copy-paste block.
+VISIBLE_TEXT = """() => {
+  const c = document.body.cloneNode(true);
+  c.querySelectorAll('code, pre, style').forEach(e => e.remove());
+  document.body.appendChild(c); c.style.position = 'absolute'; c.style.left = '-99999px';
+  const t = c.innerText; c.remove(); return t;
+}"""
+
+#: Every table row the printed page shows: its id-carrying table and its cells' text.
+PRINTED_ROWS = """() => Array.from(document.querySelectorAll('tr'))
+  .filter(tr => tr.getClientRects().length > 0)
+  .map(tr => ({table: (tr.closest('table') || {}).id || '',
+               cells: Array.from(tr.cells).filter(c => c.getClientRects().length > 0).map(c => c.innerText)}))"""
+
+
+def _norm(text: str) -> str:
+    return re.sub(r"\s+", "", unicodedata.normalize("NFKC", text))
+
+
+def _split_rows(pdf: bytes, rows: list[dict]) -> list[str]:
+    """Rows whose cells are not all in one page's text (a row cut by a page break)."""
+    pages = [_norm(p.extract_text() or "") for p in pypdf.PdfReader(io.BytesIO(pdf)).pages]
+    bad = []
+    for row in rows:
+        cells = [_norm(c) for c in row["cells"] if _norm(c)]
+        if not cells:
+            continue
+        where = set(range(len(pages)))
+        for c in cells:
+            where &= {i for i, p in enumerate(pages) if c in p}
+        if not where:
+            bad.append(f"{row['table']}: {' | '.join(row['cells'])[:120]}")
+    return bad
+
+
+@pytest.mark.parametrize("name", list(BUILDERS))
+def test_report_in_headless_chromium(name, reports, browser):
+    rep, path = reports[name]
+    ARTIFACTS.mkdir(exist_ok=True)
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    console = []
+    page.on("console", lambda m: console.append(m.text))
+    page.goto(path.as_uri())
+    decoded = page.evaluate("Array.from(document.images).filter(i => i.complete && i.naturalWidth > 0).length")
+    assert decoded == len(rep.figures) and not console, (decoded, console[:3])
+    width = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
+    assert width[0] <= width[1], f"scrolls sideways at 1400 px: {width}"
+    page.screenshot(path=str(ARTIFACTS / f"report-{name}-1400.jpg"), full_page=True, type="jpeg", quality=55)
+
+    # The verdict card says what the JSON says.
+    card = page.inner_text("#verdict")
+    doc = json.loads(_decode(page.get_attribute('a[download="verdict.json"]', "href")))
+    assert page.get_attribute("#verdict", "data-decision") == doc["decision"] == rep.verdict.decision
+    assert doc["decision"].upper() in card and tidy_numbers(doc["headline"]) in card
+    if doc["selected"] is not None:
+        cal_link = page.get_attribute(f'a[download="{doc["selected"]}.cal.json"]', "href")
+        cal = seamag.Calibration.from_dict(json.loads(_decode(cal_link)))
+        assert doc["state"] == cal.fit["state"] and f"Selected calibration: {doc['selected']}" in card
+        assert f"fit state {cal.fit['state']}" in card
+        assert doc["trust_problems"] == trust_problems(cal)
+        for problem in doc["trust_problems"]:
+            assert _norm(tidy_numbers(problem)) in _norm(card)
+        for item in doc["numbers"]:
+            assert item["value"] in card
+
+    # Every number has at least two significant digits.
+    text = page.evaluate(VISIBLE_TEXT)
+    assert not insignificant_numbers(text), insignificant_numbers(text)[:10]
+
+    # A phone: no sideways scroll.
+    page.set_viewport_size({"width": 390, "height": 844})
+    width = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
+    assert width[0] <= width[1], f"scrolls sideways at 390 px: {width}"
+    page.screenshot(path=str(ARTIFACTS / f"report-{name}-390.jpg"), full_page=True, type="jpeg", quality=55)
+
+    # Print: A4 and Letter, no row split across pages, Table 1 summarised.
+    page.set_viewport_size({"width": 1400, "height": 900})
+    page.emulate_media(media="print")
+    rows = page.evaluate(PRINTED_ROWS)
+    tables = {r["table"] for r in rows}
+    assert "provenance" in tables and "parameters" in tables
+    if 'id="table1-print"' in rep.html:  # more rows than a page holds: the summary prints, not the table
+        assert "table1" not in tables and "table1-print" in tables
+    else:
+        assert "table1" in tables
+    for fmt in ("A4", "Letter"):
+        pdf = page.pdf(format=fmt, margin=MARGIN)
+        split = _split_rows(pdf, rows)
+        assert not split, f"{fmt}: rows split across pages: {split[:3]}"
+        n_pages = len(pypdf.PdfReader(io.BytesIO(pdf)).pages)
+        assert n_pages <= 16, f"{fmt}: {n_pages} pages"
+        if fmt == "A4":
+            (ARTIFACTS / f"report-{name}-A4.pdf").write_bytes(pdf)
+    page.close()
+
+
+def test_split_row_check_finds_a_split_row(browser):
+    """The split check is not vacuous: tall rows split without the report's CSS and stay whole with it."""
+    rows = "".join(
+        f"<tr><td>row {i}</td><td>{'<br>'.join(f'line {i}.{j}' for j in range(30))}</td></tr>" for i in range(6)
+    )
+    page = browser.new_page()
+    for css, splits in (("", True), ("tr { break-inside: avoid; }", False)):
+        page.set_content(f"<html><head><style>{css}</style></head><body><table>{rows}</table></body></html>")
+        page.emulate_media(media="print")
+        found = _split_rows(page.pdf(format="A4", margin=MARGIN), page.evaluate(PRINTED_ROWS))
+        assert bool(found) is splits, found
+    page.close()
+
+
+def test_downloads_work_in_chromium(reports, browser):
+    """The data-URI links download (the Content-Security-Policy does not block them)."""
+    rep, path = reports["gauss"]
+    page = browser.new_page(accept_downloads=True)
+    page.goto(path.as_uri())
+    with page.expect_download() as info:
+        page.click('a[download="residuals.csv"]')
+    dl = info.value
+    assert dl.suggested_filename == "residuals.csv"
+    lines = Path(dl.path()).read_text(encoding="utf-8").splitlines()
+    assert len(lines) == 1 + rep.view.n and lines[0] == "t_s,error_raw_gauss,error_lm_gauss"
+    assert page.inner_text("#parameter-block").startswith("# seamag lm calibration")
+    page.close()
