@@ -41,6 +41,7 @@ from ._format import Numbers, deg, pct
 __all__ = [
     "MethodVerdict",
     "method_verdicts",
+    "calibration_verdicts",
     "fit_state",
     "Selection",
     "select_calibration",
@@ -221,6 +222,41 @@ def method_verdicts(methods, nums: Numbers) -> list[MethodVerdict]:
             )
         out.append(MethodVerdict(m.label, state, level, words, tuple(reasons), std_valid, selectable))
     return out
+
+
+@dataclass(frozen=True)
+class _Stored:
+    """A calibration seen through its stored metrics (no record at hand): what method_verdicts reads."""
+
+    label: str
+    cal: object
+    rmse: float
+    stitched: bool = False
+
+
+def calibration_verdicts(calibrations) -> list[MethodVerdict]:
+    """:func:`method_verdicts` from the calibrations alone (their stored ``rmse_after``), for the terminal.
+
+    The words are the report's, so a terminal table and the page say the same of each method.
+
+    >>> import numpy as np
+    >>> from seamag import Calibration
+    >>> lm = Calibration(np.eye(3), np.zeros(3), metrics={"rmse_after": 2.9}, fit={"state": "converged"})
+    >>> ga = Calibration(np.eye(3), np.zeros(3), method="ga", metrics={"rmse_after": 4.2},
+    ...                  fit={"state": "budget-spent"})
+    >>> [v.words for v in calibration_verdicts([lm, ga])]
+    ['converged', 'budget spent above the optimum']
+    """
+    from ._analysis import _labels
+
+    cals = list(calibrations)
+    units = cals[0].units if cals else "nT"
+    field = float((cals[0].reference or {}).get("total") or 1.0) if cals else 1.0
+    views = [
+        _Stored(label, c, float(c.metrics.get("rmse_after", math.nan)), bool((c.fit or {}).get("segments")))
+        for label, c in zip(_labels(cals), cals)
+    ]
+    return method_verdicts(views, Numbers(units, field))
 
 
 @dataclass(frozen=True)
