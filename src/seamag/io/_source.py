@@ -54,6 +54,7 @@ _MAGIC = (
     (b"\xfd7zXZ\x00", "xz", lambda fh: lzma.LZMAFile(fh, mode="rb")),
 )
 _UNPACK = {"gzip": "zcat", "bzip2": "bzcat", "xz": "xzcat"}
+_READ_ERRORS = (EOFError, zlib.error, lzma.LZMAError, OSError)
 
 
 class _Hashing(io.RawIOBase):
@@ -84,16 +85,28 @@ class _Stream:
         self.fh, self.name, self.packed = fh, name, packed
         self.pending = b""
 
+    def _error(self, exc: Exception) -> InputDataError:
+        if self.packed is None:
+            return InputDataError(f"{self.name}: cannot be read ({exc}); check the file")
+        return InputDataError(
+            f"{self.name}: the {self.packed} data are damaged or cut short ({exc}); "
+            f"keep what {_UNPACK[self.packed]} recovers ({_UNPACK[self.packed]} {self.name} > fixed.csv)"
+        )
+
     def _call(self, fn: Callable[[int], bytes], n: int) -> bytes:
         try:
             return fn(n)
-        except (EOFError, zlib.error, lzma.LZMAError, OSError) as exc:
-            if self.packed is None:
-                raise InputDataError(f"{self.name}: cannot be read ({exc}); check the file") from None
-            raise InputDataError(
-                f"{self.name}: the {self.packed} data are damaged or cut short ({exc}); "
-                f"keep what {_UNPACK[self.packed]} recovers ({_UNPACK[self.packed]} {self.name} > fixed.csv)"
-            ) from None
+        except _READ_ERRORS as exc:
+            raise self._error(exc) from None
+
+    def lines(self, limit: int) -> Iterator[bytes]:
+        """Lines of at most ``limit`` bytes: the pushed-back ones, then straight from the stream."""
+        while self.pending:
+            yield self.readline(limit)
+        try:
+            yield from iter(functools.partial(self.fh.readline, limit), b"")  # no Python call per line
+        except _READ_ERRORS as exc:
+            raise self._error(exc) from None
 
     def readline(self, limit: int) -> bytes:
         if not self.pending:
@@ -269,7 +282,7 @@ class _Source:
 
     def _bounded_lines(self) -> Iterator[bytes]:
         """The file's lines, each cut at ``_MAX_LINE_BYTES + 1`` bytes; none after the first cut one."""
-        for raw in iter(functools.partial(self.fh.readline, _MAX_LINE_BYTES + 1), b""):
+        for raw in self.fh.lines(_MAX_LINE_BYTES + 1):
             yield raw
             if len(raw) > _MAX_LINE_BYTES:
                 return  # the caller reports it; reading on would fill memory with its pieces
