@@ -334,3 +334,12 @@ def test_delimiter_decimal_and_minus_v_from_the_command_line(tmp_path, capsys):
     )
     assert proc.returncode == 0, proc.stderr
     assert f"seamag: {piped}: '|'-separated, header line 1; x, y, z = 'x', 'y', 'z' in nT (the default)" in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "seamag", "report", str(cal), str(comma), "--decimal", ",", "-o", str(report), "-v"]
+        + ["--overwrite"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"seamag: {comma}: semicolon-separated, decimal commas, header line 1; x, y, z = 'x'" in proc.stderr

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from ._app import cli
-from ._options import columns_option, input_format_options, overwrite_option, units_option
+from ._options import columns_option, input_format_options, overwrite_option, units_option, verbosity_options
 from ._progress import status
 
 log = logging.getLogger("seamag")
@@ -128,6 +128,7 @@ def _reference_of(cals, override: float | None) -> float:
 @units_option
 @input_format_options
 @overwrite_option
+@verbosity_options
 @click.pass_context
 def report(
     ctx,
