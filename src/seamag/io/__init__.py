@@ -1,4 +1,11 @@
-"""Readers and writers (one module per format)."""
+"""Readers and writers.
+
+Delimited text, one module per concern: ``_columns`` (what the header says), ``_cells`` (what a
+cell means), ``_source`` (opening files, compressed files and stdin, in bounded blocks),
+``_reading`` (:func:`read_table`, :func:`iter_chunks`), ``_writing`` (:func:`write_table`,
+:func:`append_columns`); ``_windows`` reads ``start,end`` window files; ``_atomic`` and
+``_outputs`` make every output safe. Logs of other formats are in :mod:`seamag.io.logs`.
+"""
 
 from ._atomic import atomic_write, check_writable
 from ._columns import parse_columns

@@ -36,7 +36,7 @@ class Survey:
     Attributes
     ----------
     path : pathlib.Path
-        The file read.
+        The file read (``Path("-")`` for stdin).
     b : ndarray, shape (n, 3), float64
         Magnetometer vector (x, y, z columns) in :attr:`units`, as written in the file; no
         conversion.
