@@ -227,6 +227,10 @@ def test_cli_state_and_temperature_round_trip(tmp_path, capsys):
     assert _cli(capsys, "apply", cal_path, held, "-o", out_path)[0] == 0
     table = np.genfromtxt(out_path, delimiter=",", names=True)
     assert _rms(table["f_cal"] - truth["total_field_mean"]) < 1.1 * truth["noise_nt"]
+    # The report reads the same columns and shows the residual against each of them.
+    assert _cli(capsys, "report", cal_path, held, "-o", tmp_path / "r.html")[0] == 0
+    page = (tmp_path / "r.html").read_text()
+    assert "The field that moves" in page and "state terms of current_1" in page
     # A survey file without the state columns: exit 3, naming the column.
     bare = tmp_path / "bare.csv"
     lines = held.read_text().splitlines()

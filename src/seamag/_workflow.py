@@ -152,6 +152,8 @@ class FileFit:
     reference: float | np.ndarray | None
     results: list
     holdout_text: list[str] = field(default_factory=list)
+    #: State/temperature columns on the kept rows (``calibrate``'s keywords; issue 13), for the report.
+    terms: dict = field(default_factory=dict)
 
     @property
     def b(self) -> np.ndarray:
@@ -767,7 +769,7 @@ def fit_file(
         prov["seed_drawn"] = plan.drawn_seed  # no --seed was given: this one reproduces the run
     attitude = None if survey.attitude is None else survey.attitude[keep]
     terms = term_inputs(path, survey, keep, opts)
-    fit = FileFit(str(path), survey, keep, ref_value, [])
+    fit = FileFit(str(path), survey, keep, ref_value, [], terms=terms)
     progress = progress or _no_progress
     for name in plan.methods:
         kwargs = dict(plan.settings[name])

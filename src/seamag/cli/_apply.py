@@ -81,46 +81,35 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
 def _term_reader(cal, input, delimiter, decimal, columns, units):
     """For a calibration with state/temperature terms: ``chunk → apply's keywords`` (else None).
 
-    The named columns (and time, for derivative terms) are read once over the whole file and
-    matched to each chunk by its data row numbers; a missing column is one error naming it.
+    The named columns (and time, for derivative terms) are read once over the whole file
+    (:func:`seamag.io._named.terms_for_survey`) and matched to each chunk by its data row
+    numbers; a missing column is one error naming it.
     """
     import numpy as np
 
     from ..errors import InputDataError
     from ..io import read_table
-    from ..io._named import named_for_rows, read_named_columns
+    from ..io._named import named_for_rows, terms_for_survey
 
-    needed = getattr(cal, "term_columns", ())
-    if not needed:
+    if not getattr(cal, "term_columns", ()):
         return None
     survey = read_table(input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
-    missing = [c for c in needed if c not in survey.header]
-    if missing:
-        raise InputDataError(
-            f"{input}: no column {', '.join(repr(c) for c in missing)}: the calibration was fitted with it "
-            "(--state/--temperature) and needs it to correct; add it to the survey file"
-        )
-    pad = [survey.columns[r] for r in ("x", "y", "z")]
-    rows, values = read_named_columns(input, needed, pad=pad, delimiter=delimiter, decimal=decimal, allow_missing=True)
-    temp_name = (cal.temperature or {}).get("name") if cal.temperature else None
+    found = terms_for_survey(input, survey, [cal], delimiter=delimiter, decimal=decimal)
+    values = dict(found["state"])
     if any(src is not None for src in cal.state.get("derivative_of") or []):
         # d/dt terms: differentiated over the whole record (chunk edges would need one-sided differences).
         if survey.t_s is None:
             raise InputDataError(f"{input}: the calibration's d/dt state terms need a time column (see --columns)")
-        every = np.asarray(survey.row_numbers, dtype=np.int64)
-        values = named_for_rows(input, rows, values, every)
-        rows = every
         for nm, src in zip(cal.state["names"], cal.state["derivative_of"]):
             if src is not None:
                 values[nm] = np.gradient(values[src], survey.t_s)
+    if found["temperature"] is not None:
+        values["\0temperature"] = found["temperature"]
+    rows = np.asarray(survey.row_numbers, dtype=np.int64)
 
     def terms(chunk):
         at = named_for_rows(input, rows, values, chunk.row_numbers)
-        out = {}
-        if cal.state:
-            out["state"] = at
-        if temp_name is not None:
-            out["temperature"] = at[temp_name]
-        return out
+        temperature = at.pop("\0temperature", None)
+        return {"state": at, "temperature": temperature}
 
     return terms

@@ -173,6 +173,7 @@ def _write_report(path, fit, calibrations, overwrite, convergence_axis, title, m
         },
         calibration_files=[saved.get(id(c)) if saved.get(id(c)) in written else None for c in calibrations],
         progress=report_progress(click.get_current_context(silent=True)),
+        terms={k: fit.terms[k] for k in ("state", "temperature", "times") if k in fit.terms},
     )
     log.info("wrote %s", path)
 

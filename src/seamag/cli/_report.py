@@ -180,6 +180,9 @@ def report(
             input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=drop_missing
         )
     check_data_units(cals[0].units, survey, reference_total=ref, calibration=calibrations[0], data=input)
+    from ..io._named import terms_for_survey
+
+    terms = terms_for_survey(input, survey, cals, delimiter=delimiter, decimal=decimal)  # --state/--temperature
     info = {
         "name": Path(input).name,
         "path": str(input),
@@ -210,5 +213,6 @@ def report(
             holdout=holdout,
             calibration_files=list(calibrations),
             progress=progress,
+            terms=terms,
         )
     log.info("wrote %s (%.1f MB)", path, path.stat().st_size / 1e6)

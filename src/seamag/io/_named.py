@@ -118,3 +118,42 @@ def named_for_rows(
             "fill it, or drop the row"
         )
     return {nm: v[idx_c] for nm, v in values.items()}
+
+
+def terms_for_survey(
+    path: str | os.PathLike,
+    survey,
+    calibrations: Sequence,
+    *,
+    delimiter: str | None = None,
+    decimal: str = ".",
+) -> dict | None:
+    """The state and temperature columns that ``calibrations`` need, on ``survey``'s samples (or None).
+
+    Returns ``{"state": {name: array}, "temperature": array or None, "times": survey.t_s}``,
+    the keywords of ``Calibration.apply``; None when no calibration has such terms.
+
+    Raises
+    ------
+    InputDataError
+        A column a calibration needs is not in the file (named).
+    """
+    needed: list[str] = []
+    temp_name = None
+    for cal in calibrations:
+        needed += list(getattr(cal, "term_columns", ()) or ())
+        if getattr(cal, "temperature", None) and temp_name is None:
+            temp_name = cal.temperature.get("name") or "temperature"
+    needed = list(dict.fromkeys(needed))
+    if not needed:
+        return None
+    missing = [c for c in needed if c not in survey.header]
+    if missing:
+        raise InputDataError(
+            f"{path}: no column {', '.join(repr(c) for c in missing)}: the calibration was fitted with it "
+            "(--state/--temperature) and needs it to correct; add it to the file"
+        )
+    pad = [survey.columns[r] for r in ("x", "y", "z")]
+    rows, values = read_named_columns(path, needed, pad=pad, delimiter=delimiter, decimal=decimal, allow_missing=True)
+    at = named_for_rows(path, rows, values, survey.row_numbers)
+    return {"state": at, "temperature": at.get(temp_name) if temp_name else None, "times": survey.t_s}

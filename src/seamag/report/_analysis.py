@@ -151,8 +151,12 @@ def _labels(cals: list[Calibration]) -> list[str]:
     return out
 
 
-def _corrected(cal: Calibration, b: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
-    """Corrected output; the stitched segments of a segmented fit when they cover ``b``."""
+def _corrected(cal: Calibration, b: NDArray[np.float64], terms: dict | None = None) -> tuple[NDArray[np.float64], bool]:
+    """Corrected output; the stitched segments of a segmented fit when they cover ``b``.
+
+    ``terms`` (``state``, ``temperature``, ``times``) are the columns a calibration with state or
+    temperature terms needs (``docs/moving_field.md``).
+    """
     segs = cal.fit.get("segments")
     if segs and all("R" in s and "h" in s for s in segs):
         try:
@@ -162,6 +166,8 @@ def _corrected(cal: Calibration, b: NDArray[np.float64]) -> tuple[NDArray[np.flo
                 return apply_segments(b, cal, outside="representative"), True
         except (ImportError, ValueError, KeyError, TypeError):
             pass
+    if getattr(cal, "state", None) or getattr(cal, "temperature", None):
+        return cal.apply(b, **(terms or {})), False
     return cal.apply(b), False
 
 
@@ -171,6 +177,7 @@ def prepare(
     reference: float | ArrayLike | None,
     t_s: ArrayLike | None = None,
     attitude: ArrayLike | None = None,
+    terms: dict | None = None,
 ) -> RecordView:
     """Apply every calibration to the record and compute the errors.
 
@@ -219,7 +226,7 @@ def prepare(
     err_raw = total_raw - f
     views = []
     for label, cal in zip(_labels(calibrations), calibrations):
-        corr, stitched = _corrected(cal, b)
+        corr, stitched = _corrected(cal, b, terms)
         tot = np.linalg.norm(corr, axis=1)
         err = tot - f
         views.append(MethodView(label, cal, corr, tot, err, _rms(err), _max_abs(err), stitched))

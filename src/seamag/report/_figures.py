@@ -124,6 +124,8 @@ class FigureContext:
     noise: float | None = None
     noise_source: str = ""
     convergence_axis: str = "iterations"
+    #: State and temperature columns of the record (``docs/moving_field.md``), for the moving-field figure.
+    terms: dict | None = None
 
 
 def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:
@@ -652,4 +654,9 @@ def render_figures(ctx: FigureContext, step=None) -> dict[str, RenderedFigure]:
         step("coverage")
         fig, notes = fig_coverage(ctx)
         out["coverage"] = _render("coverage", fig, notes)
+        from ._moving import fig_moving_field
+
+        fig = fig_moving_field(ctx.view, ctx.terms)
+        if fig is not None:
+            out["moving-field"] = _render("moving-field", fig)
     return out

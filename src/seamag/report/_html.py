@@ -54,13 +54,13 @@ dl.fields dt { color: var(--muted); } dl.fields dd { margin: 0; overflow-wrap: a
 nav { margin: 14px 0; font-size: 14px; display:flex; flex-wrap:wrap; gap: 4px 16px; }
 nav a { color: #0969da; text-decoration: none; }
 .verdict { border: 2px solid var(--line); border-radius: 10px; padding: 14px 18px; margin: 16px 0; }
-.verdict.ok { border-color: var(--ok); background: var(--okbg); }
-.verdict.care { border-color: var(--warn); background: var(--warnbg); }
-.verdict.bad { border-color: var(--bad); background: var(--badbg); }
+.verdict.v-ok { border-color: var(--ok); background: var(--okbg); }
+.verdict.v-care { border-color: var(--warn); background: var(--warnbg); }
+.verdict.v-bad { border-color: var(--bad); background: var(--badbg); }
 .decision { display:inline-block; font-weight: 700; letter-spacing: .04em; text-transform: uppercase;
             padding: 2px 10px; border-radius: 6px; color: #fff; font-size: 14px; }
-.verdict.ok .decision { background: var(--ok); } .verdict.care .decision { background: var(--warn); }
-.verdict.bad .decision { background: var(--bad); }
+.verdict.v-ok .decision { background: var(--ok); } .verdict.v-care .decision { background: var(--warn); }
+.verdict.v-bad .decision { background: var(--bad); }
 .headline { font-size: 18px; font-weight: 600; margin: 8px 0; }
 .verdict h3 { margin: 12px 0 4px; font-size: 15px; }
 dl.numbers { display:grid; grid-template-columns: minmax(0, 1fr) max-content; gap: 2px 16px; margin: 6px 0; }
@@ -127,8 +127,8 @@ footer { margin-top: 40px; font-size: 13px; color: var(--muted); }
   .nonsel { display: none; }
   .verdict { background: none !important; }
   .decision { background: none !important; border: 2px solid; }
-  .verdict.ok .decision { color: var(--ok); } .verdict.care .decision { color: var(--warn); }
-  .verdict.bad .decision { color: var(--bad); }
+  .verdict.v-ok .decision { color: var(--ok); } .verdict.v-care .decision { color: var(--warn); }
+  .verdict.v-bad .decision { color: var(--bad); }
 }
 """
 
@@ -224,7 +224,7 @@ def _duration(seconds: float) -> str:
 # --- the card, the scorecard, the downloads ----------------------------------------------------
 def _verdict_card(card: Verdict) -> str:
     parts = [
-        f'<section id="verdict" class="verdict {card.level}" data-decision="{_e(card.decision)}" '
+        f'<section id="verdict" class="verdict v-{card.level}" data-decision="{_e(card.decision)}" '
         f'data-selected="{_e(card.selected or "")}" data-state="{_e(card.state or "")}">',
         f'<span class="decision">{_e(card.decision)}</span>',
         f'<p class="headline">{_e(tidy_numbers(card.headline))}</p>',
@@ -886,6 +886,14 @@ def build_html(
     )
     add("coverage", "Attitude coverage", _figure(fig, n, cap, "Attitude coverage map") + verdict)
     n += 1
+    if "moving-field" in figures:
+        from ._moving import moving_caption
+
+        cap = _e(moving_caption(view))
+        add(
+            "moving", "The field that moves", _figure(figures["moving-field"], n, cap, "Residual against state and lag")
+        )
+        n += 1
     add("table1", "Sampled errors (Table 1)", _table1(view, table_interval_s, nums, bool(downloads)))
     add("identifiability", "Identifiability and warnings", _identifiability(view, verdicts))
     add("parameters", "Parameters and uncertainties", _parameters(view, verdicts, selected, nums))

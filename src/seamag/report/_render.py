@@ -152,6 +152,7 @@ def render_report(
     calibration_files: list | None = None,
     downloads: bool = True,
     progress: Progress | None = None,
+    terms: dict | None = None,
 ) -> RenderedReport:
     """Build the report page in memory (see :func:`write_report` for the parameters).
 
@@ -184,7 +185,7 @@ def render_report(
             c if f is None else c.with_updates(provenance={**(c.provenance or {}), "saved_as": str(f)})
             for c, f in zip(cals, list(calibration_files) + [None] * len(cals))
         ]
-    view = prepare(b_raw, cals, reference, t_s, attitude)
+    view = prepare(b_raw, cals, reference, t_s, attitude, terms)
     nums = Numbers(view.units, float(np.mean(view.reference)))
     verdicts = method_verdicts(view.methods, nums)
     selection = select_calibration(view.methods, verdicts, nums)
@@ -217,6 +218,7 @@ def render_report(
         noise,
         noise_source,
         convergence_axis,
+        terms=terms,
     )
     figures = render_figures(ctx, step=step)
     coverage = figures["coverage"].notes["percent"]
@@ -305,6 +307,7 @@ def write_report(
     holdout: int | None = None,
     calibration_files: list | None = None,
     progress: Progress | None = None,
+    terms: dict | None = None,
 ) -> Path:
     """Write the calibration report as one self-contained HTML file.
 
@@ -362,6 +365,9 @@ def write_report(
         The file each calibration was saved as (same order), for the provenance.
     progress : callable, optional
         ``progress(step, done, total)`` before each rendering step.
+    terms : dict, optional
+        ``state`` (column name → array), ``temperature``, ``times``: the columns a calibration
+        with state or temperature terms needs to correct the record; adds the moving-field figure.
 
     Returns
     -------
@@ -402,6 +408,7 @@ def write_report(
         holdout=holdout,
         calibration_files=calibration_files,
         progress=progress,
+        terms=terms,
     )
     if png_path is not None:
         png_path.mkdir(parents=True, exist_ok=True)
