@@ -314,7 +314,7 @@ def select_calibration(methods, verdicts: list[MethodVerdict], nums: Numbers) ->
     best = min(pool, key=lambda i: score[i])
     where = "held-out time blocks" if use_held else "this record"
     lm = next((i for i in pool if methods[i].cal.method == "lm" and methods[i].label == "lm"), None)
-    others = [methods[i].label for i in cands if i not in pool]
+    others = [f"{methods[i].label} ({verdicts[i].words})" for i in cands if i not in pool]
     if lm is not None and lm != best and score[lm] <= score[best] * (1 + OPTIMUM_TOLERANCE):
         why = (
             f"lm reached an RMSE of {nums.error(score[lm])} {nums.units} on {where}, within "
@@ -768,6 +768,11 @@ def scorecard(
     elif card.predicted is not None:
         ratios.append(math.inf)
         label = "predicted error at the survey attitudes undetermined"
+    gap = (mv.cal.uncertainty or {}).get("coverage_gap") or {}
+    bins = gap.get("total_std") or []
+    if card.predicted is None and len(bins) >= 4 and bins[3] is not None and math.isfinite(bins[3]):
+        ratios.append(bins[3] / max(mv.rmse, 1e-300))
+        label = f"predicted 10–20° outside the manoeuvre's directions {nums.error(bins[3])} {nums.units}"
     held = (mv.cal.metrics or {}).get("holdout") or {}
     if isinstance(held.get("rmse"), (int, float)) and math.isfinite(held["rmse"]):
         ratios.append(held["rmse"] / max(mv.rmse, 1e-300))
