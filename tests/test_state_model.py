@@ -277,3 +277,41 @@ def test_cli_temperature_and_lag(tmp_path, capsys):
     assert abs(doc["lag_s"] - 0.25) < 0.01 and doc["lag_std_s"] > 0
     code, _, err = _cli(capsys, "calibrate", lagged, "--lag", "auto")
     assert code == 2 and "--method vector" in err
+
+
+def test_vector_method_fits_state_terms_and_lag_with_them():
+    sim = seamag.simulate("thrusters", seed=31, duration_s=600)
+    kw = dict(method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0])
+    cal = seamag.calibrate(sim.b_raw, state=_state(sim), **kw)
+    c, std = np.array(cal.state["coefficients"]), np.array(cal.state["std"])
+    assert np.all(np.abs(c - np.array(sim.truth["state"]["coefficients"])) < 3 * std)
+    assert np.max(np.abs(cal.matrix - np.array(sim.truth["W"]))) < 1e-4
+    held = seamag.simulate("thrusters", seed=32, duration_s=300)
+    body = seamag.ned_to_body(held.field_ned, *held.attitude.T)
+    resid = np.linalg.norm(cal.apply(held.b_raw, state=_state(held)) - body, axis=1)
+    assert _rms(resid) < 1.1 * np.sqrt(3) * sim.truth["noise_nt"]
+    # The state columns join the lag's profile: their fields would otherwise bias it (by 2.4 ms here).
+    lagged = seamag.simulate("thrusters", seed=33, duration_s=600, lag_s=0.2)
+    kw = dict(method="vector", attitude=lagged.attitude, field_ned=lagged.field_ned[0], times=lagged.columns["t"])
+    cal = seamag.calibrate(lagged.b_raw, state=_state(lagged), lag="auto", **kw)
+    assert abs(cal.lag_s - 0.2) < 0.001 and cal.state["names"] == lagged.truth["state"]["names"]
+
+
+def test_vector_method_fits_temperature_drift():
+    sim = seamag.simulate("descent", seed=34, duration_s=1200)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw,
+            method="vector",
+            attitude=sim.attitude,
+            field_ned=sim.field_ned,
+            temperature=sim.columns["temperature"],
+            temperature_reference=20.0,
+        )
+    assert cal.fit["terms_converged"]
+    truth = sim.truth["temperature"]
+    for key in ("offset_drift", "scale_drift"):
+        est = np.array(cal.temperature["coefficients"][key])
+        assert np.all(np.abs(est - truth[key]) < 3 * np.array(cal.temperature["std"][key])), key
+    assert cal.metrics["vector_rmse_after"] < 1.1 * np.sqrt(3) * sim.truth["noise_nt"]

@@ -101,6 +101,10 @@ def calibrate(
     except KeyError:
         raise UsageError(f"method: unknown method {method!r}; choose one of {', '.join(METHODS)}") from None
     accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    if method == "vector":
+        from .estimators._state import TERM_SETTINGS
+
+        accepted |= set(TERM_SETTINGS)  # the vector method fits the terms through estimators._state
     unknown = set(settings) - accepted
     if unknown:
         raise UsageError(
@@ -108,47 +112,90 @@ def calibrate(
             f"it takes {', '.join(sorted(accepted)) or 'none'}"
         )
     if method == "vector":
-        if state is not None or temperature is not None:
-            raise UsageError(
-                "state/temperature: fitted by method 'lm' in this version; the vector method takes lag= (--lag) only"
-            )
-        if attitude is None:
-            raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
-        if lag is not None:
-            from ._lag import calibrate_with_lag
-
-            def fit_vector(b_k, att_k, w_k, m_k):
-                kw = dict(settings)
-                if m_k is not None and not kw.get("estimate_field"):
-                    kw["field_ned"] = m_k
-                est = cls(**kw)
-                est.fit(b_k, att_k, reference=reference, weights=w_k, units=units, provenance=provenance)
-                return est.calibration_
-
-            return calibrate_with_lag(fit_vector, b, attitude, times, field_ned, lag, weights=weights, units=units)
-        if field_ned is not None:
-            settings = {**settings, "field_ned": field_ned}
-        estimator = cls(**settings)
-        estimator.fit(b, attitude, reference=reference, weights=weights, units=units, provenance=provenance)
-    else:
-        if lag is not None:
-            raise UsageError(
-                f"lag: the magnetometer-to-attitude lag needs the attitude, i.e. method 'vector' (--method vector); "
-                f"method {method!r} uses magnitudes only"
-            )
-        if state is not None or temperature is not None:
-            extra = {"state": state, "temperature": temperature, "times": times}
-        else:
-            extra = {}
-        estimator = cls(**settings)
-        estimator.fit(
-            b,
-            reference,
-            weights=weights,
-            units=units,
-            provenance=provenance,
-            field_ned=field_ned,
-            attitude=attitude,
-            **extra,
+        return _vector(
+            cls, b, reference, attitude, weights, units, provenance, field_ned, state, temperature, times, lag, settings
         )
+    if lag is not None:
+        raise UsageError(
+            f"lag: the magnetometer-to-attitude lag needs the attitude, i.e. method 'vector' (--method vector); "
+            f"method {method!r} uses magnitudes only"
+        )
+    extra = (
+        {"state": state, "temperature": temperature, "times": times}
+        if state is not None or temperature is not None
+        else {}
+    )
+    estimator = cls(**settings)
+    estimator.fit(
+        b,
+        reference,
+        weights=weights,
+        units=units,
+        provenance=provenance,
+        field_ned=field_ned,
+        attitude=attitude,
+        **extra,
+    )
     return estimator.calibration_
+
+
+def _vector(
+    cls, b, reference, attitude, weights, units, provenance, field_ned, state, temperature, times, lag, settings
+):
+    """The vector method, with its lag and its state and temperature terms (``docs/moving_field.md``)."""
+    import numpy as np
+
+    from .estimators._state import TERM_SETTINGS, build_terms, vector_with_terms
+    from .estimators._vector import validate_attitude
+
+    if attitude is None:
+        raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
+    term_settings = {k: settings[k] for k in TERM_SETTINGS if k in settings}
+    settings = {k: v for k, v in settings.items() if k not in TERM_SETTINGS}
+    n = int(np.asarray(b).shape[0])
+    terms = build_terms(
+        n,
+        state=state,
+        state_derivative=bool(term_settings.get("state_derivative", False)),
+        temperature=temperature,
+        temperature_name=term_settings.get("temperature_name") or "temperature",
+        temperature_model=term_settings.get("temperature_model", "linear"),
+        temperature_reference=term_settings.get("temperature_reference"),
+        time=times,
+        attitude=attitude if np.ndim(attitude) == 2 else None,
+    )
+    if terms is None and term_settings:
+        raise UsageError(f"{', '.join(sorted(term_settings))}: need state= or temperature= (--state, --temperature)")
+
+    def plain(b_k, att_k, w_k, m_k):
+        kw = dict(settings)
+        if m_k is not None:
+            kw["field_ned"] = m_k
+            kw.pop("estimate_field", None)
+        est = cls(**kw)
+        est.fit(b_k, att_k, reference=reference, weights=w_k, units=units, provenance=provenance)
+        return est.calibration_
+
+    def fit_vector(b_k, att_k, w_k, m_k, rows=slice(None)):
+        if terms is None or m_k is None:
+            return plain(b_k, att_k, w_k, None if settings.get("estimate_field") else m_k)
+        c_nb = validate_attitude(att_k, np.asarray(b_k).shape[0])
+        sub = terms.take(rows)
+        return vector_with_terms(
+            lambda b_eff: plain(b_eff, att_k, w_k, m_k), b_k, c_nb, m_k, sub, weights=w_k, units=units
+        )
+
+    if field_ned is None and not settings.get("estimate_field"):
+        # the vector method's own message: it needs the field or estimate_field=True
+        return plain(b, attitude, weights, None)
+    if lag is not None:
+        from ._lag import calibrate_with_lag
+
+        extra = None if terms is None else terms.linear_columns()
+        return calibrate_with_lag(
+            fit_vector, b, attitude, times, field_ned, lag, weights=weights, units=units, regressors=extra
+        )
+    if terms is not None and field_ned is None:
+        # the field first (a fit without the terms), then held while the terms are fitted
+        field_ned = np.asarray(plain(b, attitude, weights, None).fit["field_ned"], dtype=float)
+    return fit_vector(b, attitude, weights, field_ned)

@@ -151,7 +151,7 @@ def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64
 class _Profile:
     """``S(τ)``: the linear vector fit's residual sum of squares with the attitude at ``t − τ``."""
 
-    def __init__(self, b, t, spline, field_ned, keep, weights):
+    def __init__(self, b, t, spline, field_ned, keep, weights, regressors=None):
         self.t = t[keep]
         self.spline = spline
         m = np.asarray(field_ned, dtype=float)
@@ -160,6 +160,9 @@ class _Profile:
         self.w_knots = np.einsum("nji,j->ni", self.r_knots, m) if m.ndim == 1 else None
         scale = float(np.mean(np.linalg.norm(b[keep], axis=1)))
         x = np.column_stack([b[keep] / scale, np.ones(int(keep.sum()))])
+        if regressors is not None:
+            extra = np.asarray(regressors, dtype=float).reshape(b.shape[0], -1)[keep]
+            x = np.column_stack([x, extra / np.maximum(np.abs(extra).max(axis=0), 1e-300)])
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])[:, None]
         self.q, _ = np.linalg.qr(x if self.sw is None else x * self.sw)
         self.x = x
@@ -273,6 +276,7 @@ def estimate_lag(
     max_lag_s: float = MAX_LAG_S,
     weights: ArrayLike | None = None,
     units: str = "nT",
+    regressors: ArrayLike | None = None,
 ) -> LagResult:
     """Estimate (``lag="auto"``) or take (``lag=SECONDS``) the magnetometer's lag behind the attitude.
 
@@ -294,6 +298,9 @@ def estimate_lag(
         Sample weights.
     units : str
         Unit of ``b`` (for the messages).
+    regressors : array_like, shape (n, q), optional
+        More columns of the linear fit (state columns, powers of T − T₀: the linear part of the
+        state and temperature terms), so that their fields do not bias the lag.
 
     Returns
     -------
@@ -331,7 +338,7 @@ def estimate_lag(
         )
     keep = (t - window >= t[0]) & (t + window <= t[-1])
     spline = _spline(t, att)
-    profile = _Profile(arr, t, spline, field_ned, keep, weights)
+    profile = _Profile(arr, t, spline, field_ned, keep, weights, regressors)
     dt = float(np.median(np.diff(t)))
     # Rotation rate of the record: how well motion can resolve a lag.
     rate = np.linalg.norm(spline(profile.t, 1), axis=1)
@@ -376,13 +383,15 @@ def calibrate_with_lag(
     weights: ArrayLike | None = None,
     units: str = "nT",
     max_lag_s: float = MAX_LAG_S,
+    regressors: ArrayLike | None = None,
 ):
     """A vector calibration with the attitude shifted by the magnetometer's lag (estimated or given).
 
     Parameters
     ----------
     fit_vector : callable
-        ``fit_vector(b, attitude, weights, field_ned) -> Calibration`` (the vector method).
+        ``fit_vector(b, attitude, weights, field_ned, rows) -> Calibration`` (the vector method on
+        the rows ``rows``, an index array or ``slice(None)``).
     b, attitude, times : array_like
         Readings (n, 3), roll/pitch/heading (n, 3) in degrees, sample times (n,) in s.
     field_ned : array_like (3,) or (n, 3), or None
@@ -393,6 +402,8 @@ def calibrate_with_lag(
     units : str
     max_lag_s : float
         Half-width of the lag search (s).
+    regressors : array_like (n, q), optional
+        Linear columns of state and temperature terms for the lag's profile (:func:`estimate_lag`).
 
     Returns
     -------
@@ -404,12 +415,13 @@ def calibrate_with_lag(
     att = np.asarray(attitude, dtype=float)
     w = None if weights is None else np.asarray(weights, dtype=float)
     if field_ned is None:
-        field_ned = np.asarray(fit_vector(arr, att, w, None).fit["field_ned"], dtype=float)
+        field_ned = np.asarray(fit_vector(arr, att, w, None, slice(None)).fit["field_ned"], dtype=float)
     m = np.asarray(field_ned, dtype=float)
-    res = estimate_lag(arr, att, times, m, lag=lag, max_lag_s=max_lag_s, weights=w, units=units)
+    res = estimate_lag(arr, att, times, m, lag=lag, max_lag_s=max_lag_s, weights=w, units=units, regressors=regressors)
     keep = res.keep
     shifted = shift_attitude(times, att, res.lag_s, keep, spline=res.spline)
-    cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep])
+    rows = np.flatnonzero(keep)
+    cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep], rows)
     fit = {**cal.fit, "lag": res.to_dict()}
     if res.lag_std_s is not None:
         fit["lag"]["rmse_at_zero_lag"] = (

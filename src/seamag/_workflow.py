@@ -379,10 +379,10 @@ def _refuse_for_joint(opts: CalibrateOptions) -> None:
 def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
     """``--state``, ``--temperature`` (lm) and ``--lag`` (vector) against the methods (issue 13)."""
     terms = opts.state is not None or opts.temperature is not None
-    if terms and any(m != "lm" for m in methods):
+    if terms and any(m not in ("lm", "vector") for m in methods):
         raise UsageError(
-            "--state/--temperature: fitted by --method lm only (docs/moving_field.md); the other methods "
-            f"({', '.join(m for m in methods if m != 'lm')}) fit the static correction"
+            "--state/--temperature: fitted by --method lm or vector (docs/moving_field.md); the other methods "
+            f"({', '.join(m for m in methods if m not in ('lm', 'vector'))}) fit the static correction"
         )
     if opts.state_derivative and opts.state is None:
         raise UsageError("--state-derivative: needs --state COL[,COL…]")
@@ -775,7 +775,7 @@ def fit_file(
         kwargs = dict(plan.settings[name])
         accepted = accepted_settings(METHODS[name])
         if name == "vector":
-            cal = _fit_vector(path, survey, keep, field_vec, ref_value, units, prov, kwargs, opts.lag)
+            cal = _fit_vector(path, survey, keep, field_vec, ref_value, units, prov, kwargs, opts.lag, terms)
         else:
             total = kwargs.get("iterations", 200) if "iterations" in accepted else None
             with _silenced(quiet_warnings), progress(name, units, total) as callback:
@@ -881,11 +881,30 @@ def _guarded(path: str, run: Callable) -> Callable:
     return wrapped
 
 
-def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwargs, lag=None):
+def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwargs, lag=None, terms=None):
     from .estimators._vector import calibrate_vector
 
     if survey.attitude is None:
         raise UsageError(f"{path}: --method vector needs roll, pitch and heading columns (see --columns)")
+    if terms:
+        # State/temperature terms (and the lag, if asked): seamag.calibrate's vector path (docs/moving_field.md).
+        from ._calibrate import calibrate as run_calibration
+
+        if lag is not None and survey.t_s is None:
+            raise UsageError(f"{path}: --lag needs a time column (t, time, ...; see --columns t=COL)")
+        return _guarded(path, run_calibration)(
+            survey.b[keep],
+            method="vector",
+            attitude=survey.attitude[keep],
+            field_ned=field_vec,
+            estimate_field=field_vec is None,
+            reference=ref_value if field_vec is None else None,
+            units=units,
+            provenance=provenance,
+            lag=None if lag is None else (lag if lag == "auto" else float(lag)),
+            **{k: v for k, v in kwargs.items() if k in ("fix_matrix", "loss", "f_scale")},
+            **terms,
+        )
     run = _guarded(path, calibrate_vector)
     if lag is not None:
         from ._lag import calibrate_with_lag
@@ -894,7 +913,7 @@ def _fit_vector(path, survey, keep, field_vec, ref_value, units, provenance, kwa
             raise UsageError(f"{path}: --lag needs a time column (t, time, ...; see --columns t=COL)")
         settings = {k: v for k, v in kwargs.items() if k in ("fix_matrix", "loss", "f_scale")}
 
-        def fit_vector(b_k, att_k, w_k, m_k):
+        def fit_vector(b_k, att_k, w_k, m_k, rows=None):
             return run(
                 b_k,
                 att_k,

@@ -848,3 +848,104 @@ class StateProblem(ScalarProblem):
     def effective_data(self, theta: ArrayLike) -> NDArray[np.float64]:
         """``d`` in data units, shape (n, 3): ``B_cal = W·d`` (``B − h`` of the static model)."""
         return self.effective(theta).T * self.scale
+
+
+class VectorStateProblem:
+    r"""The vector problem with state and temperature terms (``docs/moving_field.md``).
+
+    .. math:: r_i = W·D_i^{-1}·(B_i − h_0 − h_1ΔT_i − Σ_j c_j u_{ij}) − C_{nb,i}^T·m_i
+
+    θ (data units) = ``[W row by row (9), h_0 (3), c_j (3k), h_T (3·order), s_T (3·order)]``,
+    the order of :class:`StateProblem`'s terms. The effective reading is
+    :func:`remove_terms`, the one formula.
+
+    Parameters
+    ----------
+    b : ndarray, shape (n, 3)
+        Raw readings.
+    reference_body : ndarray, shape (n, 3)
+        ``C_nb,iᵀ·m_i``, the reference field in the body frame.
+    regressors : ndarray, shape (k, n)
+    delta_t : ndarray, shape (n,), or None
+    temperature_order : int
+    """
+
+    def __init__(self, b, reference_body, regressors, delta_t=None, temperature_order: int = 1) -> None:
+        self.b = np.ascontiguousarray(b, dtype=float)
+        self.y = np.ascontiguousarray(reference_body, dtype=float)
+        self.u = np.ascontiguousarray(regressors, dtype=float).reshape(-1, self.b.shape[0])
+        self.delta_t = None if delta_t is None else np.asarray(delta_t, dtype=float)
+        self.order = int(temperature_order) if self.delta_t is not None else 0
+        self.k = self.u.shape[0]
+        self.n_params = 12 + 3 * self.k + 6 * self.order
+
+    def split(self, theta: ArrayLike):
+        """``(W, h0, c (k, 3), h_t (order, 3), s_t (order, 3))`` from θ."""
+        th = np.asarray(theta, dtype=float)
+        k, o = self.k, self.order
+        w = th[:9].reshape(3, 3)
+        c = th[12 : 12 + 3 * k].reshape(k, 3)
+        h_t = th[12 + 3 * k : 12 + 3 * k + 3 * o].reshape(o, 3)
+        s_t = th[12 + 3 * k + 3 * o :].reshape(o, 3)
+        return w, th[9:12], c, h_t, s_t
+
+    def effective(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """``d = D⁻¹·(B − h_0 − …)``, shape (n, 3)."""
+        _, h0, c, h_t, s_t = self.split(theta)
+        d, _ = remove_terms(self.b.T, h0, c, self.u, h_t, s_t, self.delta_t)
+        return d.T
+
+    def residual(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Stacked residual (3n,), row ``3i + j`` component j of sample i."""
+        w = self.split(theta)[0]
+        return (self.effective(theta) @ w.T - self.y).reshape(-1)
+
+    def residual_jacobian(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Residual (3n,) and Jacobian (3n, n_params).
+
+        Notes
+        -----
+        With ``d = e/D``: ``∂r_j/∂W_jl = d_l``; ``∂r/∂h_0,l = −W[:, l]/D_l``; ``∂r/∂c_jl =
+        −W[:, l]·u_j/D_l``; ``∂r/∂h_T,l = −W[:, l]·ΔT^p/D_l``; ``∂r/∂s_T,l = −W[:, l]·d_l·ΔT^p/D_l``.
+        """
+        w, h0, c, h_t, s_t = self.split(theta)
+        d_rows, dmat = remove_terms(self.b.T, h0, c, self.u, h_t, s_t, self.delta_t)
+        d = d_rows.T
+        n = d.shape[0]
+        res = (d @ w.T - self.y).reshape(-1)
+        jac = np.zeros((n, 3, self.n_params))
+        for j in range(3):
+            jac[:, j, 3 * j : 3 * j + 3] = d
+        inv = np.ones((n, 3)) if dmat is None else 1.0 / dmat.T
+        base = -w[None, :, :] * inv[:, None, :]  # ∂r/∂h0: (n, 3, 3)
+        jac[:, :, 9:12] = base
+        col = 12
+        for j in range(self.k):
+            jac[:, :, col : col + 3] = base * self.u[j][:, None, None]
+            col += 3
+        if self.order:
+            powers = [self.delta_t**p for p in range(1, self.order + 1)]
+            for p in powers:
+                jac[:, :, col : col + 3] = base * p[:, None, None]
+                col += 3
+            for p in powers:
+                jac[:, :, col : col + 3] = base * (d * p[:, None])[:, None, :]
+                col += 3
+        return res, jac.reshape(3 * n, self.n_params)
+
+    def terms_in_data_units(self, theta: ArrayLike) -> dict:
+        """The term blocks (already in data units): ``c`` (k, 3), ``h_t`` and ``s_t`` (order, 3)."""
+        _, _, c, h_t, s_t = self.split(theta)
+        return {"c": c, "h_t": h_t, "s_t": s_t}
+
+    def parameter_names(self, state_names) -> tuple[str, ...]:
+        """Column names of the Jacobian."""
+        names = [f"W_{r}{c}" for r in "xyz" for c in "xyz"] + ["h_x", "h_y", "h_z"]
+        for nm in state_names:
+            names += [f"c_{a}[{nm}]" for a in "xyz"]
+        powers = ("", "2")[: self.order]
+        for p in powers:
+            names += [f"h_T{p}_{a}" for a in "xyz"]
+        for p in powers:
+            names += [f"s_T{p}_{a}" for a in "xyz"]
+        return tuple(names)

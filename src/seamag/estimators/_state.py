@@ -74,6 +74,26 @@ class ModelTerms:
     temperature_order: int = 0
     attitude: NDArray[np.float64] | None = None
 
+    def take(self, rows) -> ModelTerms:
+        """The same terms on the samples ``rows`` (index array or slice)."""
+        return ModelTerms(
+            self.names,
+            np.ascontiguousarray(self.regressors[:, rows]),
+            None if self.temperature is None else self.temperature[rows],
+            self.temperature_name,
+            self.reference_temperature,
+            self.temperature_order,
+            None if self.attitude is None else self.attitude[rows],
+        )
+
+    def linear_columns(self) -> NDArray[np.float64]:
+        """The state regressors and powers of ``T − T₀``, (n, k + order): the terms' linear part."""
+        cols = [self.regressors.T]
+        if self.temperature is not None:
+            dt = self.temperature - float(self.reference_temperature)
+            cols += [(dt**p)[:, None] for p in range(1, self.temperature_order + 1)]
+        return np.hstack(cols)
+
     def problem(self, base: ScalarProblem) -> StateProblem:
         """The :class:`StateProblem` of these terms on ``base``."""
         dt = None if self.temperature is None else self.temperature - float(self.reference_temperature)
@@ -439,3 +459,165 @@ def apply_terms(
         s_t = np.array([coef[f"scale_drift{p}"] for p in sfx], dtype=float)
     d, _ = remove_terms(arr.T, np.asarray(offset, dtype=float), c, u, h_t, s_t, dt)
     return d.T @ np.asarray(matrix, dtype=float).T
+
+
+#: Settings of the terms that the vector method takes from ``seamag.calibrate`` (lm takes them as its own).
+TERM_SETTINGS = ("state_derivative", "temperature_model", "temperature_reference", "temperature_name")
+#: Gauss–Newton of the vector terms: iteration limit and relative step at which it stops.
+VECTOR_ITERATIONS = 50
+VECTOR_TOLERANCE = 1e-10
+
+
+def _linear_design(b: NDArray[np.float64], terms: ModelTerms) -> NDArray[np.float64]:
+    """``[B/s, 1, u_j, ΔT^p]`` (n, 4 + k + order) of the vector method's linear solve with terms."""
+    s = float(np.mean(np.linalg.norm(b, axis=1)))
+    cols = [b / s, np.ones((b.shape[0], 1)), terms.regressors.T]
+    if terms.temperature is not None:
+        dt = terms.temperature - float(terms.reference_temperature)
+        cols += [(dt**p)[:, None] for p in range(1, terms.temperature_order + 1)]
+    return np.hstack(cols), s
+
+
+def fit_vector_terms(
+    b: ArrayLike,
+    reference_body: ArrayLike,
+    terms: ModelTerms,
+    weights: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], object, int, bool]:
+    """Least-squares ``θ`` of :class:`~seamag.estimators._objective.VectorStateProblem` (data units).
+
+    The terms without the scale drift are linear in ``(W, −W·h₀, −W·cⱼ, −W·h_T)`` given the
+    attitude: one linear solve on ``[B, 1, uⱼ, ΔTᵖ]``. With temperature, Gauss–Newton on every
+    parameter (scale drift included) from that start, to a relative step of 1e-10.
+
+    Returns
+    -------
+    theta : ndarray
+    problem : VectorStateProblem
+    nit : int
+    converged : bool
+    """
+    from ._objective import VectorStateProblem
+
+    arr = np.asarray(b, dtype=float)
+    y = np.asarray(reference_body, dtype=float)
+    sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float))
+    x, s = _linear_design(arr, terms)
+    p = np.linalg.lstsq(x if sw is None else x * sw[:, None], y if sw is None else y * sw[:, None], rcond=None)[0]
+    w = p[:3].T / s
+    w_inv = np.linalg.inv(w)
+    rest = -(p[3:] @ w_inv.T)  # rows: h0, c_j, h_T (each −W⁻¹·k)
+    k, o = len(terms.names), terms.temperature_order
+    dt = None if terms.temperature is None else terms.temperature - float(terms.reference_temperature)
+    problem = VectorStateProblem(arr, y, terms.regressors, dt, max(o, 1))
+    theta = np.concatenate(
+        [w.ravel(), rest[0], rest[1 : 1 + k].ravel(), rest[1 + k : 1 + k + o].ravel(), np.zeros(3 * o)]
+    )
+    if not o:
+        return theta, problem, 0, True
+    rw = None if sw is None else np.repeat(sw, 3)
+    cost = _weighted_cost(problem.residual(theta), rw)
+    for nit in range(1, VECTOR_ITERATIONS + 1):
+        res, jac = problem.residual_jacobian(theta)
+        if rw is not None:
+            res, jac = res * rw, jac * rw[:, None]
+        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
+        lam = 1.0
+        while True:
+            trial = theta + lam * step
+            new = _weighted_cost(problem.residual(trial), rw)
+            if new <= cost or lam < 1e-3:
+                break
+            lam *= 0.5
+        small = float(np.max(np.abs(lam * step) / (np.abs(theta) + 1e-12))) < VECTOR_TOLERANCE
+        if new > cost:
+            return theta, problem, nit, True  # no descent left: at the minimum to rounding
+        theta, cost = trial, new
+        if small or abs(lam * step).max() == 0:
+            return theta, problem, nit, True
+    return theta, problem, VECTOR_ITERATIONS, False
+
+
+def _weighted_cost(res: NDArray[np.float64], rw: NDArray[np.float64] | None) -> float:
+    r = res if rw is None else res * rw
+    return float(r @ r)
+
+
+def vector_with_terms(
+    fit_vector,
+    b: ArrayLike,
+    c_nb: NDArray[np.float64],
+    field_ned: ArrayLike,
+    terms: ModelTerms,
+    *,
+    weights: ArrayLike | None = None,
+    units: str = "nT",
+):
+    """A vector calibration with state and temperature terms, through the vector method's own pipeline.
+
+    The terms are fitted jointly with ``W`` and ``h₀`` (:func:`fit_vector_terms`); the vector
+    pipeline (``fit_vector(b_eff) -> Calibration``: metrics, region, identifiability) then runs on
+    the effective readings ``d + h₀``, for which its ``W·(B − h)`` is the full correction. The
+    covariance of every parameter, terms included, is the joint Jacobian's (per-component
+    residual variances, as the vector method's); metrics "before" are of the raw readings.
+    """
+    from .._identifiability import analyse_information
+
+    arr = np.asarray(b, dtype=float)
+    m = np.asarray(field_ned, dtype=float)
+    y = np.einsum("nji,nj->ni", c_nb, np.broadcast_to(m, arr.shape))
+    theta, problem, nit, converged = fit_vector_terms(arr, y, terms, weights)
+    w, h0 = theta[:9].reshape(3, 3), theta[9:12]
+    d = problem.effective(theta)
+    cal = fit_vector(d + h0)
+    # Joint covariance (per-component residual variance as weights, like the vector method's).
+    names = problem.parameter_names(terms.names)
+    res, jac = problem.residual_jacobian(theta)
+    comp = res.reshape(-1, 3)
+    wts = None if weights is None else np.asarray(weights, dtype=float)
+    var = np.maximum(
+        np.average(comp**2, axis=0, weights=wts) * arr.shape[0] / max(arr.shape[0] - len(names) / 3, 1), 1e-300
+    )
+    row_w = np.tile(1.0 / var, arr.shape[0]) * (1.0 if wts is None else np.repeat(wts, 3))
+    info = analyse_information(jac, res, names, weights=row_w)
+    by_name = dict(zip(names, (float(v) for v in info.std)))
+    state_block, temperature_block = term_blocks(terms, problem, theta, by_name, units)
+    term_warn, report = term_diagnostics(terms, arr, by_name, float(np.sqrt(np.mean(var))), units)
+    comp_before = arr - y
+    f_raw = np.linalg.norm(arr, axis=1)
+    f_ref = np.linalg.norm(np.broadcast_to(m, arr.shape), axis=1)
+    metrics = {
+        **cal.metrics,
+        "rmse_before": float(np.sqrt(np.mean((f_raw - f_ref) ** 2))),
+        "max_abs_error_before": float(np.max(np.abs(f_raw - f_ref))),
+        "relative_std_before": float(np.std(f_raw) / np.mean(f_raw)),
+        "component_rmse_before": np.sqrt(np.mean(comp_before**2, axis=0)).tolist(),
+        "vector_rmse_before": float(np.sqrt(np.mean(np.sum(comp_before**2, axis=1)))),
+    }
+    uncertainty = {
+        **cal.uncertainty,
+        "offset_std": [by_name[f"h_{a}"] for a in "xyz"],
+        "matrix_std": np.array([by_name[f"W_{r}{c}"] for r in "xyz" for c in "xyz"]).reshape(3, 3).tolist(),
+        "parameters": list(names),
+        "covariance": info.covariance.tolist(),
+        "method": "linearised covariance of the joint least-squares solution (W, h, state and temperature terms), "
+        "σ_j² (JᵀJ)⁻¹ with the residual variance σ_j² of each body component",
+    }
+    ident = {**cal.identifiability, "terms": report, "terms_rank": int(info.rank)}
+    warn = list(cal.warnings) + list(term_warn)
+    if info.weak_directions:
+        warn.append("weakly determined by this manoeuvre: " + "; ".join(info.weak_directions))
+    fit = {**cal.fit, "terms_nit": int(nit), "terms_converged": bool(converged)}
+    if not converged:
+        warn.append("vector: the Gauss–Newton of the temperature terms did not converge (add temperature span)")
+    return cal.with_updates(
+        matrix=w,
+        offset=h0,
+        metrics=metrics,
+        uncertainty=uncertainty,
+        identifiability=ident,
+        warnings=tuple(warn),
+        fit=fit,
+        state=state_block,
+        temperature=temperature_block,
+    )
