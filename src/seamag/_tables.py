@@ -77,6 +77,7 @@ def format_summary(cal, label: str = "") -> str:
     lines.append("  ± (1σ)           " + "  ".join(cells) + (f"  {u}" if np.all(np.isfinite(std)) else ""))
     for i, row in enumerate(cal.matrix):
         lines.append(("matrix W           " if i == 0 else " " * 19) + "  ".join(f"{v:10.6f}" for v in row))
+    lines += _term_lines(cal, u)
     fit = cal.fit
     lines.append(
         f"fit                {fit.get('message', '')} ({fit.get('nit', 0)} iterations, "
@@ -184,4 +185,36 @@ def summary_of(cal) -> dict:
     out = cal.summary()
     if "holdout" in out.get("metrics", {}):
         out["holdout"] = out["metrics"].pop("holdout")
+    return out
+
+
+def _term_lines(cal, u: str) -> list[str]:
+    """State, temperature and lag terms (issue 13, ``docs/moving_field.md``), value ± 1σ."""
+
+    def vec(values, std, fmt):
+        return "  ".join(f"{v:{fmt}} ±{e:{fmt}}" for v, e in zip(values, std))
+
+    out = []
+    state = getattr(cal, "state", None) or {}
+    for name, c, e in zip(state.get("names") or [], state.get("coefficients") or [], state.get("std") or []):
+        out.append(f"state {name:<12} {vec(c, [np.nan if x is None else x for x in e], '.4g')}  {u}/unit")
+    temp = getattr(cal, "temperature", None) or {}
+    if temp:
+        coef, err = temp.get("coefficients") or {}, temp.get("std") or {}
+        out.append(f"temperature        T₀ = {temp.get('reference'):g} °C, {temp.get('model')}")
+        for key, unit in (
+            ("offset_drift", f"{u}/°C"),
+            ("scale_drift", "1/°C"),
+            ("offset_drift2", f"{u}/°C²"),
+            ("scale_drift2", "1/°C²"),
+        ):
+            if key in coef:
+                std = [np.nan if x is None else x for x in err.get(key, [np.nan] * 3)]
+                out.append(f"  {key:<16} {vec(coef[key], std, '.4g')}  {unit}")
+    lag = getattr(cal, "lag_s", None)
+    if lag is not None:
+        std = getattr(cal, "lag_std_s", None)
+        out.append(
+            f"lag                {lag * 1e3:.4g} ms" + (f" ± {std * 1e3:.2g} ms" if std is not None else " (given)")
+        )
     return out

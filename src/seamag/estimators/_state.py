@@ -603,8 +603,8 @@ def vector_with_terms(
         "method": "linearised covariance of the joint least-squares solution (W, h, state and temperature terms), "
         "σ_j² (JᵀJ)⁻¹ with the residual variance σ_j² of each body component",
     }
-    ident = {**cal.identifiability, "terms": report, "terms_rank": int(info.rank)}
-    warn = list(cal.warnings) + list(term_warn)
+    ident = {**cal.identifiability, **info.to_dict(), "terms": report}  # the joint analysis, terms included
+    warn = [w for w in cal.warnings if not w.startswith("weakly determined by this manoeuvre")] + list(term_warn)
     if info.weak_directions:
         warn.append("weakly determined by this manoeuvre: " + "; ".join(info.weak_directions))
     fit = {**cal.fit, "terms_nit": int(nit), "terms_converged": bool(converged)}
