@@ -101,6 +101,8 @@ def calibrate(
     except KeyError:
         raise UsageError(f"method: unknown method {method!r}; choose one of {', '.join(METHODS)}") from None
     accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    if times is not None and "times" in accepted and "times" not in settings:
+        settings = {**settings, "times": times}  # a method's own use of the times (segment windows in time)
     if method == "vector":
         from .estimators._state import TERM_SETTINGS
 
