@@ -315,3 +315,42 @@ def test_vector_method_fits_temperature_drift():
         est = np.array(cal.temperature["coefficients"][key])
         assert np.all(np.abs(est - truth[key]) < 3 * np.array(cal.temperature["std"][key])), key
     assert cal.metrics["vector_rmse_after"] < 1.1 * np.sqrt(3) * sim.truth["noise_nt"]
+
+
+def test_state_column_read_from_a_log_directly(tmp_path, capsys):
+    """calibrate LOG --state COL reads the column from the log as convert writes it."""
+    import json
+
+    h5py = pytest.importorskip("h5py", reason="h5py (the logs extra) reads HDF5")
+    sim = seamag.simulate("thrusters", seed=35, duration_s=120)
+    t, c = sim.columns["t"], sim.columns
+    src = tmp_path / "dive.h5"
+    with h5py.File(src, "w") as f:
+        g = f.create_group("mag")
+        g["time"] = t
+        g["time"].attrs["units"] = "s"
+        g["field"] = sim.b_raw
+        g["field"].attrs["units"] = "nT"
+        a = f.create_group("nav")
+        a["t"] = t
+        a["t"].attrs["units"] = "s"
+        for col in ("roll", "pitch", "heading"):
+            a[col] = c[col]
+        p = f.create_group("power")
+        p["time"] = t
+        for j in range(1, 5):
+            p[f"current_{j}"] = c[f"current_{j}"]
+    csv = tmp_path / "dive.csv"
+    assert _cli(capsys, "convert", src, "-o", csv)[0] == 0
+    cols = ",".join(f"current_{j}" for j in range(1, 5))
+    docs = []
+    for path in (src, csv):
+        code, out, err = _cli(
+            capsys, "calibrate", path, "--reference", sim.truth["total_field_mean"], "--state", cols, "--json"
+        )
+        assert code == 0, err
+        docs.append(json.loads(out))
+    assert docs[0]["state"]["names"] == docs[1]["state"]["names"] == cols.split(",")
+    np.testing.assert_allclose(docs[0]["state"]["coefficients"], docs[1]["state"]["coefficients"], atol=1e-9)
+    code, _, err = _cli(capsys, "calibrate", src, "--state", "current_9")
+    assert code == 2 and "current_9" in err

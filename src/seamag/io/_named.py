@@ -60,10 +60,24 @@ def read_named_columns(
         Text or a missing cell in a named column (line and column named by the reader).
     """
     from ._reading import read_table
+    from .logs import detect_log_format, log_table
 
     names = list(dict.fromkeys(names))
     if not names:
         return np.zeros(0, np.int64), {}
+    if str(path) == "-":
+        raise UsageError("--state/--temperature: the columns are read in a second pass; give a file, not stdin ('-')")
+    if detect_log_format(path) is not None:
+        # A log (docs/logs.md) is read as the CSV it converts to: its columns, row by row.
+        cols, _ = log_table(path)
+        missing = [nm for nm in names if nm not in cols]
+        if missing:
+            raise UsageError(
+                f"--state/--temperature {', '.join(missing)}: no such column in the log {path}; it has "
+                + ", ".join(repr(c) for c in cols)
+            )
+        values = {nm: np.asarray(cols[nm], dtype=float) for nm in names}
+        return np.arange(1, len(values[names[0]]) + 1, dtype=np.int64), values
     groups = [names[i : i + 3] for i in range(0, len(names), 3)]
     rows: NDArray[np.int64] | None = None
     parts: list[tuple[NDArray[np.int64], dict[str, NDArray[np.float64]]]] = []
