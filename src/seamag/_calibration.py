@@ -762,9 +762,22 @@ class PiecewiseCalibration:
         return where, key
 
     def summary(self) -> dict:
-        """The JSON summary (``seamag calibrate --json`` of several dives or a segmented fit)."""
+        """The JSON summary (``seamag calibrate --json`` of several dives or a segmented fit).
+
+        A per-dive summary also keeps seamag 0.1's joint keys: ``n_dives``, ``matrix`` (shared),
+        ``offsets`` (per dive) and ``consistency``.
+        """
+        joint = {}
+        if self.mode == "per-dive":
+            joint = {
+                "n_dives": len(self.pieces),
+                "matrix": self.shared_matrix,
+                "offsets": {p.name: p.calibration.offset for p in self.pieces},
+                "consistency": self.metrics.get("consistency"),
+            }
         return _jsonable(
             {
+                **joint,
                 "method": self.method,
                 "mode": self.mode,
                 "units": self.units,

@@ -726,6 +726,7 @@ def fit_file(
     progress: ProgressFactory | None = None,
     command: str | None = None,
     quiet_warnings: bool = True,
+    step: Callable[[str], Any] | None = None,
 ) -> FileFit:
     """Read ``path`` and fit every method of ``plan`` to it.
 
@@ -741,6 +742,9 @@ def fit_file(
         Recorded as ``provenance["command"]`` (default: this process's command line).
     quiet_warnings : bool
         Silence Python warnings during the fit (their text is in each result's ``warnings``).
+    step : callable, optional
+        ``step(message)`` → context manager around the steps without iterations (reading the
+        file, the held-out refits): a spinner on the terminal.
 
     Returns
     -------
@@ -750,7 +754,9 @@ def fit_file(
     from .estimators import METHODS
 
     opts = plan.options
-    survey = read_input(path, opts)
+    step = step or (lambda message: contextlib.nullcontext())
+    with step(f"reading {path}"):
+        survey = read_input(path, opts)
     units = survey.units
     ref_value, ref_info = reference_in_units(plan.reference, dict(plan.reference_info), units, where=path)
     field_vec = plan.field_ned
@@ -795,7 +801,8 @@ def fit_file(
             check = attitude_uncertainty(cal, field_vec, pitch_deg=plan.attitudes[0], roll_deg=plan.attitudes[1])
             cal = cal.with_updates(uncertainty={**cal.uncertainty, "survey_attitudes": check})
         if opts.holdout is not None:
-            cal, text = _with_holdout(cal, name, fit, ref_value, kwargs, field_vec, units, opts.holdout)
+            with step(f"{name}: refitting on {opts.holdout} held-out time blocks"):
+                cal, text = _with_holdout(cal, name, fit, ref_value, kwargs, field_vec, units, opts.holdout)
             fit.holdout_text.append(text if len(plan.methods) == 1 else f"{name}: {text}")
         fit.results.append(cal)
     return fit

@@ -61,7 +61,7 @@ def calibrate(
     """
     from .._workflow import CalibrateOptions, fit_file, judge, prepare
     from ..errors import NotTrustworthyError, UsageError
-    from ._progress import progress_factory
+    from ._progress import progress_factory, status
 
     if output == "-" and as_json:
         raise UsageError("-o - and --json both print on stdout; give -o a file name, or leave out --json")
@@ -71,7 +71,7 @@ def calibrate(
     _refuse_unused(plan, report_path, convergence_axis, show_table1)
     if plan.joint:
         return _calibrate_joint(plan, inputs, output, overwrite, as_json)
-    fit = fit_file(plan, inputs[0], progress=progress_factory(ctx))
+    fit = fit_file(plan, inputs[0], progress=progress_factory(ctx), step=lambda message: status(ctx, message))
     verdict = judge(fit.results, strict=opts.strict)
     written = _write_calibrations(fit, outputs, verdict, overwrite)
     if report_path and verdict.applicable:
