@@ -671,3 +671,35 @@ def test_synchronise_drops_samples_in_gaps_and_outside_streams():
     d = (cols["heading"] - expect + 180) % 360 - 180
     assert np.abs(d).max() < 1e-9  # across 359 -> 0 without passing through 180
     assert any("gap" in n for n in notes)
+
+
+def test_dataflash_real_ardusub_log(tmp_path, capsys):
+    """Real data: ArduSub 4.1 small.BIN (tests/data/ardusub_small_bin), both compasses."""
+    mavutil = pytest.importorskip("pymavlink.mavutil", reason="pymavlink (the logs extra) reads DataFlash logs")
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "ardusub_small_bin" / "small.BIN"
+    log = mavutil.mavlink_connection(str(src))
+    mags, atts = {0: [], 1: []}, []
+    while (m := log.recv_match(type=["MAG", "ATT"])) is not None:
+        if m.get_type() == "MAG":
+            mags[m.I].append((m.TimeUS * 1e-6, m.MagX - m.OfsX, m.MagY - m.OfsY, m.MagZ - m.OfsZ))
+        else:
+            atts.append((m.TimeUS * 1e-6, m.Roll))
+    atts = np.array(atts)
+    for inst, extra in ((0, []), (1, ["--streams", "mag=MAG[1]", "--overwrite"])):
+        out, err = _convert(tmp_path, src, capsys, *extra)
+        assert "calibration undone" in err and "AHRS_TRIM" in err
+        survey = read_table(out)
+        t = np.loadtxt([ln for ln in out.read_text().splitlines() if not ln.startswith("#")][1:], delimiter=",")[:, 0]
+        ref = np.array(mags[inst])
+        rows = np.searchsorted(ref[:, 0], t)
+        np.testing.assert_allclose(ref[rows, 0], t, atol=1e-9)
+        # DIA = 1, ODI = 0, SCALE unset, no motor term: raw = logged − offsets, mG × 100
+        np.testing.assert_allclose(survey.b, ref[rows, 1:] * 100.0, atol=1e-9)
+        assert survey.n >= ref.shape[0] - 2  # at most the ends outside ATT/BAT
+        # roll is ATT's plus AHRS_TRIM_X (0.0269 rad = 1.54°), interpolated onto the magnetometer's times
+        np.testing.assert_allclose(
+            survey.attitude[:, 0], np.interp(t, atts[:, 0], atts[:, 1]) + np.rad2deg(0.026867162436246872), atol=0.02
+        )
+    assert main(["convert", str(src), "-o", str(tmp_path / "x.csv"), "--streams", "mag=MAG[2]"]) == 3
