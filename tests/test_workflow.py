@@ -75,6 +75,8 @@ def test_joint_result_is_a_per_dive_file_that_apply_report_and_fix_matrix_read(c
     assert code == 2 and "dive0.csv, dive1.csv" in err and "--piece" in err
     # The report (and any reader of one record) gets INPUT's dive.
     assert calibration_for(str(out), str(dives[0]), single=True) == joint.pieces[0].calibration
+    code, _, err = run(capsys, "report", out, dives[0], "-o", tmp_path / "dive0.html")
+    assert code == 0 and (tmp_path / "dive0.html").stat().st_size > 0, err
     # --fix-matrix keeps the shared matrix and estimates the offset only.
     code, text, err = run(capsys, "calibrate", dives[0], "--site", SITE, "--date", DATE, "--fix-matrix", out, "--json")
     assert code == 0, err

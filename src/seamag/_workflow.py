@@ -1076,7 +1076,8 @@ def calibration_for(path: str, record: str | None = None, *, piece: str | None =
         if name is None or (piece is None and name not in cal.names):
             raise UsageError(
                 f"{path}: a per-dive calibration of {len(cal.pieces)} dives ({', '.join(cal.names)}) and "
-                f"{Path(str(record)).name!r} is none of them; choose one with --piece NAME"
+                f"{Path(str(record)).name!r} is none of them; give one of those records (apply: or choose the dive "
+                "with --piece NAME)"
             )
         return cal.piece(name).calibration
     if piece == "representative" or (single and piece is None):
