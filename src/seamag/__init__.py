@@ -42,6 +42,11 @@ _EXPORTS = {
     "SensorErrors": "_simulate",
     "Simulation": "_simulate",
     "simulate": "_simulate",
+    "state_forward_model": "_simulate",
+    "Thrusters": "_simulate",
+    "TemperatureDrift": "_simulate",
+    "read_log": "io.logs",
+    "convert_log": "io.logs",
     "attitude_uncertainty": "_uncertainty",
     "bootstrap_uncertainty": "_bootstrap",
     "coverage_gap_profile": "_uncertainty",
@@ -87,10 +92,19 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
         scale_factor_matrix,
         soft_iron_matrix,
     )
-    from ._simulate import SCENARIOS, SensorErrors, Simulation, simulate
+    from ._simulate import (
+        SCENARIOS,
+        SensorErrors,
+        Simulation,
+        TemperatureDrift,
+        Thrusters,
+        simulate,
+        state_forward_model,
+    )
     from ._uncertainty import attitude_uncertainty, coverage_gap_profile
     from .estimators import METHODS, LMCalibrator
     from .estimators._vector import VectorCalibrator, calibrate_vector
+    from .io.logs import convert_log, read_log
 
 __all__ = [
     "__version__",
@@ -113,6 +127,11 @@ __all__ = [
     "Simulation",
     "SensorErrors",
     "SCENARIOS",
+    "Thrusters",
+    "TemperatureDrift",
+    "state_forward_model",
+    "read_log",
+    "convert_log",
     "igrf_field",
     "igrf_track",
     "FieldValues",
