@@ -238,6 +238,13 @@ def test_cli_state_and_temperature_round_trip(tmp_path, capsys):
     bare.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n")
     code, _, err = _cli(capsys, "apply", cal_path, bare, "-o", tmp_path / "o2.csv")
     assert code == 3 and "current_1" in err
+    # batch: the same options, and its corrected file uses the columns too.
+    code, _, err = _cli(capsys, "batch", str(thr), "--out", tmp_path / "b", "--reference", truth["total_field_mean"],
+                        "--state", cols)  # fmt: skip
+    assert code == 0, err
+    out_csv = tmp_path / "b" / "thr.corrected.csv"
+    table = np.genfromtxt(out_csv, delimiter=",", names=True)
+    assert _rms(table["f_cal"] - truth["total_field_mean"]) < 1.2 * truth["noise_nt"]
     # Options that cannot be honoured are usage errors before any work.
     code, _, err = _cli(capsys, "calibrate", thr, "--method", "ellipsoid", "--state", cols)
     assert code == 2 and "--method lm" in err

@@ -369,13 +369,22 @@ def _calibrate_file(job: Mapping[str, Any], paths: Mapping[str, Path], say: Call
     product.save(paths["calibration"], overwrite=overwrite)
     say(f"wrote {paths['calibration']}")
     by_time = product is not cal  # piecewise-time: each row by its segment
+    opts = plan.options
+    from .io._named import term_reader
+
+    # State/temperature terms (issue 13): the columns the calibration names, matched to each chunk.
+    terms = term_reader(
+        product, job["input"], columns=opts.columns, units=fit.survey.units, delimiter=opts.delimiter,
+        decimal=opts.decimal,
+    )  # fmt: skip
 
     def compute(chunk):
         if by_time:
             return corrected_columns(product, chunk.b, t_s=chunk.t_s, rows=chunk.row_numbers)
+        if terms is not None:
+            return corrected_columns(product, chunk.b, **terms(chunk))
         return corrected_columns(product, chunk.b)
 
-    opts = plan.options
     result = append_columns(
         job["input"],
         paths["corrected"],

@@ -45,12 +45,13 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
     from .._units import check_data_units
     from .._workflow import calibration_for, corrected_columns
     from ..io import append_columns, plan_outputs
+    from ..io._named import term_reader
 
     plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
     cal = calibration_for(calibration, input, piece=piece)
     by_time = isinstance(cal, PiecewiseCalibration)
     checked = []
-    terms = _term_reader(cal, input, delimiter, decimal, columns, units)
+    terms = term_reader(cal, input, columns=columns, units=units, delimiter=delimiter, decimal=decimal)
 
     def compute(chunk):
         if not checked:  # the first chunk: before anything is written
@@ -76,40 +77,3 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
         allow_missing=drop_missing,
     )
     log.info("wrote %s", output)
-
-
-def _term_reader(cal, input, delimiter, decimal, columns, units):
-    """For a calibration with state/temperature terms: ``chunk → apply's keywords`` (else None).
-
-    The named columns (and time, for derivative terms) are read once over the whole file
-    (:func:`seamag.io._named.terms_for_survey`) and matched to each chunk by its data row
-    numbers; a missing column is one error naming it.
-    """
-    import numpy as np
-
-    from ..errors import InputDataError
-    from ..io import read_table
-    from ..io._named import named_for_rows, terms_for_survey
-
-    if not getattr(cal, "term_columns", ()):
-        return None
-    survey = read_table(input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
-    found = terms_for_survey(input, survey, [cal], delimiter=delimiter, decimal=decimal)
-    values = dict(found["state"])
-    if any(src is not None for src in cal.state.get("derivative_of") or []):
-        # d/dt terms: differentiated over the whole record (chunk edges would need one-sided differences).
-        if survey.t_s is None:
-            raise InputDataError(f"{input}: the calibration's d/dt state terms need a time column (see --columns)")
-        for nm, src in zip(cal.state["names"], cal.state["derivative_of"]):
-            if src is not None:
-                values[nm] = np.gradient(values[src], survey.t_s)
-    if found["temperature"] is not None:
-        values["\0temperature"] = found["temperature"]
-    rows = np.asarray(survey.row_numbers, dtype=np.int64)
-
-    def terms(chunk):
-        at = named_for_rows(input, rows, values, chunk.row_numbers)
-        temperature = at.pop("\0temperature", None)
-        return {"state": at, "temperature": temperature}
-
-    return terms

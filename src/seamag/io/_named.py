@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputDataError, UsageError
 
-__all__ = ["read_named_columns", "named_for_rows"]
+__all__ = ["read_named_columns", "named_for_rows", "term_reader", "terms_for_survey"]
 
 
 def read_named_columns(
@@ -171,3 +171,40 @@ def terms_for_survey(
     rows, values = read_named_columns(path, needed, pad=pad, delimiter=delimiter, decimal=decimal, allow_missing=True)
     at = named_for_rows(path, rows, values, survey.row_numbers)
     return {"state": at, "temperature": at.get(temp_name) if temp_name else None, "times": survey.t_s}
+
+
+def term_reader(cal, path, *, columns=None, units=None, delimiter=None, decimal="."):
+    """For a calibration with state/temperature terms: ``chunk → Calibration.apply's keywords`` (else None).
+
+    Used where a file is corrected chunk by chunk (``seamag apply``, ``seamag batch``).
+
+    The named columns (and time, for derivative terms) are read once over the whole file
+    (:func:`seamag.io._named.terms_for_survey`) and matched to each chunk by its data row
+    numbers; a missing column is one error naming it.
+    """
+    import numpy as np
+
+    from ._reading import read_table
+
+    if not getattr(cal, "term_columns", ()):
+        return None
+    survey = read_table(path, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
+    found = terms_for_survey(path, survey, [cal], delimiter=delimiter, decimal=decimal)
+    values = dict(found["state"])
+    if any(src is not None for src in cal.state.get("derivative_of") or []):
+        # d/dt terms: differentiated over the whole record (chunk edges would need one-sided differences).
+        if survey.t_s is None:
+            raise InputDataError(f"{path}: the calibration's d/dt state terms need a time column (see --columns)")
+        for nm, src in zip(cal.state["names"], cal.state["derivative_of"]):
+            if src is not None:
+                values[nm] = np.gradient(values[src], survey.t_s)
+    if found["temperature"] is not None:
+        values["\0temperature"] = found["temperature"]
+    rows = np.asarray(survey.row_numbers, dtype=np.int64)
+
+    def terms(chunk):
+        at = named_for_rows(path, rows, values, chunk.row_numbers)
+        temperature = at.pop("\0temperature", None)
+        return {"state": at, "temperature": temperature}
+
+    return terms
