@@ -11,7 +11,16 @@ from ._calibration import Calibration
 from .errors import UsageError
 from .estimators import METHODS
 
-__all__ = ["calibrate", "available_methods"]
+__all__ = ["calibrate", "available_methods", "accepted_settings"]
+
+
+def accepted_settings(cls: type) -> set[str]:
+    """Keyword settings an estimator class takes (its ``__init__``'s parameters): the one lookup.
+
+    ``seamag.calibrate`` refuses any other setting; the workflow (``seamag._workflow``) uses it to
+    refuse an option the method does not take (``--population`` with lm) before any work.
+    """
+    return set(inspect.signature(cls.__init__).parameters) - {"self"}
 
 
 def available_methods() -> tuple[str, ...]:
@@ -100,7 +109,7 @@ def calibrate(
         cls = METHODS[method]
     except KeyError:
         raise UsageError(f"method: unknown method {method!r}; choose one of {', '.join(METHODS)}") from None
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    accepted = accepted_settings(cls)
     if times is not None and "times" in accepted and "times" not in settings:
         settings = {**settings, "times": times}  # a method's own use of the times (segment windows in time)
     if method == "vector":

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import inspect
 import json
 import logging
 import math
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ._calibrate import accepted_settings
 from .errors import CalibrationFileError, InputDataError, UsageError
 
 log = logging.getLogger("seamag")
@@ -309,11 +309,6 @@ def decimals(cal) -> int:
     if not math.isfinite(total) or total == 0:
         return 2
     return int(min(9, max(0, 6 - math.floor(math.log10(total)))))
-
-
-def accepted_settings(cls) -> set[str]:
-    """Keyword settings an estimator class takes (its ``__init__``'s parameters)."""
-    return set(inspect.signature(cls.__init__).parameters) - {"self"}
 
 
 def method_path(output: str, method: str) -> str:
