@@ -103,6 +103,7 @@ class CalibrateOptions:
     state_derivative: bool = False
     temperature: str | None = None
     temperature_model: str = "linear"
+    temperature_reference: float | None = None
     lag: str | None = None
 
     @classmethod
@@ -381,6 +382,8 @@ def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
         )
     if opts.state_derivative and opts.state is None:
         raise UsageError("--state-derivative: needs --state COL[,COL…]")
+    if opts.temperature_reference is not None and opts.temperature is None:
+        raise UsageError("--temperature-reference: needs --temperature COL")
     if opts.lag is not None:
         if any(m != "vector" for m in methods):
             raise UsageError("--lag: the magnetometer-to-attitude lag needs --method vector (attitude)")
@@ -416,6 +419,8 @@ def term_inputs(path: str, survey, keep: np.ndarray, opts: CalibrateOptions) -> 
         out["temperature"] = at[opts.temperature]
         out["temperature_model"] = opts.temperature_model
         out["temperature_name"] = opts.temperature
+        if opts.temperature_reference is not None:
+            out["temperature_reference"] = float(opts.temperature_reference)
     if survey.t_s is not None:
         out["times"] = survey.t_s[keep]
     return out

@@ -264,6 +264,13 @@ def calibrate_options(f):
             help="Order of the temperature drift in T − T₀.",
         ),
         click.option(
+            "--temperature-reference",
+            type=float,
+            default=None,
+            metavar="DEGC",
+            help="T₀ of the temperature drift, °C (default: the record's median temperature).",
+        ),
+        click.option(
             "--lag",
             default=None,
             metavar="auto|SECONDS",
