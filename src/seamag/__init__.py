@@ -17,6 +17,7 @@ _EXPORTS = {
     "available_methods": "_calibrate",
     "calibrate": "_calibrate",
     "Calibration": "_calibration",
+    "PiecewiseCalibration": "_calibration",
     "load_calibration": "_calibration",
     "JointCalibration": "_dives",
     "calibrate_dives": "_dives",
@@ -77,7 +78,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerl
     from ._batch import BatchResult, batch
     from ._bootstrap import bootstrap_uncertainty
     from ._calibrate import available_methods, calibrate
-    from ._calibration import Calibration, load_calibration
+    from ._calibration import Calibration, PiecewiseCalibration, load_calibration
     from ._dives import JointCalibration, calibrate_dives
     from ._holdout import HoldoutBlock, HoldoutResult, holdout_check
     from ._igrf import FieldValues, igrf_field, igrf_track
@@ -121,6 +122,7 @@ __all__ = [
     "JointCalibration",
     "available_methods",
     "Calibration",
+    "PiecewiseCalibration",
     "load_calibration",
     "METHODS",
     "simulate",
