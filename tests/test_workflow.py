@@ -277,3 +277,33 @@ def test_import_acquisition_loads_no_estimator_and_no_scipy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+# --- the terminal -------------------------------------------------------------------------------------
+
+
+def test_verbosity_after_the_sub_command(capsys, tmp_path):
+    level = tmp_path / "level.csv"
+    assert main(["simulate", "level-spin", "-o", str(level), "--duration", "120", "--seed", "1"]) == 0
+    capsys.readouterr()
+    code, _, err = run(capsys, "calibrate", level, "--reference", "37023.26", "--windows", tmp_path / "none.csv", "-v")
+    assert code == 2 and "Traceback" in err  # -v after the command: the traceback too
+    code, out, err = run(capsys, "calibrate", level, "--reference", "37023.26", "-q")
+    assert code == 0 and err == "" and "warning:" in out  # -q: nothing on stderr; the result keeps its cautions
+
+
+def test_tables_wrap_between_words(monkeypatch):
+    from seamag._tables import format_comparison, format_summary, status_word
+
+    monkeypatch.setenv("COLUMNS", "80")
+    sim = seamag.simulate("tumble", seed=2, duration_s=60)
+    cal = seamag.calibrate(sim.b_raw, sim.reference)
+    message = "the data do not determine the ellipsoid: " + " ".join(f"reason{k}-with-hyphens" for k in range(40))
+    stopped = cal.with_updates(method="ellipsoid", fit={**cal.fit, "state": "stopped", "message": message})
+    text = format_comparison([cal, stopped], "x.csv")
+    assert all(len(line) <= 120 for line in text.splitlines())
+    words = " ".join(text.split()).split()
+    assert all(w in words for w in status_word(stopped).split())  # every word whole, none cut
+    long = cal.with_updates(warnings=(message,))
+    lines = format_summary(long).splitlines()
+    assert all(len(line) <= 80 for line in lines if line.startswith(("warning:", "         ")))
