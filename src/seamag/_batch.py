@@ -804,8 +804,9 @@ def _plan_outputs(jobs: list[dict], manifest: Any, out: Path, overwrite: bool, o
 
     summary = out / SUMMARY_NAME
     products = [p for job in jobs for p in _outputs(out, job["name"]).values()]
-    matrix = opts.fix_matrix if opts.fix_matrix and not str(opts.fix_matrix).strip().startswith("[") else None
-    others = [manifest, opts.windows, opts.prior, matrix]
+    from ._workflow import option_inputs
+
+    others = [manifest, *option_inputs(opts)]
     refuse_clashes(inputs=[*(job["input"] for job in jobs), *others], outputs=[summary, *products])
     if summary.exists() and not overwrite and not _is_summary(summary):
         raise OutputExistsError(

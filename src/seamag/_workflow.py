@@ -312,6 +312,19 @@ def decimals(cal) -> int:
     return int(min(9, max(0, 6 - math.floor(math.log10(total)))))
 
 
+def option_inputs(opts: CalibrateOptions) -> list[str]:
+    """Files the options read (``--windows``, ``--prior``, a ``--fix-matrix`` file): inputs no output may be."""
+    matrix = opts.fix_matrix if opts.fix_matrix and not str(opts.fix_matrix).strip().startswith("[") else None
+    return [p for p in (opts.windows, opts.prior, matrix) if p is not None]
+
+
+def plan_files(opts: CalibrateOptions, inputs: Sequence[str], outputs: Sequence[str | None], *, overwrite: bool):
+    """Output planning before any work (:func:`seamag.io.plan_outputs`): no output is an input or another output."""
+    from .io import plan_outputs
+
+    return plan_outputs(inputs=[*inputs, *option_inputs(opts)], outputs=list(outputs), overwrite=overwrite)
+
+
 def method_path(output: str, method: str) -> str:
     """``cal.json`` → ``cal.<method>.json`` (one file per method under ``--method all``)."""
     p = Path(output)

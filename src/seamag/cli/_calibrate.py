@@ -91,9 +91,8 @@ def calibrate(
 
 def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
     """Every output checked against every input before any work (:func:`seamag.io.plan_outputs`)."""
-    from .._workflow import method_path
+    from .._workflow import method_path, plan_files
     from ..errors import UsageError
-    from ..io import plan_outputs
 
     opts = plan.options
     if plan.joint and report_path is not None:
@@ -106,10 +105,7 @@ def _plan(plan, inputs, output, report_path, overwrite) -> list[str]:
     outputs = []
     if output is not None:
         outputs = [output] if len(plan.methods) == 1 else [method_path(output, m) for m in plan.methods]
-    matrix_file = opts.fix_matrix if opts.fix_matrix and not opts.fix_matrix.strip().startswith("[") else None
-    plan_outputs(
-        inputs=[*inputs, opts.windows, opts.prior, matrix_file], outputs=[*outputs, report_path], overwrite=overwrite
-    )
+    plan_files(opts, inputs, [*outputs, report_path], overwrite=overwrite)
     return outputs
 
 
