@@ -19,7 +19,13 @@ _LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")  # s
 
 @cli.command()
 @click.argument("frames", metavar="FRAMES|LOG", type=click.Path())
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="CSV to write.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    required=True,
+    help="CSV to write ('-': stdout; a name ending .gz, .bz2 or .xz: compressed).",
+)
 @click.option(
     "--format",
     "fmt",

@@ -15,7 +15,13 @@ log = logging.getLogger("seamag")
 @cli.command()
 @click.argument("calibration", type=click.Path(dir_okay=False))
 @click.argument("input", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Corrected CSV to write.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    required=True,
+    help="Corrected CSV to write ('-': stdout; .gz, .bz2, .xz: compressed).",
+)
 @columns_option
 @click.option(
     "--drop-missing", is_flag=True, help="Keep rows with missing values, leaving their corrected cells empty."

@@ -41,7 +41,13 @@ log = logging.getLogger("seamag")
     help="Also score the method on K contiguous time blocks, each fitted on the others "
     "(|B| error and, with attitude columns, the vector residual); recorded as metrics.holdout.",
 )
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="Write the calibration file here.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the calibration file here ('-': on stdout, instead of the summary).",
+)
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None, help="Write an HTML report.")
 @report_meta_options
 @click.option("--table1", "show_table1", is_flag=True, help="With --method all: also print the Table-1 sample.")
