@@ -254,6 +254,20 @@ def test_decimal_comma_reads(tmp_path, engine):
     assert np.allclose(back.b, s.b)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_decimal_commas_in_a_comma_separated_file_get_a_hint(tmp_path, engine):
+    p = put(tmp_path, "t,x,y,z\n0,5,20000,25,-400,5,43000,0\n", "cc.csv")
+    with pytest.raises(InputDataError) as info:
+        read_table(p, _engine=engine)
+    assert str(info.value) == (
+        f"{p}: line 2 (row 1): 8 fields, but the header (line 1) has 4 (comma-separated); decimal commas in a "
+        "comma-separated file? write it with ';' between the fields and pass --decimal ,"
+    )
+    ragged = put(tmp_path, "t,x,y,z\n0,1,2,3,x\n", "ragged.csv")
+    with pytest.raises(InputDataError, match="has 4 \\(comma-separated\\); fix or delete the line$"):
+        read_table(ragged, _engine=engine)
+
+
 def test_decimal_comma_needs_another_delimiter(tmp_path):
     p = put(tmp_path, "t,x,y,z\n0,1,2,3\n", "c.csv")
     with pytest.raises(UsageError, match="decimal commas need another delimiter than the comma"):

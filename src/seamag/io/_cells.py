@@ -340,10 +340,16 @@ def _parse_python(block: bytes, line0: int, row0: int, lay: _Layout) -> _Parsed:
         row += 1
         fields = lay.split(line)
         if len(fields) != lay.k:
+            hint = "fix or delete the line"
+            # every number split in two at its decimal comma: twice the fields, all digits
+            if lay.delim == "," and len(fields) == 2 * lay.k and all(f.strip().lstrip("+-").isdigit() for f in fields):
+                hint = (
+                    "decimal commas in a comma-separated file? write it with ';' between the fields and "
+                    "pass --decimal ,"
+                )
             raise InputDataError(
                 f"{lay.name}: line {line_no} (row {row}): {len(fields)} field{'s' * (len(fields) != 1)}, "
-                f"but the header (line {lay.header_line}) has {lay.k} ({lay.describe_delim()}-separated); "
-                f"fix or delete the line"
+                f"but the header (line {lay.header_line}) has {lay.k} ({lay.describe_delim()}-separated); {hint}"
             )
         vals = [0.0] * q
         for j, idx in enumerate(lay.num_idx):
