@@ -152,6 +152,14 @@ def test_dash_writes_stdout(capsysbinary, tmp_path):
     assert not (tmp_path / "-").exists()
 
 
+def test_stdout_takes_one_output(tmp_path, capsys):
+    from seamag.cli import main
+
+    assert main(["simulate", "tumble", "-o", "-", "--truth", "-"]) == 2
+    err = capsys.readouterr().err
+    assert "stdout is given for two outputs" in err and len(err.strip().splitlines()) == 1
+
+
 def test_apply_in_a_pipe(tmp_path):
     """``zcat d.csv.gz | seamag apply cal.json - -o - | gzip``: stdin in, stdout out, as a shell runs it."""
     plain = put(tmp_path, TABLE, "d.csv")

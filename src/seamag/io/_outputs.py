@@ -100,6 +100,9 @@ def refuse_clashes(*, inputs: Iterable[PathArg], outputs: Iterable[PathArg]) -> 
     UsageError
         One line naming both paths.
     """
+    outputs = list(outputs)
+    if sum(1 for p in outputs if p is not None and os.fspath(p) == "-") > 1:
+        raise UsageError("-: stdout is given for two outputs; give all but one of them a file name")
     ins = _paths(inputs)
     outs = _paths(outputs)
     by_identity: dict[tuple, Path] = {}
