@@ -77,6 +77,13 @@ def test_joint_result_is_a_per_dive_file_that_apply_report_and_fix_matrix_read(c
     assert calibration_for(str(out), str(dives[0]), single=True) == joint.pieces[0].calibration
     code, _, err = run(capsys, "report", out, dives[0], "-o", tmp_path / "dive0.html")
     assert code == 0 and (tmp_path / "dive0.html").stat().st_size > 0, err
+    # The library's joint result saves the same file.
+    surveys = [seamag.io.read_table(p) for p in dives]
+    ref = joint.reference["total"]
+    lib = seamag.calibrate_dives([(sv.b, ref) for sv in surveys], names=[p.name for p in dives])
+    lib.save(tmp_path / "lib.json")
+    again = load_calibration(tmp_path / "lib.json")
+    np.testing.assert_allclose(again.shared_matrix, joint.shared_matrix, rtol=1e-9)
     # --fix-matrix keeps the shared matrix and estimates the offset only.
     code, text, err = run(capsys, "calibrate", dives[0], "--site", SITE, "--date", DATE, "--fix-matrix", out, "--json")
     assert code == 0, err

@@ -72,6 +72,16 @@ class JointCalibration:
         """Offsets per dive, shape (D, 3), data units."""
         return np.array([c.offset for c in self.calibrations])
 
+    def to_calibration(self):
+        """The per-dive calibration file's object (:class:`seamag.PiecewiseCalibration`, ``mode="per-dive"``)."""
+        from ._calibration import PiecewiseCalibration
+
+        return PiecewiseCalibration.from_joint(self)
+
+    def save(self, path, *, overwrite: bool = False) -> None:
+        """Write the per-dive calibration file that ``seamag apply`` and ``seamag report`` read (atomically)."""
+        self.to_calibration().save(path, overwrite=overwrite)
+
     def summary(self) -> dict:
         """JSON-ready: ``joint`` (matrix, offsets, consistency, fit) and ``dives`` (per-dive summaries)."""
         return _jsonable(
