@@ -38,6 +38,8 @@ __all__ = ["LagResult", "estimate_lag", "shift_attitude", "MAX_LAG_S"]
 MAX_LAG_S = 2.0
 #: Points of the residual-vs-lag curve (for the report), either side of the estimate.
 CURVE_POINTS = 12
+#: Rows the curve is evaluated on, at most (evenly strided).
+CURVE_ROWS = 8000
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,14 @@ def shift_attitude(
     keep = np.asarray(keep, bool)
     rot = (spline if spline is not None else _spline(t, att))(t[keep] - lag_s)
     return np.column_stack(attitude_from_rotations(rot))
+
+
+def _stride(keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``keep`` thinned to at most :data:`CURVE_ROWS` evenly strided rows."""
+    idx = np.flatnonzero(keep)
+    out = np.zeros_like(keep)
+    out[idx[:: max(1, -(-idx.size // CURVE_ROWS))]] = True
+    return out
 
 
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -367,7 +377,11 @@ def estimate_lag(
         tau = given
     half = max(CURVE_POINTS * dt / 4, 5 * (std if std is not None and math.isfinite(std) else 0.0))
     curve = np.linspace(max(tau - half, -window), min(tau + half, window), 2 * CURVE_POINTS + 1)
-    rmse = np.sqrt(np.maximum([profile.cost(c) for c in curve], 0.0) / (3 * profile.n))
+    # The curve is for display: on at most CURVE_ROWS evenly strided rows (the minimum and σ use every row).
+    shown = (
+        profile if profile.n <= CURVE_ROWS else _Profile(arr, t, spline, field_ned, _stride(keep), weights, regressors)
+    )
+    rmse = np.sqrt(np.maximum([shown.cost(c) for c in curve], 0.0) / (3 * shown.n))
     final_keep = (t - tau >= t[0]) & (t - tau <= t[-1])
     return LagResult(tau, std, start, final_keep, curve, rmse, max_rate, tuple(warn), spline)
 
