@@ -3,7 +3,8 @@
 * **Coverage**: ``--repeats`` records (default 100) of each kind, fresh noise, attitude and
   current schedules per repeat (the simulator's seed): the share of estimates within ±2 reported
   σ of the truth (target 90–98 %), and the bias in units of the mean σ, for
-  - the 12 thruster coefficients ``c_j`` (``thrusters``, 4 thrusters, 600 s at 10 Hz, 1.5 nT);
+  - the 12 thruster coefficients ``c_j`` (``thrusters``, 4 thrusters, 600 s at 10 Hz, 1.5 nT), by lm
+    and by the vector method;
   - the 6 temperature coefficients ``h₁``, ``s₁`` (``descent``, 1500 s, 20 → 11 °C);
   - the lag ``τ`` (``tumble`` with ``lag_s=0.25``, 300 s, vector method).
 * **Time**: each term against plain lm (or the plain vector method) on the same 36 000-sample
@@ -43,6 +44,25 @@ def thrusters(repeats: int) -> None:
     print(f"  per coefficient: {100 * cover.min():.0f}–{100 * cover.max():.0f} %")
     print(f"  |bias| / mean σ: max {np.max(np.abs(e.mean(axis=0)) / s.mean(axis=0)):.2f}")
     print(f"  mean σ: {s.mean():.4f} nT/A; RMS error {np.sqrt(np.mean(e**2)):.4f} nT/A")
+
+
+def vector_thrusters(repeats: int) -> None:
+    errs, stds = [], []
+    for seed in range(repeats):
+        sim = seamag.simulate("thrusters", seed=4000 + seed, duration_s=600)
+        state = {k: sim.columns[k] for k in sim.truth["state"]["names"]}
+        cal = seamag.calibrate(
+            sim.b_raw, method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0], state=state
+        )
+        errs.append(np.array(cal.state["coefficients"]) - np.array(sim.truth["state"]["coefficients"]))
+        stds.append(np.array(cal.state["std"]))
+    e, s = np.array(errs).reshape(repeats, -1), np.array(stds).reshape(repeats, -1)
+    cover = np.mean(np.abs(e / s) <= 2.0, axis=0)
+    print(f"thrusters, vector method: {repeats} repeats × 12 coefficients (nT/A)")
+    print(
+        f"  ±2σ coverage {100 * np.mean(np.abs(e / s) <= 2):.1f} % ({100 * cover.min():.0f}–{100 * cover.max():.0f} %)"
+    )
+    print(f"  |bias| / mean σ: max {np.max(np.abs(e.mean(axis=0)) / s.mean(axis=0)):.2f}; mean σ {s.mean():.4f} nT/A")
 
 
 def descent(repeats: int) -> None:
@@ -121,10 +141,10 @@ def timing() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=100)
-    parser.add_argument("--only", choices=["thrusters", "descent", "lag", "timing"], default=None)
+    parser.add_argument("--only", choices=["thrusters", "vector", "descent", "lag", "timing"], default=None)
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    for name, run in (("thrusters", thrusters), ("descent", descent), ("lag", lag)):
+    for name, run in (("thrusters", thrusters), ("vector", vector_thrusters), ("descent", descent), ("lag", lag)):
         if args.only in (None, name):
             run(args.repeats)
     if args.only in (None, "timing"):
