@@ -397,6 +397,11 @@ def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
         raise UsageError("--state-derivative: needs --state COL[,COL…]")
     if opts.temperature_reference is not None and opts.temperature is None:
         raise UsageError("--temperature-reference: needs --temperature COL")
+    if opts.holdout is not None and (terms or opts.lag is not None):
+        raise UsageError(
+            "--holdout: not with --state/--temperature/--lag in this version (its blocks would be fitted without "
+            "the terms); check the calibration on another record with seamag apply"
+        )
     if opts.lag is not None:
         if any(m != "vector" for m in methods):
             raise UsageError("--lag: the magnetometer-to-attitude lag needs --method vector (attitude)")
