@@ -26,9 +26,9 @@ import gzip
 import io
 import lzma
 import os
+import secrets
 import signal
 import sys
-import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -202,24 +202,35 @@ def worker_signals() -> None:
             signal.signal(signum, _end_worker)
 
 
-def _hold_signals() -> set | None:
-    """Block SIGINT, SIGTERM and SIGHUP in this thread (they wait); the previous mask."""
-    if not hasattr(signal, "pthread_sigmask"):
-        return None
-    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, *_TERMINATING})
+def _new_temp(folder: Path, name: str) -> tuple[int, str]:
+    """Create ``.NAME.XXXXXXXX.part`` in ``folder``, registered *before* it exists; (fd, path).
 
-
-def _release_signals(previous: set | None) -> None:
-    """Restore the mask: a signal that arrived meanwhile is handled now."""
-    if previous is not None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    So a signal at any point leaves nothing behind: before the file exists there is nothing to
+    remove (a registered name that was never made is skipped), after it the registry knows it.
+    Blocking signals around ``mkstemp`` does not give that: a process-directed signal reaches
+    another thread (numpy's BLAS threads do not block it), and Python runs the handler in the
+    main thread anyway, between ``mkstemp`` creating the file and the file being registered.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0) | getattr(os, "O_CLOEXEC", 0)
+    while True:
+        tmp = os.path.join(folder, f".{name}.{secrets.token_hex(4)}.part")
+        _register(tmp)
+        try:
+            return os.open(tmp, flags, 0o600), tmp
+        except FileExistsError:
+            _forget(tmp)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            _forget(tmp)
+            raise
 
 
 def _file_mode(existing: Path | None) -> int:
     if existing is not None:
         with contextlib.suppress(OSError):
             return os.stat(existing).st_mode & 0o7777
-    # mkstemp makes the file 0600; give a new file the usual permissions for a data product.
+    # The temporary file is 0600; give a new file the usual permissions for a data product.
     umask = os.umask(0)
     os.umask(umask)
     return 0o666 & ~umask
@@ -314,16 +325,8 @@ def atomic_write(
     target = write_target(p)
     packer = _COMPRESSORS.get(p.suffix.lower()) if compress else None
     folder = target.parent if str(target.parent) else Path(".")
-    # A signal between creating the file and registering it would leak it: hold them off meanwhile.
-    held = _hold_signals()
+    fd, tmp = _new_temp(folder, target.name)  # a signal from here on: the registry knows the file
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
-        _register(tmp)
-    except BaseException:
-        _release_signals(held)
-        raise
-    try:
-        _release_signals(held)  # a signal that waited is raised here, where the cleanup below catches it
         with os.fdopen(fd, "wb") as raw:
             with _layers(raw, mode, newline, packer) as fh:
                 yield fh
