@@ -12,6 +12,7 @@ import hashlib
 import io
 import logging
 import lzma
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -150,6 +151,27 @@ def test_dash_writes_stdout(capsysbinary, tmp_path):
     out = capsysbinary.readouterr().out
     assert out == (tmp_path / "a.csv").read_bytes() + b"x\n1.0\n2.5\n"
     assert not (tmp_path / "-").exists()
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="bash process substitution")
+def test_a_pipe_given_as_a_path_is_read_like_a_file(tmp_path):
+    """``seamag calibrate <(zcat d.csv.gz)``: nothing may read the pipe's first bytes before the reader."""
+    data = tmp_path / "d.csv"
+    write_table(data, seamag.simulate("tumble", seed=1, duration_s=60).columns)
+    gzip_data = put(tmp_path, gzip.compress(data.read_bytes()), "d.csv.gz")
+    seamag_cmd = f'"{sys.executable}" -m seamag calibrate'
+    runs = [
+        subprocess.run(
+            ["bash", "-c", f"{seamag_cmd} {source} --reference 37023 --json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        for source in (f"<(zcat {gzip_data})", str(data))
+    ]
+    for proc in runs:
+        assert proc.returncode == 0, proc.stderr
+    assert runs[0].stdout.split('"elapsed_s"')[0] == runs[1].stdout.split('"elapsed_s"')[0]
 
 
 def test_stdout_takes_one_output(tmp_path, capsys):

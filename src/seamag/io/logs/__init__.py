@@ -76,6 +76,8 @@ def detect_log_format(path: str | Path) -> str | None:
     p = Path(path)
     if p.is_dir():
         return "rosbag" if (p / "metadata.yaml").exists() else None
+    if not p.is_file():  # a pipe (<(zcat d.csv.gz), a FIFO): reading its first bytes would use them up
+        return None
     try:
         with open(p, "rb") as fh:
             head = fh.read(16)
