@@ -22,7 +22,11 @@ from ..errors import UsageError
 from ._base import EstimateOutcome, ScalarEstimator, spike_rows
 from ._objective import N_PARAMS, JointProblem, ScalarProblem, pack
 from ._quadric import SUBSET_SIZE, closed_form_start
+from ._roots import plane_of
 
+#: A Gauss–Newton step longer than this many times (|θ| + 1) (normalised units) runs along an
+#: undetermined direction: the Marquardt-damped step is taken instead.
+GN_REACH = 0.5
 #: Consecutive trial steps out of the physical region after which lm stops (status −2).
 MAX_OUTSIDE = 10
 #: Records longer than this are evaluated in chunks of this many samples (bounded memory).
@@ -236,6 +240,7 @@ def levenberg_marquardt(
     quad_tol = np.sqrt(xtol)
     dec_tol = np.sqrt(ftol)
     decrement = np.inf  # predicted decrease of a full Gauss–Newton step at the current θ
+    gn, along = None, False  # that step, and whether it is the direction taken
     outside = 0  # consecutive trial steps that left the physical region
     while nit < max_iterations:
         if np.max(np.abs(g)) <= gtol * max(cost, 1e-300) ** 0.5:
@@ -243,12 +248,21 @@ def levenberg_marquardt(
             break
         dg = np.maximum(np.diag(a), diag_floor)
         if not np.isfinite(decrement):
-            decrement = _gauss_newton_decrement(a, g, dg)
+            gn = _gauss_newton_step(a, g, dg)
+            decrement = np.inf if gn is None else -float(g @ gn)
+            if not (np.isfinite(decrement) and decrement >= 0):
+                decrement = np.inf
             if decrement <= ftol * max(cost, 1e-300):
                 status = 2
                 break
+            # The Gauss–Newton direction is used where it is bounded (every direction determined):
+            # in a long curved valley it points along the floor, where the diagonal (Marquardt)
+            # damping crawls (100–220 iterations on a ±2° spin, 9–19 this way). μ then only shortens
+            # it; where it is unbounded (an undetermined direction) the damped step is taken.
+            reach = GN_REACH * (float(np.linalg.norm(theta[free])) + 1.0)
+            along = gn is not None and float(np.linalg.norm(gn)) <= reach
         try:
-            step = np.linalg.solve(a + mu * np.diag(dg), -g)
+            step = gn / (1.0 + mu) if along else np.linalg.solve(a + mu * np.diag(dg), -g)
         except np.linalg.LinAlgError:
             mu *= nu
             nu *= 2
@@ -314,14 +328,18 @@ def levenberg_marquardt(
     return LMResult(theta, cost, status, nit, nfev, jac, r, history, normal)
 
 
-def _gauss_newton_decrement(a: NDArray[np.float64], g: NDArray[np.float64], dg: NDArray[np.float64]) -> float:
-    """``gᵀA⁻¹g``: the cost decrease an undamped Gauss–Newton step predicts (diagonal floored)."""
+def _gauss_newton_step(
+    a: NDArray[np.float64], g: NDArray[np.float64], dg: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """The undamped Gauss–Newton step ``−A⁻¹g`` (diagonal floored), or None where it cannot be solved.
+
+    ``−gᵀ·step`` is the decrease it predicts (the stopping rule's decrement).
+    """
     try:
-        step = np.linalg.solve(a + np.diag(dg - np.diag(a)) * (dg > np.diag(a)), g)
+        step = -np.linalg.solve(a + np.diag(dg - np.diag(a)) * (dg > np.diag(a)), g)
     except np.linalg.LinAlgError:
-        return np.inf
-    value = float(g @ step)
-    return value if np.isfinite(value) and value >= 0 else np.inf
+        return None
+    return step if np.all(np.isfinite(step)) else None
 
 
 class LMCalibrator(ScalarEstimator):
@@ -423,6 +441,18 @@ class LMCalibrator(ScalarEstimator):
         self.loss = loss
         self.f_scale = f_scale
 
+    @staticmethod
+    def _subset_first(problem) -> bool:
+        """Whether to iterate on a strided subset first: long records, except (nearly) single-axis ones.
+
+        Along a single-axis record's long curved valley the subset's optimum lies elsewhere on the
+        valley than the full record's, and the full record then walks the valley again (40–100
+        iterations on a ±2° spin from the subset's optimum, 9 from the start).
+        """
+        if not isinstance(problem, ScalarProblem) or problem.n < 4 * SUBSET_SIZE:
+            return False
+        return not plane_of(problem.b[:: max(problem.n // SUBSET_SIZE, 1)]).planar
+
     def _lm(self, problem, theta0, free, penalty=None, callback=None):
         settings = dict(
             need_jacobian=False,
@@ -434,7 +464,7 @@ class LMCalibrator(ScalarEstimator):
             max_iterations=int(self.max_iterations),
         )
         nfev = nit = 0
-        if problem.n >= 4 * SUBSET_SIZE:
+        if self._subset_first(problem):
             # Most iterations on an evenly strided subset (same normalisation, so the
             # same θ); the full data then need only the final one or two steps.
             idx = np.linspace(0, problem.n - 1, SUBSET_SIZE).round().astype(np.intp)
@@ -469,7 +499,7 @@ class LMCalibrator(ScalarEstimator):
             def cb(it, theta, cost):
                 user(it, {"cost": cost})
 
-        extra: dict = {"subset_samples": SUBSET_SIZE if problem.n >= 4 * SUBSET_SIZE else 0}
+        extra: dict = {"subset_samples": SUBSET_SIZE if self._subset_first(problem) else 0}
         penalty = None
         if (self.prior is not None or self.tolerances is not None) and problem.n_params != N_PARAMS:
             raise UsageError(
