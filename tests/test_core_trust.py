@@ -456,3 +456,22 @@ def test_undetermined_spin_predicts_its_error_at_survey_tilts(scenario):
         held_out = float(np.sqrt(np.mean((np.linalg.norm(cal.apply(raw), axis=1) - np.linalg.norm(field)) ** 2)))
         predicted = attitude_uncertainty(cal, field, pitch_deg=10.0, roll_deg=10.0)["total_std_rms"]
         assert 0.5 < held_out / predicted < 2.0, (seed, held_out, predicted)
+
+
+@pytest.mark.parametrize(("seed", "duration"), [(0, 300), (1, 1800), (2, 600)])
+def test_lm_converges_along_the_paper_spins_valley(seed, duration):
+    """The paper's ±2° spin: a long curved R_zz/h_z valley the Marquardt-damped step crawled along
+    (100–224 iterations, often the iteration limit). lm now converges, to scipy's minimum."""
+    sim = seamag.simulate("paper-spin", seed=seed, duration_s=duration)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(sim.b_raw, sim.reference)
+    assert cal.fit["state"] == "converged" and cal.fit["nit"] <= 30, cal.fit["message"]
+    from seamag.estimators._objective import ScalarProblem
+
+    problem = ScalarProblem(sim.b_raw, sim.reference, cost_kind="geometric")
+    theta = problem.from_data_units(cal.matrix, cal.offset)
+    ref = least_squares(
+        problem.residual, theta, jac=lambda t: problem.residual_jacobian(t)[1], xtol=1e-15, ftol=1e-15, gtol=1e-15
+    )
+    assert problem.cost(theta) <= 2 * ref.cost * (1 + 1e-9)
