@@ -475,3 +475,14 @@ def test_lm_converges_along_the_paper_spins_valley(seed, duration):
         problem.residual, theta, jac=lambda t: problem.residual_jacobian(t)[1], xtol=1e-15, ftol=1e-15, gtol=1e-15
     )
     assert problem.cost(theta) <= 2 * ref.cost * (1 + 1e-9)
+
+
+def test_readings_near_overflow_are_refused_by_name():
+    """1e300 readings reached numpy's LinAlgError (exit 1 on the CLI) through the Python API."""
+    from seamag.errors import InputDataError
+
+    sim = seamag.simulate("tumble", seed=0, duration_s=60)
+    with pytest.raises(InputDataError, match="beyond ±1e\\+15.*overflow"):
+        seamag.calibrate(sim.b_raw * 1e300, sim.reference * 1e300)
+    cal = seamag.calibrate(sim.b_raw * 1e9, sim.reference * 1e9, units="counts")  # large but fine
+    assert cal.fit["state"] == "converged"

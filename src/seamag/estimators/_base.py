@@ -43,6 +43,9 @@ __all__ = [
 
 #: Reduced models of the scalar correction (``model=``).
 MODELS = ("full", "diagonal", "offset")
+#: Largest reading magnitude accepted (any unit: 1e12 nT is 10⁷ T; raw 32-bit counts are 2·10⁹): beyond it
+#: squares and products overflow double precision long before anything physical.
+MAX_READING = 1e15
 #: Smallest number of samples accepted (the 9 unknowns plus a few degrees of freedom).
 MIN_SAMPLES = 12
 #: Below this many samples the fit is nearly saturated: accepted, with a warning.
@@ -106,6 +109,13 @@ def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.flo
         raise InputDataError(
             f"{name}: {int(bad.sum())} rows hold NaN or inf (first rows {', '.join(map(str, rows))}); "
             "remove them before calibrating"
+        )
+    big = np.flatnonzero(np.any(np.abs(arr) > MAX_READING, axis=1))
+    if big.size:
+        raise InputDataError(
+            f"{name}: {big.size} rows hold values beyond ±{MAX_READING:.0e} (first: row {big[0] + 1}, "
+            f"{np.max(np.abs(arr[big[0]])):.3g}), larger than any field in any unit — their squares overflow; "
+            "check the column's scale and units"
         )
     if arr.shape[0] < MIN_SAMPLES:
         raise InputDataError(
