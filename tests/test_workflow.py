@@ -310,7 +310,11 @@ def test_tables_wrap_between_words(monkeypatch):
     text = format_comparison([cal, stopped], "x.csv")
     assert all(len(line) <= 120 for line in text.splitlines())
     words = " ".join(text.split()).split()
-    assert all(w in words for w in status_word(stopped).split())  # every word whole, none cut
+    reason = status_word(stopped).split(": ", 1)[1]
+    assert all(w in words for w in reason.split())  # every word whole, none cut
+    from seamag.report._verdict import calibration_verdicts
+
+    assert calibration_verdicts([cal, stopped])[1].words in " ".join(text.split())  # the report's words
     long = cal.with_updates(warnings=(message,))
     lines = format_summary(long).splitlines()
     assert all(len(line) <= 80 for line in lines if line.startswith(("warning:", "         ")))

@@ -119,7 +119,10 @@ def format_comparison(results, label: str) -> str:
         f"{'time [s]':>10}  status"
     )
     indent = 22 + 12 + 12 + 11 + 17 + 10 + 2
-    for c in results:
+    from .report._verdict import calibration_verdicts  # the report's words: terminal and page agree
+
+    verdicts = calibration_verdicts(results)
+    for c, verdict in zip(results, verdicts):
         m = c.metrics
         red = 100 * (1 - m["rmse_after"] / m["rmse_before"]) if m["rmse_before"] > 0 else float("nan")
         cells = (
@@ -127,8 +130,10 @@ def format_comparison(results, label: str) -> str:
             f"{m['max_abs_error_after']:17.{d}f}{c.fit.get('elapsed_s', 0.0):10.2f}  "
         )
         # The status continues on indented full-width lines, broken between words only.
+        word = status_word(c)
+        reason = word.split(": ", 1)[1] if ": " in word else ""
         status = textwrap.wrap(
-            status_word(c),
+            f"{verdict.words}: {reason}" if reason else verdict.words,
             width=max(indent + 20, width()),
             initial_indent=" " * indent,
             subsequent_indent="    ",
