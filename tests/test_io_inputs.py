@@ -174,12 +174,15 @@ def test_a_pipe_given_as_a_path_is_read_like_a_file(tmp_path):
     assert runs[0].stdout.split('"elapsed_s"')[0] == runs[1].stdout.split('"elapsed_s"')[0]
 
 
-def test_stdout_takes_one_output(tmp_path, capsys):
+def test_stdin_and_stdout_are_one_input_and_one_output(tmp_path, capsys):
     from seamag.cli import main
 
     assert main(["simulate", "tumble", "-o", "-", "--truth", "-"]) == 2
     err = capsys.readouterr().err
     assert "stdout is given for two outputs" in err and len(err.strip().splitlines()) == 1
+    assert main(["calibrate", "-", "-", "--reference", "37023"]) == 2
+    err = capsys.readouterr().err
+    assert "stdin is given for two inputs" in err and len(err.strip().splitlines()) == 1
 
 
 def test_apply_in_a_pipe(tmp_path):

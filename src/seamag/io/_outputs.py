@@ -100,9 +100,11 @@ def refuse_clashes(*, inputs: Iterable[PathArg], outputs: Iterable[PathArg]) -> 
     UsageError
         One line naming both paths.
     """
-    outputs = list(outputs)
+    inputs, outputs = list(inputs), list(outputs)
     if sum(1 for p in outputs if p is not None and os.fspath(p) == "-") > 1:
         raise UsageError("-: stdout is given for two outputs; give all but one of them a file name")
+    if sum(1 for p in inputs if p is not None and os.fspath(p) == "-") > 1:
+        raise UsageError("-: stdin is given for two inputs; it can be read once, give the others as files")
     ins = _paths(inputs)
     outs = _paths(outputs)
     by_identity: dict[tuple, Path] = {}
