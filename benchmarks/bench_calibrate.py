@@ -9,14 +9,21 @@ Prints the ratio side by side in one run; no pass/fail.
 
 from __future__ import annotations
 
-import time
-import warnings
+import os
 
-import numpy as np
-from scipy.optimize import least_squares
+# One BLAS thread for both sides: on a shared 2-core machine a multi-threaded BLAS made trf's time
+# swing between 46 and 650 ms from one run to the next (thread contention, not the algorithm).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import seamag
-from seamag.estimators._objective import ScalarProblem
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402
+
+import seamag  # noqa: E402
+from seamag.estimators._objective import ScalarProblem  # noqa: E402
 
 N = 36_000
 
@@ -34,7 +41,7 @@ def main() -> None:
     warnings.simplefilter("ignore")
     sim = seamag.simulate("tumble", seed=0, duration_s=N / 10)
     b, ref = sim.b_raw, sim.reference
-    t_seamag, cal = best_of(lambda: seamag.calibrate(b, ref))
+    t_seamag, cal = best_of(lambda: seamag.calibrate(b, ref), repeats=9)
     problem = ScalarProblem(b, ref, cost_kind="geometric")
     x0 = problem.from_data_units(np.eye(3), np.zeros(3))
     scales = np.array([1, 1e-2, 1e-2, 1, 1e-2, 1, 1e-2, 1e-2, 1e-2])
