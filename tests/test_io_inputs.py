@@ -73,6 +73,19 @@ def test_compressed_files_read_like_the_plain_one(tmp_path, suffix, engine):
 
 
 @pytest.mark.parametrize("suffix", list(PACKERS))
+def test_the_file_under_the_decompressor_is_closed_with_the_reader(tmp_path, suffix):
+    """A decompressor leaves its file object open on close: the reader closes that file itself,
+    not whenever the garbage collector gets to it."""
+    from seamag.io._source import _Source
+
+    packed = put(tmp_path, PACKERS[suffix](TABLE.encode()), "d.csv" + suffix)
+    with _Source(packed, None, None, None) as src:
+        under = src.fh.base
+        assert src.fh.packed is not None and under is not src.fh.fh and not under.closed
+    assert under.closed
+
+
+@pytest.mark.parametrize("suffix", list(PACKERS))
 def test_compression_is_found_by_content_not_name(tmp_path, suffix):
     hidden = put(tmp_path, PACKERS[suffix](TABLE.encode()), "no_suffix.dat")
     plain_named_gz = put(tmp_path, TABLE, "plain" + suffix)

@@ -81,8 +81,9 @@ class _Hashing(io.RawIOBase):
 class _Stream:
     """The decompressed input with a push-back buffer (so the header probe needs no seek)."""
 
-    def __init__(self, fh: IO[bytes], name: str, packed: str | None) -> None:
+    def __init__(self, fh: IO[bytes], name: str, packed: str | None, base: IO[bytes] | None = None) -> None:
         self.fh, self.name, self.packed = fh, name, packed
+        self.base = fh if base is None else base  # the file under a decompressor (which leaves it open)
         self.pending = b""
 
     def _error(self, exc: Exception) -> InputDataError:
@@ -129,7 +130,10 @@ class _Stream:
         self.pending = data + self.pending
 
     def close(self) -> None:
-        self.fh.close()
+        try:
+            self.fh.close()
+        finally:
+            self.base.close()
 
 
 def _open(path: str | os.PathLike, name: str, hasher: hashlib._Hash) -> _Stream:
@@ -153,7 +157,7 @@ def _open(path: str | os.PathLike, name: str, hasher: hashlib._Hash) -> _Stream:
         raise UsageError(f"{name}: cannot be read ({exc.strerror or exc})") from None
     for magic, packed, opener in _MAGIC:
         if head.startswith(magic):
-            return _Stream(opener(buffered), name, packed)
+            return _Stream(opener(buffered), name, packed, base=buffered)
     return _Stream(buffered, name, None)
 
 
