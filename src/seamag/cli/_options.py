@@ -172,7 +172,8 @@ def calibrate_options(f):
             "--method",
             default="lm",
             show_default=True,
-            help="Estimator: lm, ellipsoid, ellipsoid-segmented, pso, ga, psoga, vector, or all.",
+            help="Estimator: lm, ellipsoid, ellipsoid-segmented, pso, ga, psoga, vector; or all "
+            "(calibrate only: every method, compared).",
         ),
         click.option(
             "--population", type=COUNT, default=None, help="Population size (stochastic methods; paper: 100)."
