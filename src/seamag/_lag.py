@@ -9,12 +9,16 @@ The lag is estimated in three steps:
 1. **Start** — the cross-correlation of the time derivatives of the corrected readings of a
    lag-free linear vector fit and of the reference field in the body frame ``C_nb(t)ᵀ·m``:
    its peak (interpolated by a parabola) is the lag in whole and fractional samples.
-2. **Fit** — ``τ`` minimises the profile cost ``S(τ) = min_{W,c} Σ |W·B_i + c − C_nb(t_i − τ)ᵀ·m|²``:
-   the vector calibration's linear least squares, solved for every ``τ`` on one QR factor of
-   ``[B, 1]``, so each evaluation is one matrix product. The attitude at ``t − τ`` comes from a
-   cubic rotation spline through the attitude samples (:class:`scipy.spatial.transform.RotationSpline`,
-   C²: SLERP's piecewise-constant rate would put kinks in ``S(τ)`` at whole samples and pull
-   ``τ`` towards them).
+2. **Fit** — ``τ`` minimises the profile cost ``S(τ) = min_{W,c} Σ |W·B_i + c − y_i(τ)|²`` with
+   ``y_i(τ) = C_nb(t_i − τ)ᵀ·m``: the vector calibration's linear least squares, solved for every
+   ``τ`` on one QR factor ``Q`` of ``[B, 1]``, so ``S = |P⊥y|²`` with ``P⊥ = I − QQᵀ``. The attitude
+   at ``t − τ`` comes from a C² cubic quaternion spline through the attitude samples
+   (:class:`seamag._sync.AttitudeSpline`; SLERP's piecewise-constant rate would put kinks in
+   ``S(τ)`` at whole samples and pull ``τ`` towards them), which also gives ``dy/dτ = −ẏ`` and
+   ``d²y/dτ² = ÿ`` in closed form, so ``τ`` takes Newton steps on the exact
+   ``S' = 2·(P⊥y)·y_τ`` and ``S'' = 2·(y_τ·P⊥y_τ + (P⊥y)·y_ττ)``: on at most
+   :data:`SEARCH_ROWS` evenly strided rows from the start to convergence, then on every row
+   (one step from there, as the two minima are within the strided σ).
 3. **σ** — from the curvature of the profile, ``σ_τ² = 2·σ̂²/S''(τ̂)`` with ``σ̂²`` the residual
    variance per component: the profile likelihood's (W and c profiled out) linearised variance.
 
@@ -38,8 +42,10 @@ __all__ = ["LagResult", "estimate_lag", "shift_attitude", "MAX_LAG_S"]
 MAX_LAG_S = 2.0
 #: Points of the residual-vs-lag curve (for the report), either side of the estimate.
 CURVE_POINTS = 12
-#: Rows the curve is evaluated on, at most (evenly strided).
-CURVE_ROWS = 8000
+#: Rows the Newton search runs on, at most (evenly strided); the final step and σ use every row.
+SEARCH_ROWS = 4000
+#: Rows the residual-vs-lag curve (display only) is evaluated on, at most (evenly strided).
+CURVE_ROWS = 1000
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,8 @@ class LagResult:
     max_rate_deg_s : float
         The largest rotation rate of the record (°/s, 99th percentile).
     warnings : tuple of str
+    spline : AttitudeSpline
+        The attitude's interpolant (:class:`seamag._sync.AttitudeSpline`).
     """
 
     lag_s: float
@@ -70,7 +78,7 @@ class LagResult:
     curve_rmse: NDArray[np.float64]
     max_rate_deg_s: float
     warnings: tuple[str, ...] = field(default=())
-    spline: object = field(default=None, repr=False, compare=False)  # the attitude's RotationSpline
+    spline: object = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """The calibration's ``fit["lag"]`` block (JSON-ready)."""
@@ -78,7 +86,8 @@ class LagResult:
             "lag_s": self.lag_s,
             "lag_std_s": self.lag_std_s,
             "start_s": self.start_s,
-            "method": "cross-correlation start, profile least squares on a cubic rotation spline, σ from its curvature"
+            "method": "cross-correlation start, Newton steps on the profile least squares with the attitude on a "
+            "cubic quaternion spline, σ from its curvature"
             if self.lag_std_s is not None
             else "given",
             "n_rows_dropped": int(np.sum(~self.keep)),
@@ -101,11 +110,9 @@ def _times(times: ArrayLike | None, n: int) -> NDArray[np.float64]:
 
 
 def _spline(t: NDArray[np.float64], attitude: NDArray[np.float64]):
-    from scipy.spatial.transform import RotationSpline
+    from ._sync import AttitudeSpline
 
-    from ._sync import rotations_from_attitude
-
-    return RotationSpline(t, rotations_from_attitude(attitude[:, 0], attitude[:, 1], attitude[:, 2]))
+    return AttitudeSpline(t, attitude[:, 0], attitude[:, 1], attitude[:, 2])
 
 
 def shift_attitude(
@@ -123,122 +130,127 @@ def shift_attitude(
         ``τ`` (s; positive: the magnetometer is late).
     keep : array_like of bool, shape (n,), optional
         Rows to return (default: those with ``t − τ`` inside the record).
-    spline : RotationSpline, optional
+    spline : AttitudeSpline, optional
         The attitude's spline when already built (:attr:`LagResult.spline`).
 
     Returns
     -------
     ndarray, shape (m, 3)
     """
-    from ._sync import attitude_from_rotations
-
     att = np.asarray(attitude, dtype=float)
     t = _times(times, att.shape[0])
     if keep is None:
         keep = (t - lag_s >= t[0]) & (t - lag_s <= t[-1])
-    keep = np.asarray(keep, bool)
-    rot = (spline if spline is not None else _spline(t, att))(t[keep] - lag_s)
-    return np.column_stack(attitude_from_rotations(rot))
+    at = t[np.asarray(keep, bool)] - lag_s
+    return np.column_stack((spline if spline is not None else _spline(t, att)).attitude(at))
 
 
-def _stride(keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """``keep`` thinned to at most :data:`CURVE_ROWS` evenly strided rows."""
+def _stride(keep: NDArray[np.bool_], rows: int) -> NDArray[np.bool_]:
+    """``keep`` thinned to at most ``rows`` evenly strided rows."""
     idx = np.flatnonzero(keep)
     out = np.zeros_like(keep)
-    out[idx[:: max(1, -(-idx.size // CURVE_ROWS))]] = True
-    return out
-
-
-def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Row-wise cross product of (n, 3) arrays (numpy's ``cross`` is several times slower)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    out[idx[:: max(1, -(-idx.size // rows))]] = True
     return out
 
 
 class _Profile:
-    """``S(τ)``: the linear vector fit's residual sum of squares with the attitude at ``t − τ``."""
+    """``S(τ)``: the linear vector fit's residual sum of squares with the attitude at ``t − τ``.
+
+    Everything is component-major, (3, m): the reference ``y``, its τ-derivatives, the residual.
+    """
 
     def __init__(self, b, t, spline, field_ned, keep, weights, regressors=None):
         self.t = t[keep]
         self.spline = spline
         m = np.asarray(field_ned, dtype=float)
         self.m = m if m.ndim == 1 else m[keep]
-        self.r_knots = spline.rotations.as_matrix()
-        self.w_knots = np.einsum("nji,j->ni", self.r_knots, m) if m.ndim == 1 else None
         scale = float(np.mean(np.linalg.norm(b[keep], axis=1)))
         x = np.column_stack([b[keep] / scale, np.ones(int(keep.sum()))])
         if regressors is not None:
             extra = np.asarray(regressors, dtype=float).reshape(b.shape[0], -1)[keep]
             x = np.column_stack([x, extra / np.maximum(np.abs(extra).max(axis=0), 1e-300)])
-        self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])[:, None]
-        self.q, _ = np.linalg.qr(x if self.sw is None else x * self.sw)
+        self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])
+        q, _ = np.linalg.qr(x if self.sw is None else x * self.sw[:, None])
+        self.q = q
         self.x = x
         self.n = int(keep.sum())
 
-    def reference(self, lag: float) -> NDArray[np.float64]:
-        """``C_nb(t − τ)ᵀ·m`` on the kept rows, (m, 3).
+    def reference(self, lag: float, order: int = 0) -> list[NDArray[np.float64]]:
+        """``y(τ) = C_nb(t − τ)ᵀ·m`` on the kept rows and its first ``order`` τ-derivatives, (3, m) each.
 
-        The spline's value is ``R_k·exp([δ]×)`` (``R_k`` the attitude sample before ``t − τ``,
-        ``δ`` its cubic rotation vector), so ``C_nbᵀ·m = exp(−[δ]×)·(R_kᵀ·m)``: Rodrigues'
-        formula on arrays, instead of composing one scipy Rotation per sample (30× slower).
+        ``dy/dτ = −ẏ(t − τ)``, ``d²y/dτ² = ÿ(t − τ)``, from :meth:`AttitudeSpline.body_field_components`.
+        Weighted rows are scaled by ``√w``.
         """
-        times = self.t - lag
-        sp = self.spline
-        delta = sp.interpolator(times)
-        k = np.clip(np.searchsorted(sp.times, times, side="right") - 1, 0, len(sp.times) - 2)
-        if self.m.ndim == 1:
-            w = self.w_knots[k]
-        else:
-            w = np.einsum("nji,nj->ni", self.r_knots[k], self.m)
-        theta = np.sqrt(np.einsum("ni,ni->n", delta, delta))
-        small = theta < 1e-6
-        th = np.where(small, 1.0, theta)
-        a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(th) / th)
-        b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(th)) / th**2)
-        cross = _cross(delta, w)
-        out = _cross(delta, cross)
-        out *= b[:, None]
-        out -= a[:, None] * cross
-        out += w
+        out = self.spline.body_field_components(self.t - lag, self.m, order)
+        if order >= 1:
+            out[1] = -out[1]
+        if self.sw is not None:
+            out = [v * self.sw for v in out]
         return out
 
+    def _residual(self, y):
+        return y - (y @ self.q) @ self.q.T
+
     def cost(self, lag: float) -> float:
-        y = self.reference(lag)
-        if self.sw is not None:
-            y = y * self.sw
-        proj = self.q.T @ y
+        """``S(τ)`` (data units squared)."""
+        (y,) = self.reference(lag)
+        proj = y @ self.q
         return float(np.sum(y * y) - np.sum(proj * proj))
 
-    def corrected(self) -> NDArray[np.float64]:
-        """Corrected readings of the lag-free linear fit, (m, 3)."""
-        y = self.reference(0.0)
-        p = np.linalg.lstsq(self.x, y, rcond=None)[0]
-        return self.x @ p
+    def costs(self, lags: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``S(τ)`` at several lags at once (one spline evaluation for all)."""
+        lags = np.asarray(lags, dtype=float)
+        times = (self.t[None, :] - lags[:, None]).ravel()
+        m = self.m if self.m.ndim == 1 else np.tile(self.m, (lags.size, 1))
+        y = self.spline.body_field_components(times, m)[0].reshape(3, lags.size, self.n)
+        if self.sw is not None:
+            y = y * self.sw
+        proj = y @ self.q
+        return np.sum(y * y, axis=(0, 2)) - np.sum(proj * proj, axis=(0, 2))
+
+    def newton(self, lag: float) -> tuple[float, float, float]:
+        """``S(τ)``, ``S'(τ)`` and ``S''(τ)`` in closed form (see the module's docstring)."""
+        y, d1, d2 = self.reference(lag, 2)
+        r = self._residual(y)
+        pd1 = d1 @ self.q
+        s = float(np.sum(r * r))
+        g = 2.0 * float(np.sum(r * d1))
+        h = 2.0 * (float(np.sum(d1 * d1) - np.sum(pd1 * pd1)) + float(np.sum(r * d2)))
+        return s, g, h
+
+    def corrected(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The reference at ``τ = 0`` and the corrected readings of the lag-free linear fit, (3, m) each."""
+        y = self.spline.body_field_components(self.t, self.m)[0]
+        if self.sw is None:
+            return y, (y @ self.q) @ self.q.T
+        return y, (self.x @ np.linalg.lstsq(self.x, y.T, rcond=None)[0]).T
 
 
 def _xcorr_start(profile: _Profile, max_lag: float) -> float:
     """Lag (s) at the peak of the cross-correlation of d/dt(corrected) and d/dt(reference)."""
-    from scipy.signal import correlate, correlation_lags
+    from scipy.fft import irfft, next_fast_len, rfft
 
     t = profile.t
-    dt = float(np.median(np.diff(t)))
-    grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
-    v = profile.corrected()
-    r = profile.reference(0.0)
-    total = None
-    for k in range(3):
-        a = np.diff(np.interp(grid, t, v[:, k]))
-        c = np.diff(np.interp(grid, t, r[:, k]))
-        a = a - a.mean()
-        c = c - c.mean()
-        xc = correlate(a, c, mode="full", method="fft")
-        total = xc if total is None else total + xc
-    lags = correlation_lags(grid.size - 1, grid.size - 1, mode="full") * dt
-    window = np.abs(lags) <= max_lag
-    idx = np.flatnonzero(window)[int(np.argmax(total[window]))]
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    r, v = profile.corrected()
+    if np.max(np.abs(steps - dt)) > 1e-6 * dt:  # jittered or with gaps: onto a uniform grid first
+        grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
+        v = np.stack([np.interp(grid, t, v[k]) for k in range(3)])
+        r = np.stack([np.interp(grid, t, r[k]) for k in range(3)])
+    a = np.diff(v, axis=1)
+    c = np.diff(r, axis=1)
+    a -= a.mean(axis=1, keepdims=True)
+    c -= c.mean(axis=1, keepdims=True)
+    size = a.shape[1]
+    half = min(int(math.floor(max_lag / dt)), size - 1)
+    # Σ_k correlate(a_k, c_k) at lag L: Σ_i a_k[i + L]·c_k[i], one inverse transform for the three;
+    # padded by the largest lag wanted, so the circular correlation does not wrap onto those lags.
+    nfft = next_fast_len(size + half, real=True)
+    xc = irfft(np.sum(rfft(a, nfft, axis=1) * np.conj(rfft(c, nfft, axis=1)), axis=0), nfft)
+    total = np.concatenate([xc[nfft - half :], xc[: half + 1]])
+    lags = np.arange(-half, half + 1) * dt
+    idx = int(np.argmax(total))
     start = float(lags[idx])
     if 0 < idx < total.size - 1:
         y0, y1, y2 = total[idx - 1], total[idx], total[idx + 1]
@@ -248,32 +260,30 @@ def _xcorr_start(profile: _Profile, max_lag: float) -> float:
     return start
 
 
-def _refine(cost, start: float, dt: float, bound: float, max_steps: int = 8):
-    """Newton steps on a parabola through three points of ``cost`` around ``start``.
+def _newton(profile: _Profile, start: float, dt: float, bound: float, tol: float, max_steps: int = 12):
+    """Newton steps on ``S(τ)`` from ``start``, limited to one sample each, until one is below ``tol`` (s).
 
-    Returns ``(τ, S(τ), S''(τ))``; steps are limited to one sample, and stop below 1e-5 of one.
-    ``S`` is smooth (a cubic rotation spline), so two or three steps reach the minimum.
+    Returns ``(τ, S(τ), S''(τ))`` with ``S`` and ``S''`` at the last point evaluated, moved by the
+    last (sub-``tol``) step along the quadratic model; ``S'' ≤ 0`` there stops the search.
     """
     tau = float(np.clip(start, -bound, bound))
-    h = 0.1 * dt
-    s0 = cost(tau)
-    curvature = 0.0
+    prev = None
+    s, g, h = profile.newton(tau)
     for _ in range(max_steps):
-        sp, sm = cost(tau + h), cost(tau - h)
-        curvature = (sp - 2 * s0 + sm) / (h * h)
-        if not curvature > 0:
-            return tau, s0, curvature
-        step = float(np.clip(-(sp - sm) / (2 * h) / curvature, -dt, dt))
-        new = float(np.clip(tau + step, -bound, bound))
-        s_new = cost(new)
-        if s_new > s0 and abs(step) > 1e-5 * dt:
-            h *= 0.5
+        if prev is not None and s > prev[1] and abs(tau - prev[0]) > tol:
+            tau = 0.5 * (tau + prev[0])  # overshot: back half way
+            s, g, h = profile.newton(tau)
             continue
-        tau, s0 = new, min(s_new, s0) if s_new <= s0 else s0
-        if abs(step) < 1e-5 * dt:
-            break
-        h = max(min(h, 4 * abs(step)), 0.01 * dt)
-    return tau, s0, curvature
+        if not h > 0:
+            return tau, s, h
+        step = float(np.clip(-g / h, -dt, dt))
+        new = float(np.clip(tau + step, -bound, bound))
+        if abs(step) < tol:
+            return new, s - 0.5 * g * g / h if new == tau + step else s, h
+        prev = (tau, s)
+        tau = new
+        s, g, h = profile.newton(tau)
+    return tau, s, h
 
 
 def estimate_lag(
@@ -349,9 +359,15 @@ def estimate_lag(
     keep = (t - window >= t[0]) & (t + window <= t[-1])
     spline = _spline(t, att)
     profile = _Profile(arr, t, spline, field_ned, keep, weights, regressors)
+    # The search and the curve on at most SEARCH_ROWS evenly strided rows; the final step and σ on every row.
+    search = (
+        profile
+        if profile.n <= SEARCH_ROWS
+        else _Profile(arr, t, spline, field_ned, _stride(keep, SEARCH_ROWS), weights, regressors)
+    )
     dt = float(np.median(np.diff(t)))
     # Rotation rate of the record: how well motion can resolve a lag.
-    rate = np.linalg.norm(spline(profile.t, 1), axis=1)
+    rate = np.linalg.norm(spline.body_rate(search.t), axis=1)
     max_rate = float(np.rad2deg(np.percentile(rate, 99)))
     dof = max(3 * profile.n - 12 - 1, 1)
     warn: list[str] = []
@@ -359,12 +375,16 @@ def estimate_lag(
     std = None
     if given is None:
         start = _xcorr_start(profile, max_lag_s)
-        tau, s_min, curvature = _refine(profile.cost, start, dt, max_lag_s)
+        tau, _, curvature = _newton(search, start, dt, max_lag_s, 1e-3 * dt)
         if not curvature > 0 or abs(tau - start) > 1.5 * dt:
             # The start was off by more than a sample: search the whole window on the profile itself.
             grid = np.arange(-max_lag_s, max_lag_s + 1e-12, max(dt, max_lag_s / 200))
-            best = float(grid[int(np.argmin([profile.cost(g) for g in grid]))])
-            tau, s_min, curvature = _refine(profile.cost, best, dt, max_lag_s)
+            best = float(grid[int(np.argmin([search.cost(g) for g in grid]))])
+            tau, _, curvature = _newton(search, best, dt, max_lag_s, 1e-3 * dt)
+        if search is not profile or not curvature > 0:
+            tau, s_min, curvature = _newton(profile, tau, dt, max_lag_s, 0.05 * dt)
+        else:
+            s_min = profile.cost(tau)
         sigma2 = s_min / dof
         std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
         if not std < 0.1 * dt:
@@ -377,11 +397,13 @@ def estimate_lag(
         tau = given
     half = max(CURVE_POINTS * dt / 4, 5 * (std if std is not None and math.isfinite(std) else 0.0))
     curve = np.linspace(max(tau - half, -window), min(tau + half, window), 2 * CURVE_POINTS + 1)
-    # The curve is for display: on at most CURVE_ROWS evenly strided rows (the minimum and σ use every row).
+    # The curve is for display: on at most CURVE_ROWS evenly strided rows.
     shown = (
-        profile if profile.n <= CURVE_ROWS else _Profile(arr, t, spline, field_ned, _stride(keep), weights, regressors)
+        profile
+        if profile.n <= CURVE_ROWS
+        else _Profile(arr, t, spline, field_ned, _stride(keep, CURVE_ROWS), weights, regressors)
     )
-    rmse = np.sqrt(np.maximum([shown.cost(c) for c in curve], 0.0) / (3 * shown.n))
+    rmse = np.sqrt(np.maximum(shown.costs(curve), 0.0) / (3 * shown.n))
     final_keep = (t - tau >= t[0]) & (t - tau <= t[-1])
     return LagResult(tau, std, start, final_keep, curve, rmse, max_rate, tuple(warn), spline)
 
@@ -433,7 +455,8 @@ def calibrate_with_lag(
     m = np.asarray(field_ned, dtype=float)
     res = estimate_lag(arr, att, times, m, lag=lag, max_lag_s=max_lag_s, weights=w, units=units, regressors=regressors)
     keep = res.keep
-    shifted = shift_attitude(times, att, res.lag_s, keep, spline=res.spline)
+    # The attitude at t − τ (matrices C_nb) from the same spline the lag was fitted on.
+    shifted = res.spline.matrices(np.asarray(times, dtype=float)[keep] - res.lag_s)
     rows = np.flatnonzero(keep)
     cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep], rows)
     fit = {**cal.fit, "lag": res.to_dict()}

@@ -80,6 +80,11 @@ MAX_ITERATIONS = 500
 TOLERANCE = 1e-10
 
 
+def _cross_rows(a, b):
+    """Cross product of vectors stored as (3, n) arrays of components."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def validate_attitude(attitude: ArrayLike, n: int) -> NDArray[np.float64]:
     """Body-to-NED matrices ``C_nb`` (n, 3, 3) from an attitude array.
 
@@ -128,8 +133,13 @@ def validate_attitude(attitude: ArrayLike, n: int) -> NDArray[np.float64]:
                 stacklevel=3,
             )
         return body_to_ned(att[:, 0], att[:, 1], att[:, 2])
-    ortho = np.max(np.abs(np.einsum("nji,njk->nik", att, att) - np.eye(3)))
-    if ortho > 1e-6 or np.any(np.linalg.det(att) < 0):
+    e = np.ascontiguousarray(att.reshape(n, 9).T)  # e[3·i + j] = C_ij, one row per entry
+    cols = [e[j::3] for j in range(3)]  # the columns, (3, n) each
+    ortho = max(
+        float(np.max(np.abs(np.sum(cols[i] * cols[j], axis=0) - (i == j)))) for i in range(3) for j in range(i, 3)
+    )
+    det = np.sum(cols[0] * np.stack(_cross_rows(cols[1], cols[2])), axis=0)
+    if ortho > 1e-6 or np.any(det < 0):
         raise InputDataError("attitude: the 3×3 attitude matrices must be proper rotations (C_nbᵀ·C_nb = I)")
     return att
 
