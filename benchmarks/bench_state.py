@@ -7,8 +7,9 @@
     and by the vector method;
   - the 6 temperature coefficients ``h₁``, ``s₁`` (``descent``, 1500 s, 20 → 11 °C);
   - the lag ``τ`` (``tumble`` with ``lag_s=0.25``, 300 s, vector method).
-* **Time**: each term against plain lm (or the plain vector method) on the same 36 000-sample
-  record, best of 3 (issue 13's target: ≤ 2×).
+* **Time**: each term against the plain fit of its method (lm, or the vector method for the
+  lag) and against plain lm, on the same 36 000-sample record, best of 5 with the fits
+  interleaved (issue 13's target: ≤ 2×). Run with ``OPENBLAS_NUM_THREADS=1`` on a shared machine.
 
 No pass/fail: ``docs/moving_field.md`` quotes the numbers.
 """
@@ -106,36 +107,55 @@ def lag(repeats: int) -> None:
     print(f"  mean σ {np.mean(s) * 1e3:.4f} ms")
 
 
-def _best(f, k: int = 3) -> float:
-    times = []
+def _best(fs: dict, k: int = 5) -> dict:
+    """Best of ``k`` wall-clock times (s) of each callable, run in turn (so load on a shared machine hits all alike)."""
+    best = {name: float("inf") for name in fs}
     for _ in range(k):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for name, f in fs.items():
+            t0 = time.perf_counter()
+            f()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
 
 
 def timing() -> None:
-    print("time on 36 000 samples (best of 3; ratio to the plain fit of the same record)")
+    print("time on 36 000 samples (best of 5, interleaved; ratios to the plain fit of the same record)")
+    print(f"  {'':34s} {'terms':>8s} {'plain':>8s} {'ratio':>7s} {'plain lm':>9s} {'ratio to lm':>12s}")
+
+    def row(label, t_terms, t_plain, t_lm):
+        print(
+            f"  {label:34s} {t_terms:7.3f}s {t_plain:7.3f}s {t_terms / t_plain:6.2f}× {t_lm:8.3f}s "
+            f"{t_terms / t_lm:11.2f}×"
+        )
+
     thr = seamag.simulate("thrusters", seed=1, duration_s=3600)
     state = {k: thr.columns[k] for k in thr.truth["state"]["names"]}
-    plain = _best(lambda: seamag.calibrate(thr.b_raw, thr.reference))
-    terms = _best(lambda: seamag.calibrate(thr.b_raw, thr.reference, state=state))
-    print(f"  lm, 4 state columns (thrusters): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}×")
+    t = _best(
+        {
+            "plain": lambda: seamag.calibrate(thr.b_raw, thr.reference),
+            "terms": lambda: seamag.calibrate(thr.b_raw, thr.reference, state=state),
+        }
+    )
+    row("lm, 4 state columns (thrusters)", t["terms"], t["plain"], t["plain"])
     de = seamag.simulate("descent", seed=1, duration_s=3600)
     temp = de.columns["temperature"]
-    plain = _best(lambda: seamag.calibrate(de.b_raw, de.reference))
-    terms = _best(lambda: seamag.calibrate(de.b_raw, de.reference, temperature=temp))
-    print(f"  lm, linear temperature (descent): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}×")
+    t = _best(
+        {
+            "plain": lambda: seamag.calibrate(de.b_raw, de.reference),
+            "terms": lambda: seamag.calibrate(de.b_raw, de.reference, temperature=temp),
+        }
+    )
+    row("lm, linear temperature (descent)", t["terms"], t["plain"], t["plain"])
     tu = seamag.simulate("tumble", seed=1, duration_s=3600, lag_s=0.25)
     kw = dict(method="vector", attitude=tu.attitude, field_ned=tu.field_ned[0])
-    plain = _best(lambda: seamag.calibrate(tu.b_raw, **kw))
-    terms = _best(lambda: seamag.calibrate(tu.b_raw, times=tu.columns["t"], lag="auto", **kw))
-    lm = _best(lambda: seamag.calibrate(tu.b_raw, tu.reference))
-    print(
-        f"  vector, lag auto (tumble): {terms:.3f} s vs {plain:.3f} s = {terms / plain:.2f}× "
-        f"(plain lm on it: {lm:.3f} s, {terms / lm:.2f}×)"
+    t = _best(
+        {
+            "lm": lambda: seamag.calibrate(tu.b_raw, tu.reference),
+            "plain": lambda: seamag.calibrate(tu.b_raw, **kw),
+            "terms": lambda: seamag.calibrate(tu.b_raw, times=tu.columns["t"], lag="auto", **kw),
+        }
     )
+    row("vector, lag auto (tumble)", t["terms"], t["plain"], t["lm"])
 
 
 def main() -> None:
