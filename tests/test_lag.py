@@ -110,3 +110,33 @@ def test_broad_trial02_lag_and_vector_residual():
     assert with_lag.lag_std_s < 0.001
     gain = 1 - with_lag.metrics["vector_rmse_after"] / without.metrics["vector_rmse_after"]
     assert gain > 0.10
+
+
+def test_attitude_spline_matches_scipys_rotation_spline_and_its_derivatives():
+    """The lag's quaternion spline against scipy's RotationSpline (the simulator's), and ẏ, ÿ against differences."""
+    from scipy.spatial.transform import RotationSpline
+
+    from seamag._sync import AttitudeSpline, rotations_from_attitude
+
+    sim = seamag.simulate("tumble", seed=7, duration_s=120, rate_hz=10.0)
+    t, att, m = sim.columns["t"], sim.attitude, sim.field_ned[0]
+    sp = AttitudeSpline(t, *att.T)
+    ref = RotationSpline(t, rotations_from_attitude(*att.T))
+    tq = np.linspace(t[5], t[-5], 2001)
+    c = sp.matrices(tq)
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", c, c), np.broadcast_to(np.eye(3), c.shape), atol=1e-12)
+    assert np.max(np.abs(c - ref(tq).as_matrix())) < 1e-7
+    inner = tq[(tq > t[20]) & (tq < t[-20])]  # away from the ends, where the two end conditions differ
+    np.testing.assert_allclose(sp.body_rate(inner), ref(inner, 1), atol=1e-6)
+    y, yd, ydd = sp.body_field_components(tq, m, 2)
+    np.testing.assert_allclose(y.T, np.einsum("nji,j->ni", c, m), atol=1e-9)
+    eps = 1e-4
+    up, down = sp.body_field_components(tq + eps, m, 1), sp.body_field_components(tq - eps, m, 1)
+    np.testing.assert_allclose(yd, (up[0] - down[0]) / (2 * eps), atol=1e-6 * np.abs(yd).max())
+    np.testing.assert_allclose(ydd, (up[1] - down[1]) / (2 * eps), atol=1e-6 * np.abs(ydd).max())
+    # Jittered stamps take the searched path; the same samples give the same curve through them.
+    rng = np.random.default_rng(1)
+    tj = t + rng.uniform(-0.01, 0.01, t.size)
+    jit = AttitudeSpline(tj, *att.T)
+    np.testing.assert_allclose(jit.matrices(tj[3:-3]), sp.matrices(t[3:-3]), atol=1e-12)
+    assert sp.matrices(np.array([])).shape == (0, 3, 3)

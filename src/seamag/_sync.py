@@ -161,7 +161,7 @@ class AttitudeSpline:
             k = np.searchsorted(self.times, tq, side="right") - 1
         np.clip(k, 0, self.times.size - 2, out=k)
         d = int(k[1] - k[0]) if k.size > 1 else 1
-        if d > 0 and k[-1] - k[0] == d * (k.size - 1) and np.all(np.diff(k) == d):
+        if k.size and d > 0 and k[-1] - k[0] == d * (k.size - 1) and np.all(np.diff(k) == d):
             # Rows that are samples shifted by one lag fall in evenly strided intervals: views, no gather.
             sl = slice(int(k[0]), int(k[-1]) + 1, d)
             s = tq - self.times[sl]
