@@ -583,25 +583,28 @@ class VectorProblem:
         d = self.b - h
         v = d @ w.T
         res = (v - self.reference_body(m)).reshape(-1)
-        cols = []
         for blk in blocks:
+            if blk not in VECTOR_BLOCKS:
+                raise ValueError(f"unknown parameter block {blk!r}; choose from {', '.join(VECTOR_BLOCKS)}")
+        widths = [len(VECTOR_BLOCKS[blk]) for blk in blocks]
+        # One (n, 3, k) array filled block by block (no per-block copies joined afterwards).
+        jac = np.zeros((self.n, 3, sum(widths)))
+        col = 0
+        for blk, width in zip(blocks, widths):
+            jb = jac[:, :, col : col + width]
             if blk == "matrix":
-                jb = np.zeros((self.n, 3, 9))
                 for j in range(3):
                     jb[:, j, 3 * j : 3 * j + 3] = d
             elif blk == "rotation":
-                jb = np.zeros((self.n, 3, 3))
                 jb[:, 0, 1], jb[:, 0, 2] = v[:, 2], -v[:, 1]
                 jb[:, 1, 0], jb[:, 1, 2] = -v[:, 2], v[:, 0]
                 jb[:, 2, 0], jb[:, 2, 1] = v[:, 1], -v[:, 0]
             elif blk == "offset":
-                jb = np.broadcast_to(-w, (self.n, 3, 3))
-            elif blk == "field":
-                jb = -np.swapaxes(self.c_nb, 1, 2)
-            else:
-                raise ValueError(f"unknown parameter block {blk!r}; choose from {', '.join(VECTOR_BLOCKS)}")
-            cols.append(jb.reshape(3 * self.n, -1))
-        return res, np.hstack(cols)
+                jb[:] = -w
+            else:  # field
+                jb[:] = -np.swapaxes(self.c_nb, 1, 2)
+            col += width
+        return res, jac.reshape(3 * self.n, -1)
 
 
 # --------------------------------------------------------------------------------------------
