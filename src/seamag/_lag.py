@@ -44,6 +44,8 @@ MAX_LAG_S = 2.0
 CURVE_POINTS = 12
 #: Rows the Newton search runs on, at most (evenly strided); the final step and σ use every row.
 SEARCH_ROWS = 4000
+#: Up to this many samples of lag either side, the start's cross-correlation is summed directly (FFT beyond).
+DIRECT_LAGS = 64
 #: Rows the residual-vs-lag curve (display only) is evaluated on, at most (evenly strided).
 CURVE_ROWS = 1000
 
@@ -164,11 +166,14 @@ class _Profile:
         self.spline = spline
         m = np.asarray(field_ned, dtype=float)
         self.m = m if m.ndim == 1 else m[keep]
-        scale = float(np.mean(np.linalg.norm(b[keep], axis=1)))
-        x = np.column_stack([b[keep] / scale, np.ones(int(keep.sum()))])
-        if regressors is not None:
-            extra = np.asarray(regressors, dtype=float).reshape(b.shape[0], -1)[keep]
-            x = np.column_stack([x, extra / np.maximum(np.abs(extra).max(axis=0), 1e-300)])
+        bk = b[keep]
+        scale = float(np.mean(np.sqrt(np.einsum("ni,ni->n", bk, bk))))
+        extra = None if regressors is None else np.asarray(regressors, dtype=float).reshape(b.shape[0], -1)[keep]
+        x = np.empty((bk.shape[0], 4 + (0 if extra is None else extra.shape[1])))
+        np.multiply(bk, 1.0 / scale, out=x[:, :3])
+        x[:, 3] = 1.0
+        if extra is not None:
+            x[:, 4:] = extra / np.maximum(np.abs(extra).max(axis=0), 1e-300)
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])
         q, _ = np.linalg.qr(x if self.sw is None else x * self.sw[:, None])
         self.q = q
@@ -226,13 +231,13 @@ class _Profile:
         return y, (self.x @ np.linalg.lstsq(self.x, y.T, rcond=None)[0]).T
 
 
-def _xcorr_start(profile: _Profile, max_lag: float) -> float:
-    """Lag (s) at the peak of the cross-correlation of d/dt(corrected) and d/dt(reference)."""
-    from scipy.fft import irfft, next_fast_len, rfft
+def _xcorr_start(profile: _Profile, max_lag: float, dt: float) -> float:
+    """Lag (s) at the peak of the cross-correlation of d/dt(corrected) and d/dt(reference).
 
+    ``dt`` is the record's median sample interval (s).
+    """
     t = profile.t
     steps = np.diff(t)
-    dt = float(np.median(steps))
     r, v = profile.corrected()
     if np.max(np.abs(steps - dt)) > 1e-6 * dt:  # jittered or with gaps: onto a uniform grid first
         grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
@@ -244,11 +249,22 @@ def _xcorr_start(profile: _Profile, max_lag: float) -> float:
     c -= c.mean(axis=1, keepdims=True)
     size = a.shape[1]
     half = min(int(math.floor(max_lag / dt)), size - 1)
-    # Σ_k correlate(a_k, c_k) at lag L: Σ_i a_k[i + L]·c_k[i], one inverse transform for the three;
-    # padded by the largest lag wanted, so the circular correlation does not wrap onto those lags.
-    nfft = next_fast_len(size + half, real=True)
-    xc = irfft(np.sum(rfft(a, nfft, axis=1) * np.conj(rfft(c, nfft, axis=1)), axis=0), nfft)
-    total = np.concatenate([xc[nfft - half :], xc[: half + 1]])
+    # Σ_k correlate(a_k, c_k) at lag L: Σ_i a_k[i + L]·c_k[i] for |L| ≤ half.
+    if half <= DIRECT_LAGS:  # a few lags: dot products
+        total = np.array(
+            [
+                sum(float(a[k, lag:] @ c[k, : size - lag]) for k in range(3))
+                if lag >= 0
+                else sum(float(a[k, : size + lag] @ c[k, -lag:]) for k in range(3))
+                for lag in range(-half, half + 1)
+            ]
+        )
+    else:  # one inverse transform for the three, padded so the circular correlation does not wrap
+        from scipy.fft import irfft, next_fast_len, rfft
+
+        nfft = next_fast_len(size + half, real=True)
+        xc = irfft(np.sum(rfft(a, nfft, axis=1) * np.conj(rfft(c, nfft, axis=1)), axis=0), nfft)
+        total = np.concatenate([xc[nfft - half :], xc[: half + 1]])
     lags = np.arange(-half, half + 1) * dt
     idx = int(np.argmax(total))
     start = float(lags[idx])
@@ -374,7 +390,7 @@ def estimate_lag(
     start = None
     std = None
     if given is None:
-        start = _xcorr_start(profile, max_lag_s)
+        start = _xcorr_start(profile, max_lag_s, dt)
         tau, _, curvature = _newton(search, start, dt, max_lag_s, 1e-3 * dt)
         if not curvature > 0 or abs(tau - start) > 1.5 * dt:
             # The start was off by more than a sample: search the whole window on the profile itself.
