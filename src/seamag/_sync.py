@@ -106,7 +106,7 @@ class AttitudeSpline:
     of ``q(t)/|q(t)|``: always a proper rotation, through every sample, C² wherever ``q ≠ 0``
     (consecutive samples less than 180° apart), and accurate to ``O(h⁴)`` in the sample spacing
     ``h`` like any cubic spline — within 10⁻⁸ of scipy's ``RotationSpline`` at 10 Hz and
-    30 °/s (10⁻⁴ nT on a 50 000 nT field), and 15× cheaper to build.
+    30 °/s (10⁻⁴ nT on a 50 000 nT field), and 20× cheaper to build.
 
     For ``q = (s, u)`` the body-frame image of a NED vector ``m`` is
     ``y = C_nbᵀ·m = m + (2/|q|²)·(u×(u×m) − s·(u×m))``, the body rate (``Ċ_nb = C_nb·[ω]×``) is
