@@ -215,9 +215,10 @@ class AttitudeSpline:
         ss, sx, sy, sz = q[2]
         dd = (sx, sy, sz)
         uxdd = _cross(u, dd)
-        dn = 2.0 * (qs * ds + qx * dx + qy * dy + qz * dz)
-        wd = tuple((2.0 * (qs * dd[j] - ss * u[j] - uxdd[j]) - dn * w[j]) / n2 for j in range(3))
-        ydd = np.stack(_cross(yd, w)) + np.stack(_cross(y, wd))
+        dn = f * (qs * ds + qx * dx + qy * dy + qz * dz)  # ṅ2/|q|², ṅ2 = 2·q·q̇
+        wd = tuple(f * (qs * dd[j] - ss * u[j] - uxdd[j]) - dn * w[j] for j in range(3))
+        a, b = _cross(yd, w), _cross(y, wd)
+        ydd = np.stack([a[j] + b[j] for j in range(3)])
         return [y, yd, ydd]
 
     def body_field(self, t: ArrayLike, field_ned: ArrayLike) -> NDArray[np.float64]:
