@@ -375,7 +375,7 @@ def estimate_lag(
     keep = (t - window >= t[0]) & (t + window <= t[-1])
     spline = _spline(t, att)
     profile = _Profile(arr, t, spline, field_ned, keep, weights, regressors)
-    # The search and the curve on at most SEARCH_ROWS evenly strided rows; the final step and σ on every row.
+    # The search on at most SEARCH_ROWS evenly strided rows; the final step and σ on every row.
     search = (
         profile
         if profile.n <= SEARCH_ROWS
@@ -391,16 +391,14 @@ def estimate_lag(
     std = None
     if given is None:
         start = _xcorr_start(profile, max_lag_s, dt)
-        tau, _, curvature = _newton(search, start, dt, max_lag_s, 1e-3 * dt)
+        tau, s_min, curvature = _newton(search, start, dt, max_lag_s, 1e-3 * dt)
         if not curvature > 0 or abs(tau - start) > 1.5 * dt:
             # The start was off by more than a sample: search the whole window on the profile itself.
             grid = np.arange(-max_lag_s, max_lag_s + 1e-12, max(dt, max_lag_s / 200))
             best = float(grid[int(np.argmin([search.cost(g) for g in grid]))])
-            tau, _, curvature = _newton(search, best, dt, max_lag_s, 1e-3 * dt)
-        if search is not profile or not curvature > 0:
+            tau, s_min, curvature = _newton(search, best, dt, max_lag_s, 1e-3 * dt)
+        if search is not profile:  # the two minima are within the strided σ: one step on every row
             tau, s_min, curvature = _newton(profile, tau, dt, max_lag_s, 0.05 * dt)
-        else:
-            s_min = profile.cost(tau)
         sigma2 = s_min / dof
         std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
         if not std < 0.1 * dt:
