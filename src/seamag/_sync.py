@@ -117,7 +117,7 @@ class AttitudeSpline:
     --------
     >>> sp = AttitudeSpline([0.0, 1.0, 2.0], [0, 0, 0], [0, 0, 0], [350.0, 0.0, 10.0])
     >>> r, p, h = sp.attitude([0.5])
-    >>> round(float(h[0]), 6)
+    >>> round(float(h[0]), 2)  # across north; a spline in q, not a great-circle arc: 355.0036°
     355.0
     """
 
@@ -133,7 +133,9 @@ class AttitudeSpline:
             raise ValueError("AttitudeSpline: the times must be strictly increasing")
         slope = np.diff(q, axis=1) / h
         curv = np.zeros_like(q)  # second derivatives at the knots; natural ends
-        if times.size > 2:
+        if times.size == 3:  # one interior knot: LAPACK's tridiagonal solver wants a sub-diagonal
+            curv[:, 1] = 6.0 * (slope[:, 1] - slope[:, 0]) / (2.0 * (h[0] + h[1]))
+        elif times.size > 3:
             sub = h[1:-1].copy()
             rhs = 6.0 * np.diff(slope, axis=1)
             _, _, _, sol, info = lapack.dgtsv(sub, 2.0 * (h[:-1] + h[1:]), sub.copy(), rhs.T, overwrite_b=True)
