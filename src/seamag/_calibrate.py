@@ -42,6 +42,7 @@ def calibrate(
     temperature: ArrayLike | None = None,
     times: ArrayLike | None = None,
     lag: str | float | None = None,
+    state_lag: dict[str, str | float] | None = None,
     **settings: Any,
 ) -> Calibration:
     """Estimate a magnetometer correction from a calibration manoeuvre.
@@ -85,6 +86,10 @@ def calibrate(
     lag : "auto" or float, optional
         The magnetometer's lag behind the attitude (s; method ``vector``): ``"auto"`` estimates
         it with its σ, a number uses it. The result's ``lag_s``, ``lag_std_s``.
+    state_lag : mapping of state column → "auto" or float, optional
+        Per-state-column lags (s; needs ``times``): the column's sample stamped ``t`` holds the state of
+        ``t − τⱼ``. ``"auto"`` estimates ``τⱼ`` with its σ, a number uses it; stored in the result's
+        ``state["lag_s"]``, ``state["lag_std_s"]``, and applied by ``apply`` (``docs/moving_field.md``).
     **settings
         Keyword settings of the method's estimator class (``fix_matrix``,
         ``max_iterations``, ``population``, ``iterations``, ``seed``, …).
@@ -105,6 +110,16 @@ def calibrate(
     >>> bool(cal.rmse_after < 1e-6 * cal.rmse_before)
     True
     """
+    if state_lag is not None:
+        from collections.abc import Mapping
+
+        from ._lag import calibrate_with_state_lags
+
+        if not isinstance(state, Mapping):
+            raise UsageError("state_lag: needs state= as a mapping of column name → values (--state COL[,COL…])")
+        common = dict(method=method, attitude=attitude, weights=weights, units=units, provenance=provenance)
+        common.update(field_ned=field_ned, temperature=temperature, times=times, lag=lag, **settings)
+        return calibrate_with_state_lags(lambda s: calibrate(b, reference, state=s, **common), state, times, state_lag)
     try:
         cls = METHODS[method]
     except KeyError:

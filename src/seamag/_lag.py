@@ -29,14 +29,23 @@ are left out (a few at each end).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputDataError, UsageError
+from .errors import IdentifiabilityWarning, InputDataError, UsageError
 
-__all__ = ["LagResult", "estimate_lag", "shift_attitude", "MAX_LAG_S"]
+__all__ = [
+    "LagResult",
+    "estimate_lag",
+    "shift_attitude",
+    "MAX_LAG_S",
+    "calibrate_with_state_lags",
+    "state_column_at",
+]
 
 #: Default half-width of the lag search (s).
 MAX_LAG_S = 2.0
@@ -486,3 +495,179 @@ def calibrate_with_lag(
         fit=fit,
         warnings=tuple(cal.warnings) + res.warnings,
     )
+
+
+# --- per-state-column lags ------------------------------------------------------------------
+#: Half-width of a state column's lag search (s).
+MAX_STATE_LAG_S = 1.0
+#: Profile points of a state column's whole-sample scan (the search's start), at most.
+STATE_SCAN_POINTS = 41
+#: A state column's lag σ above this fraction of the sample interval is "not resolvable".
+STATE_LAG_RESOLUTION = 0.1
+
+
+def state_column_at(values: ArrayLike, times: ArrayLike, lag_s: float) -> NDArray[np.float64]:
+    """A state column on the magnetometer's clock: ``u(t + τⱼ)`` by linear interpolation in time.
+
+    The one place a state column's lag is applied, by the fit and by ``apply``.
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+        The logged column (its unit).
+    times : array_like, shape (n,)
+        Sample times (s), strictly increasing.
+    lag_s : float
+        ``τⱼ`` (s): the column's sample stamped ``t`` holds the state of ``t − τⱼ`` (τⱼ > 0: the column is
+        late, e.g. logged on a slower clock or filtered by its sensor).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The state at each sample's time; held at the column's last (first) value where ``t + τⱼ``
+        lies beyond the record.
+
+    Examples
+    --------
+    >>> state_column_at([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 2.0, 3.0], 0.5).tolist()
+    [0.5, 1.5, 2.5, 3.0]
+    """
+    t = np.asarray(times, dtype=float)
+    return np.interp(t + float(lag_s), t, np.asarray(values, dtype=float))
+
+
+def parse_state_lag(state_lag: Mapping[str, Any], names: Sequence[str]) -> dict[str, float | str]:
+    """``{column: "auto" | seconds}`` checked against the state columns (UsageError naming the bad entry)."""
+    if not isinstance(state_lag, Mapping):
+        raise UsageError("state_lag: give a mapping of state column → 'auto' or seconds, e.g. {'current_1': 'auto'}")
+    out: dict[str, float | str] = {}
+    for col, value in state_lag.items():
+        if col not in names:
+            raise UsageError(
+                f"state_lag: {col!r} is not a state column (--state); "
+                f"the state columns are {', '.join(names) or 'none'}"
+            )
+        if isinstance(value, str) and value.strip().lower() == "auto":
+            out[str(col)] = "auto"
+            continue
+        try:
+            lag = float(value)
+        except (TypeError, ValueError):
+            raise UsageError(f"state_lag: {col}={value!r} is neither 'auto' nor a number of seconds") from None
+        if not math.isfinite(lag):
+            raise UsageError(f"state_lag: {col}={value!r} is not a finite number of seconds")
+        out[str(col)] = lag
+    return out
+
+
+def calibrate_with_state_lags(
+    fit: Callable[[dict[str, NDArray[np.float64]]], Any],
+    state: Mapping[str, ArrayLike],
+    times: ArrayLike | None,
+    state_lag: Mapping[str, Any],
+    *,
+    max_lag_s: float = MAX_STATE_LAG_S,
+):
+    """A fit with per-state-column lags, given or estimated by profiling the fit over each lag.
+
+    Parameters
+    ----------
+    fit : callable
+        ``fit(state) → Calibration``: the one pipeline's fit with the state columns ``state`` (already on
+        the magnetometer's clock).
+    state : mapping of name → array (n,)
+        The logged state columns.
+    times : array_like, shape (n,)
+        Sample times (s).
+    state_lag : mapping of name → "auto" or float
+        The columns whose lag is estimated (``"auto"``) or given (s, :func:`state_column_at`'s ``τⱼ``).
+    max_lag_s : float
+        Half-width of each estimated lag's search (s).
+
+    Returns
+    -------
+    Calibration
+        Its ``state`` block adds ``lag_s`` and ``lag_std_s`` per term (0 and None for columns without a
+        lag; None σ for a given lag); ``fit["state_lag"]`` keeps each search (start, points, resolvable).
+
+    Notes
+    -----
+    ``τⱼ`` enters only through ``uⱼ(t + τⱼ)`` (:func:`state_column_at`), so the fit's one residual,
+    Jacobian and pipeline are unchanged. Each estimated lag minimises the profile cost
+    ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted: a scan over whole samples within
+    ``±max_lag_s`` (the start), then Brent's method within one scan step of the best point. Its σ is the
+    profile's linearised variance ``σ² = 2·σ̂²/S''(τ̂)``, ``σ̂² = S/(n − p)``, with ``S''`` from ``S`` at
+    ``τ̂ ± Δt/2``. A column that never changes fast (a steady current) gives a flat profile: its lag is
+    named as not resolvable (σ above a tenth of a sample), with the manoeuvre that fixes it. With several
+    estimated columns the searches run one after another, twice.
+    """
+    import warnings
+
+    from scipy.optimize import minimize_scalar
+
+    from .estimators._state import validate_time
+
+    names = list(state)
+    spec = parse_state_lag(state_lag, names)
+    cols = {k: np.asarray(v, dtype=float) for k, v in state.items()}
+    n = next(iter(cols.values())).shape[0] if cols else 0
+    t = validate_time(times, n, f"state_lag ({', '.join(spec)})")
+    dt = float(np.median(np.diff(t)))
+    lags = {k: (0.0 if v == "auto" else float(v)) for k, v in spec.items()}
+    auto = [k for k, v in spec.items() if v == "auto"]
+
+    def shifted(current: dict[str, float]) -> dict[str, NDArray[np.float64]]:
+        return {k: state_column_at(v, t, current[k]) if current.get(k) else v for k, v in cols.items()}
+
+    def cost(col: str, tau: float) -> float:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = fit(shifted({**lags, col: tau}))
+        return n * float(cal.rmse_after) ** 2
+
+    searches: dict[str, dict] = {}
+    for _ in range(2 if len(auto) > 1 else 1):
+        for col in auto:
+            step = max(dt, 2.0 * max_lag_s / (STATE_SCAN_POINTS - 1))
+            k = int(math.floor(max_lag_s / step))
+            grid = np.arange(-k, k + 1) * step
+            scan = np.array([cost(col, float(g)) for g in grid])
+            best = int(np.argmin(scan))
+            lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+            res = minimize_scalar(
+                lambda x, c=col: cost(c, float(x)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * dt}
+            )
+            lags[col] = float(res.x)
+            searches[col] = {"start_s": float(grid[best]), "scan_step_s": float(step), "nfev": int(res.nfev)}
+    # σ from the curvature, and the final fit at the estimates
+    cal = fit(shifted(lags))
+    n_params = len(cal.uncertainty.get("parameters") or []) or 9
+    s0 = n * float(cal.rmse_after) ** 2
+    warn: list[str] = []
+    stds: dict[str, float | None] = {}
+    for col in auto:
+        half = 0.5 * dt
+        curv = (cost(col, lags[col] + half) - 2.0 * s0 + cost(col, lags[col] - half)) / half**2
+        sigma = math.sqrt(2.0 * s0 / max(n - n_params - len(auto), 1) / curv) if curv > 0 else math.inf
+        at_edge = abs(lags[col] - searches[col]["start_s"]) < 1e-12 and abs(lags[col]) >= max_lag_s - dt
+        resolvable = bool(math.isfinite(sigma) and sigma <= STATE_LAG_RESOLUTION * dt and not at_edge)
+        stds[col] = sigma if math.isfinite(sigma) else None
+        searches[col].update(lag_s=lags[col], lag_std_s=stds[col], resolvable=resolvable)
+        if not resolvable:
+            warn.append(
+                f"state column {col!r}: its lag is not resolvable by this record (τ = {lags[col]:.3g} s, σ = "
+                f"{'∞' if not math.isfinite(sigma) else f'{sigma:.2g}'} s, above a tenth of the sample interval) — "
+                "the column never changes fast enough; record current (thrust) steps, or give the lag "
+                f"(--state-lag {col}=SECONDS)"
+            )
+    block = dict(cal.state)
+    sources = [src or nm for nm, src in zip(block.get("names") or [], block.get("derivative_of") or [])]
+    block["lag_s"] = [lags.get(src, 0.0) for src in sources]
+    block["lag_std_s"] = [stds.get(src) for src in sources]
+    fit_info = {
+        **(cal.fit or {}),
+        "state_lag": {"columns": searches, "given": {k: lags[k] for k in spec if k not in auto}},
+    }
+    for text in warn:
+        warnings.warn(text, IdentifiabilityWarning, stacklevel=3)
+    return cal.with_updates(state=block, fit=fit_info, warnings=[*cal.warnings, *warn])

@@ -383,15 +383,19 @@ def _attitude(scenario: str, t: NDArray[np.float64], rng: np.random.Generator, d
     return roll, pitch, np.mod(heading, 360.0)
 
 
-def _current_schedule(rng: np.random.Generator, t: NDArray[np.float64], thrusters: Thrusters) -> NDArray[np.float64]:
+def _current_schedule(
+    rng: np.random.Generator, t: NDArray[np.float64], thrusters: Thrusters, lags_s: tuple[float, ...] = ()
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One current per thruster (A): steps and ramps of random length and level, each on its own clock.
 
     A segment either holds its level and jumps at its end (a step) or runs
     linearly to the next level (a ramp); one level in six is zero (thruster
-    off). The schedules are drawn independently of the attitude.
+    off). The schedules are drawn independently of the attitude. Returns the
+    currents at ``t`` and as logged, at ``t − τⱼ`` (``lags_s[j]``, s; 0 where not given).
     """
     k = len(thrusters.coefficients_nt_per_a)
     out = np.empty((t.size, k))
+    logged = np.empty((t.size, k))
     t_end = float(t[-1]) if t.size else 0.0
     for j in range(k):
         knots_t, knots_u = [0.0], []
@@ -409,7 +413,8 @@ def _current_schedule(rng: np.random.Generator, t: NDArray[np.float64], thruster
                 knots_u.append(new)
             level, cursor = new, cursor + dur + 1e-3
         out[:, j] = np.interp(t, knots_t, knots_u)
-    return out
+        logged[:, j] = np.interp(t - (lags_s[j] if j < len(lags_s) else 0.0), knots_t, knots_u)
+    return out, logged
 
 
 def _temperature_profile(t: NDArray[np.float64], start_c: float, end_c: float) -> NDArray[np.float64]:
@@ -438,6 +443,7 @@ def simulate(
     thrusters: Thrusters | None = None,
     drift: TemperatureDrift | None = None,
     temperature_c: tuple[float, float] = (20.0, 2.0),
+    state_lag: dict[str, float] | None = None,
 ) -> Simulation:
     """Simulate a calibration manoeuvre with eq. (1), the vehicle's state terms and the IGRF field.
 
@@ -475,6 +481,10 @@ def simulate(
         ``descent`` scenario: sensor temperature at the start and end of the
         record, °C; equal values give a record at one temperature (a held-out
         check at 2 °C is ``(2, 2)``).
+    state_lag : mapping of state column → float, optional
+        ``thrusters`` scenario: per-column lags ``τⱼ`` (s; ``--state-lag current_2=0.3``): the logged
+        column's sample stamped ``t`` holds the current of ``t − τⱼ`` (a current logged late), while the
+        magnetometer sees the current of ``t``. Written to the truth's ``state.lag_s``.
 
     Returns
     -------
@@ -544,15 +554,28 @@ def simulate(
     terms: dict = {}
     if scenario == "thrusters":
         thrusters = thrusters or Thrusters()
-        currents = _current_schedule(rng, t, thrusters)
+        lags = dict(state_lag or {})
+        unknown = sorted(set(lags) - set(thrusters.names))
+        if unknown:
+            raise UsageError(
+                f"--state-lag: {', '.join(unknown)} is not a state column of this scenario "
+                f"({', '.join(thrusters.names)})"
+            )
+        if not all(np.isfinite(float(v)) and abs(float(v)) < 0.5 * duration for v in lags.values()):
+            raise UsageError("--state-lag: each lag must be a finite number of seconds, shorter than half the record")
+        lag_list = tuple(float(lags.get(nm, 0.0)) for nm in thrusters.names)
+        currents, logged = _current_schedule(rng, t, thrusters, lag_list)
         for j, name in enumerate(thrusters.names):
-            extra[name] = currents[:, j]
+            extra[name] = logged[:, j]
         terms.update(states=currents, coefficients=np.asarray(thrusters.coefficients_nt_per_a, dtype=float))
         state_truth = {
             "names": thrusters.names,
             "coefficients": [list(c) for c in thrusters.coefficients_nt_per_a],
             "units": "nT/A",
+            "lag_s": list(lag_list),
         }
+    elif state_lag:
+        raise UsageError("--state-lag goes with the thrusters scenario (its current columns)")
     if scenario == "descent":
         drift = drift or TemperatureDrift()
         temperature = _temperature_profile(t, float(temperature_c[0]), float(temperature_c[1]))

@@ -414,7 +414,8 @@ def apply_terms(
     temperature : array_like (n,)
         Sensor temperature (°C).
     time : array_like (n,)
-        Sample times (s), for derivative terms.
+        Sample times (s), for derivative terms and state columns with a lag (``state_block["lag_s"]``:
+        the column is read at ``t + τⱼ``, :func:`seamag._lag.state_column_at`).
 
     Raises
     ------
@@ -425,8 +426,9 @@ def apply_terms(
     n = arr.shape[0]
     names = list(state_block.get("names") or []) if state_block else []
     sources = list(state_block.get("derivative_of") or [None] * len(names)) if state_block else []
+    lags = list(state_block.get("lag_s") or [0.0] * len(names)) if state_block else []
     cols = []
-    for nm, src in zip(names, sources):
+    for nm, src, lag in zip(names, sources, lags):
         col = nm if src is None else src
         if state is None or col not in state:
             raise InputDataError(
@@ -437,6 +439,11 @@ def apply_terms(
             v = _column(state[nm], n, f"state term {nm!r}")  # differentiated by the caller
         else:
             v = _column(state[col], n, f"state column {col!r}")
+            if lag:
+                from .._lag import state_column_at
+
+                why = f"state column {col!r}'s lag ({lag:g} s, --state-lag)"
+                v = state_column_at(v, validate_time(time, n, why), lag)
             if src is not None:
                 v = _derivative(v, validate_time(time, n, f"the derivative term {nm!r}"))
         cols.append(v)
