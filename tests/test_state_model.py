@@ -250,8 +250,6 @@ def test_cli_state_and_temperature_round_trip(tmp_path, capsys):
     assert code == 2 and "--method lm" in err
     code, _, err = _cli(capsys, "calibrate", thr, "--state", "current_9")
     assert code == 2 and "current_9" in err
-    code, _, err = _cli(capsys, "calibrate", thr, "--state", cols, "--holdout", 3)
-    assert code == 2 and "--holdout" in err
 
 
 def test_cli_temperature_and_lag(tmp_path, capsys):

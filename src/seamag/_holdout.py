@@ -63,6 +63,16 @@ held-out score is extrapolation.
 
 The scores are unweighted (a down-weighted spike still counts); ``weights``
 only reach the fits.
+
+State, temperature and lag (``docs/moving_field.md``). With ``state``,
+``temperature`` (and ``times``, ``lag``) every fold is fitted with the same
+terms on its training rows of each column, and the held-out block is corrected
+with the fold's terms applied to the held-out rows of the columns
+(:meth:`Calibration.apply`): the score is that of the whole model, not of its
+static part. With a lag, the vector score compares with the attitude at
+``t − τ̂`` of the fold (rows whose ``t − τ̂`` falls outside the record are left
+out of it). A state derivative (``state_derivative=True``) is differentiated
+over each fold's rows.
 """
 
 from __future__ import annotations
@@ -262,6 +272,22 @@ class _Attitude:
         self.c_nb = validate_attitude(attitude, n)
         self.m = None if field_ned is None else _field_array(field_ned, n, arr)
 
+    def shifted(self, times: NDArray[np.float64] | None, attitude: ArrayLike, lag_s: float) -> _Attitude:
+        """The same with the attitude at ``t − τ`` (``inside``: rows whose ``t − τ`` lies in the record)."""
+        from ._lag import shift_attitude
+
+        if times is None:
+            raise UsageError("lag: needs times= (s)")
+        t = np.asarray(times, dtype=float)
+        inside = (t - lag_s >= t[0]) & (t - lag_s <= t[-1])
+        out = object.__new__(_Attitude)
+        out.m, out.inside = self.m, inside
+        out.c_nb = self.c_nb.copy()
+        from .estimators._vector import validate_attitude
+
+        out.c_nb[inside] = validate_attitude(shift_attitude(t, attitude, lag_s, keep=inside), int(inside.sum()))
+        return out
+
     def field_rows(self, rows: NDArray[np.intp]) -> NDArray[np.float64] | None:
         if self.m is None or self.m.ndim == 1:
             return self.m
@@ -391,6 +417,36 @@ def _correction(result: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], 
     return w, h, None
 
 
+def _term_columns(n: int, state, temperature, times) -> dict:
+    """The state, temperature and time columns as arrays of ``n`` rows (the fits check their values)."""
+    out: dict[str, Any] = {}
+    if state is not None:
+        if not hasattr(state, "items"):
+            raise UsageError("state: give a mapping of column name → values (n,)")
+        out["state"] = {str(k): np.asarray(v, dtype=float) for k, v in state.items()}
+    if temperature is not None:
+        out["temperature"] = np.asarray(temperature, dtype=float)
+    if times is not None:
+        out["times"] = np.asarray(times, dtype=float)
+    for name, col in [*(out.get("state") or {}).items(), ("temperature", out.get("temperature")),
+                      ("times", out.get("times"))]:  # fmt: skip
+        if col is not None and col.shape != (n,):
+            raise InputDataError(f"{name}: expected {n} values (one per reading), got shape {col.shape}")
+    return out
+
+
+def _rows_of(columns: dict, rows: NDArray[np.intp], apply: bool = False) -> dict:
+    """``columns`` on ``rows``, as keywords of :func:`seamag.calibrate` (or of ``Calibration.apply``)."""
+    out: dict[str, Any] = {}
+    if "state" in columns:
+        out["state"] = {k: v[rows] for k, v in columns["state"].items()}
+    if "temperature" in columns:
+        out["temperature"] = columns["temperature"][rows]
+    if "times" in columns and (not apply or "state" in columns):
+        out["times"] = columns["times"][rows]
+    return out
+
+
 def _split(n: int, blocks: int, gap: int) -> list[tuple[int, int]]:
     if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 2:
         raise UsageError(f"blocks: need an integer of at least 2 time blocks, got {blocks!r}")
@@ -416,6 +472,10 @@ def holdout_check(
     weights: ArrayLike | None = None,
     units: str = "nT",
     gap: int = 0,
+    state: dict | None = None,
+    temperature: ArrayLike | None = None,
+    times: ArrayLike | None = None,
+    lag: str | float | None = None,
     **settings: Any,
 ) -> HoldoutResult:
     """Score a calibration method on contiguous time blocks it was not fitted to.
@@ -457,9 +517,20 @@ def holdout_check(
     gap : int, default 0
         Rows left out of the training set on each side of the held-out block
         (against leakage through correlated neighbours).
+    state : mapping of name → array (n,), optional
+        State columns (currents, throttles …): each fold fits their terms on its
+        training rows and applies them to the held-out rows (methods ``lm``,
+        ``vector``; module notes).
+    temperature : array_like, shape (n,), optional
+        Sensor temperature (°C), the same way.
+    times : array_like, shape (n,), optional
+        Sample times (s), for ``lag`` and ``state_derivative``.
+    lag : "auto" or float, optional
+        The magnetometer's lag behind the attitude (s; method ``vector``), fitted per fold.
     **settings
-        Settings of the method (``model``, ``fix_matrix``, ``seed``, …), as
-        for :func:`seamag.calibrate`.
+        Settings of the method (``model``, ``fix_matrix``, ``seed``,
+        ``state_derivative``, ``temperature_model`` …), as for
+        :func:`seamag.calibrate`.
 
     Returns
     -------
@@ -497,6 +568,12 @@ def holdout_check(
     wts = validate_weights(weights, n)
     edges = _split(n, blocks, gap)
     att = None if attitude is None else _Attitude(arr, attitude, field_ned)
+    columns = _term_columns(n, state, temperature, times)
+    angles = None
+    if attitude is not None and np.ndim(attitude) == 2:
+        angles = np.asarray(attitude, dtype=float)
+    if columns and callable(method):
+        raise UsageError("state/temperature/times: an outside estimator takes the readings only")
     if callable(method):
         name = getattr(method, "__name__", "custom")
         outside = True
@@ -506,15 +583,22 @@ def holdout_check(
             if "field_ned" in settings:
                 raise UsageError("give field_ned once (the argument, not a setting)")
 
+    constant_ref = ref is not None and bool(np.ptp(ref) == 0)
+
     def fit(rows: NDArray[np.intp]):
-        ref_rows = None if ref is None else ref[rows]
+        # a constant reference goes to the fits as one value (a lag fit drops rows at the record's ends)
+        ref_rows = None if ref is None else (float(ref[0]) if constant_ref and not outside else ref[rows])
         if outside:
             return method(arr[rows], ref_rows)
         kw = dict(settings)
+        kw.update(_rows_of(columns, rows))
+        if lag is not None:
+            kw["lag"] = lag
         if method == "vector":
             if attitude is None:
                 raise UsageError("method 'vector' needs attitude= (roll, pitch, heading per sample, degrees)")
-            kw["attitude"] = att.c_nb[rows]
+            # the lag interpolates the attitude's angles (its spline); otherwise the matrices
+            kw["attitude"] = angles[rows] if lag is not None and angles is not None else att.c_nb[rows]
             if att.m is not None:
                 kw["field_ned"] = att.field_rows(rows)
         return calibrate(
@@ -528,8 +612,13 @@ def holdout_check(
 
     def score(rows_train, rows_test, result) -> dict:
         w, h, cal = _correction(result)
-        v_train = (arr[rows_train] - h) @ w.T
-        v_test = (arr[rows_test] - h) @ w.T
+        if cal is not None and (cal.state or cal.temperature):
+            # the fold's terms applied to each set's rows of the columns (docs/moving_field.md)
+            v_train = cal.apply(arr[rows_train], **_rows_of(columns, rows_train, apply=True))
+            v_test = cal.apply(arr[rows_test], **_rows_of(columns, rows_test, apply=True))
+        else:
+            v_train = (arr[rows_train] - h) @ w.T
+            v_test = (arr[rows_test] - h) @ w.T
         if ref is None:
             level = float(np.mean(np.linalg.norm(v_train, axis=1)))
             f_train, f_test = np.full(len(rows_train), level), np.full(len(rows_test), level)
@@ -541,8 +630,17 @@ def holdout_check(
         out["coverage_train"], out["test_covered"] = _coverage(v_train, v_test)
         if att is not None:
             try:
-                q, m_est = att.fit(v_train, rows_train)
-                out["vector_rmse"], out["vector_rmse_pct"] = att.residual(v_test, rows_test, q, m_est)
+                lag_s = None if cal is None else cal.lag_s
+                if lag_s:
+                    att_lag = att.shifted(columns.get("times"), attitude, float(lag_s))
+                    inside_train, inside_test = att_lag.inside[rows_train], att_lag.inside[rows_test]
+                    q, m_est = att_lag.fit(v_train[inside_train], rows_train[inside_train])
+                    out["vector_rmse"], out["vector_rmse_pct"] = att_lag.residual(
+                        v_test[inside_test], rows_test[inside_test], q, m_est
+                    )
+                else:
+                    q, m_est = att.fit(v_train, rows_train)
+                    out["vector_rmse"], out["vector_rmse_pct"] = att.residual(v_test, rows_test, q, m_est)
             except (np.linalg.LinAlgError, FloatingPointError):
                 out["vector_rmse"] = out["vector_rmse_pct"] = math.nan
         out["fit_success"] = None if cal is None else cal.success

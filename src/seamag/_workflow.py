@@ -105,6 +105,7 @@ class CalibrateOptions:
     temperature_model: str = "linear"
     temperature_reference: float | None = None
     lag: str | None = None
+    state_lag: str | None = None
 
     @classmethod
     def from_mapping(cls, values: dict) -> CalibrateOptions:
@@ -397,11 +398,10 @@ def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
         raise UsageError("--state-derivative: needs --state COL[,COL…]")
     if opts.temperature_reference is not None and opts.temperature is None:
         raise UsageError("--temperature-reference: needs --temperature COL")
-    if opts.holdout is not None and (terms or opts.lag is not None):
-        raise UsageError(
-            "--holdout: not with --state/--temperature/--lag in this version (its blocks would be fitted without "
-            "the terms); check the calibration on another record with seamag apply"
-        )
+    if opts.state_lag is not None:
+        if opts.state is None:
+            raise UsageError("--state-lag: needs --state COL[,COL…]")
+        state_lag_option(opts.state_lag, [c.strip() for c in opts.state.split(",") if c.strip()])
     if opts.lag is not None:
         if any(m != "vector" for m in methods):
             raise UsageError("--lag: the magnetometer-to-attitude lag needs --method vector (attitude)")
@@ -410,6 +410,22 @@ def check_term_options(opts: CalibrateOptions, methods: Sequence[str]) -> None:
                 float(opts.lag)
             except ValueError:
                 raise UsageError(f"--lag: {opts.lag!r} is neither 'auto' nor a number of seconds") from None
+
+
+def state_lag_option(text: str, state_names: Sequence[str]) -> dict[str, str | float]:
+    """``--state-lag COL=auto|SECONDS[,COL=…]`` as ``calibrate``'s ``state_lag`` (UsageError naming the bad entry)."""
+    from ._lag import parse_state_lag
+
+    pairs: dict[str, str] = {}
+    for item in text.split(","):
+        col, sep, value = item.partition("=")
+        if not sep or not col.strip() or not value.strip():
+            raise UsageError(f"--state-lag: {item.strip()!r} is not COL=auto or COL=SECONDS (e.g. current_1=auto)")
+        pairs[col.strip()] = value.strip()
+    try:
+        return parse_state_lag(pairs, list(state_names))
+    except UsageError as exc:
+        raise UsageError(f"--state-lag: {str(exc).removeprefix('state_lag: ')}") from None
 
 
 def term_inputs(path: str, survey, keep: np.ndarray, opts: CalibrateOptions) -> dict:
@@ -433,6 +449,10 @@ def term_inputs(path: str, survey, keep: np.ndarray, opts: CalibrateOptions) -> 
     if state_names:
         out["state"] = {c: at[c] for c in state_names}
         out["state_derivative"] = bool(opts.state_derivative)
+        if opts.state_lag is not None:
+            if survey.t_s is None:
+                raise UsageError(f"{path}: --state-lag needs a time column (t, time, ...; see --columns t=COL)")
+            out["state_lag"] = state_lag_option(opts.state_lag, state_names)
     if opts.temperature is not None:
         out["temperature"] = at[opts.temperature]
         out["temperature_model"] = opts.temperature_model
@@ -820,7 +840,9 @@ def fit_file(
             cal = cal.with_updates(uncertainty={**cal.uncertainty, "survey_attitudes": check})
         if opts.holdout is not None:
             with step(f"{name}: refitting on {opts.holdout} held-out time blocks"):
-                cal, text = _with_holdout(cal, name, fit, ref_value, kwargs, field_vec, units, opts.holdout)
+                cal, text = _with_holdout(
+                    cal, name, fit, ref_value, kwargs, field_vec, units, opts.holdout, lag=opts.lag
+                )
             fit.holdout_text.append(text if len(plan.methods) == 1 else f"{name}: {text}")
         fit.results.append(cal)
     return fit
@@ -984,13 +1006,22 @@ def _over_seeds(cal, n_seeds: int, kwargs: dict, run: Callable):
     return cal.with_updates(fit={**cal.fit, "history": history})
 
 
-def _with_holdout(cal, name, fit: FileFit, ref_value, kwargs, field_vec, units, blocks):
-    """``--holdout K``: seamag.holdout_check for this method, recorded in ``cal.metrics["holdout"]``."""
+def _with_holdout(cal, name, fit: FileFit, ref_value, kwargs, field_vec, units, blocks, lag=None):
+    """``--holdout K``: seamag.holdout_check for this method, recorded in ``cal.metrics["holdout"]``.
+
+    Each block's fit uses the same state, temperature and lag terms as ``cal`` (docs/moving_field.md).
+    """
     from ._holdout import holdout_check
 
     settings = {k: v for k, v in kwargs.items() if k != "callback"}
     if name == "vector":
         settings["estimate_field"] = field_vec is None
+    settings.update(fit.terms)  # state, temperature, times and their settings, on the fit's rows
+    if lag is not None:
+        if fit.survey.t_s is None:
+            raise UsageError(f"{fit.path}: --lag needs a time column (t, time, ...; see --columns t=COL)")
+        settings["lag"] = lag if lag == "auto" else float(lag)
+        settings["times"] = fit.survey.t_s[fit.keep]
     try:
         res = holdout_check(
             fit.b, ref_value, method=name, blocks=blocks, attitude=fit.attitude, field_ned=field_vec, units=units,

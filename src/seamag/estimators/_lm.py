@@ -501,19 +501,15 @@ class LMCalibrator(ScalarEstimator):
 
         extra: dict = {"subset_samples": SUBSET_SIZE if self._subset_first(problem) else 0}
         penalty = None
-        if (self.prior is not None or self.tolerances is not None) and problem.n_params != N_PARAMS:
-            raise UsageError(
-                "prior/tolerances: a prior on the 9 static parameters cannot be combined with state or "
-                "temperature terms yet; fit without --prior/--tolerances"
-            )
         if self.prior is not None or self.tolerances is not None:
             # σ̂ of the data-only fit converts the prior covariance into the cost's units.
             ml = self._lm(problem, theta0, free)
             sigma2 = ml.cost / max(problem.n - int(free.sum()), 1)
             mu, cov = self._prior_moments(problem)
-            penalty = (mu, sigma2 * _safe_inverse(cov))
+            mu, p_prior = _pad_prior(mu, sigma2 * _safe_inverse(cov), problem.n_params)
+            penalty = (mu, p_prior)
             extra["prior"] = "calibration" if self.prior is not None else "tolerances"
-            extra["ml_offset"] = (ml.x[6:] * problem.scale).tolist()
+            extra["ml_offset"] = (ml.x[6:N_PARAMS] * problem.scale).tolist()
         elif getattr(self, "anchor_", None) is not None:
             # The base found directions the manoeuvre does not determine: pin their matrix part at
             # the anchor (strong penalty), then hand the covariance the prior of the documented
@@ -600,8 +596,10 @@ class LMCalibrator(ScalarEstimator):
             cov = np.array([[np.inf if v is None else v for v in row] for row in cov], dtype=float)
             mu = problem.from_data_units(prior.matrix, prior.offset)
             full = np.diag(np.full(N_PARAMS, np.inf))
-            idx = [PARAM_NAMES.index(nm) for nm in names]
-            full[np.ix_(idx, idx)] = cov
+            # A prior fitted with state/temperature terms: the marginal covariance of its core parameters.
+            core = [k for k, nm in enumerate(names) if nm in PARAM_NAMES]
+            idx = [PARAM_NAMES.index(names[k]) for k in core]
+            full[np.ix_(idx, idx)] = cov[np.ix_(core, core)]
             scale = np.ones(N_PARAMS)
             scale[6:] = 1.0 / problem.scale
             return mu, full * np.outer(scale, scale)
@@ -628,6 +626,23 @@ def _robust_weights(loss: str, z: NDArray[np.float64]) -> NDArray[np.float64]:
     if loss == "huber":
         return np.where(az <= 1.0, 1.0, 1.0 / np.maximum(az, 1e-300))
     return 1.0 / np.sqrt(1.0 + az * az)
+
+
+def _pad_prior(
+    mu: NDArray[np.float64], precision: NDArray[np.float64], n_params: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A prior on the 9 core parameters for a problem of ``n_params``: the extra terms carry none.
+
+    The state and temperature parameters (after the 9 core ones) get a zero mean and zero rows and
+    columns of the precision, so the penalty and the posterior covariance leave them to the data.
+    """
+    if n_params == N_PARAMS:
+        return mu, precision
+    mu_full = np.zeros(n_params)
+    mu_full[:N_PARAMS] = mu
+    p_full = np.zeros((n_params, n_params))
+    p_full[:N_PARAMS, :N_PARAMS] = precision
+    return mu_full, p_full
 
 
 def _safe_inverse(cov: NDArray[np.float64]) -> NDArray[np.float64]:
