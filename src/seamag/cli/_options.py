@@ -252,6 +252,13 @@ def calibrate_options(f):
             "--state-derivative", is_flag=True, help="With --state: also each column's time derivative (time column)."
         ),
         click.option(
+            "--state-lag",
+            default=None,
+            metavar="COL=auto|SECONDS[,COL=…]",
+            help="With --state: a state column's lag behind the magnetometer (time column): estimated with its σ "
+            "(auto), or given. apply reads the column at t + lag.",
+        ),
+        click.option(
             "--temperature",
             default=None,
             metavar="COL",

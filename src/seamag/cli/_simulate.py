@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 
 import click
 
@@ -60,9 +61,18 @@ log = logging.getLogger("seamag")
     show_default=True,
     help="With --frames: fraction of frames to damage (flipped, dropped or inserted bytes).",
 )
+@click.option(
+    "--state-lag",
+    "state_lag",
+    default=None,
+    metavar="COL=SECONDS[,COL=…]",
+    help="thrusters: log a current column late by SECONDS (its sample at t holds the current of t - SECONDS).",
+)
 @overwrite_option
 @verbosity_options
-def simulate(scenario, output, seed, duration, rate, truth, lag_s, temperature_c, frames_path, corrupt, overwrite):
+def simulate(
+    scenario, output, seed, duration, rate, truth, lag_s, temperature_c, frames_path, corrupt, state_lag, overwrite
+):
     """Simulate a calibration manoeuvre with known truth.
 
     Scenarios: paper-spin, tumble, survey, level-spin, tilted-spin; thrusters (current_1..current_4 columns, A)
@@ -85,6 +95,17 @@ def simulate(scenario, output, seed, duration, rate, truth, lag_s, temperature_c
         except ValueError:
             raise UsageError(f"--temperature: {temperature_c!r} is not START,END in degC, e.g. 20,2") from None
         extra["temperature_c"] = (start_c, end_c)
+    if state_lag is not None:
+        lags = {}
+        for item in state_lag.split(","):
+            col, sep, value = item.partition("=")
+            try:
+                lags[col.strip()] = float(value) if sep and col.strip() else float("nan")
+            except ValueError:
+                lags[col.strip()] = float("nan")
+            if not math.isfinite(lags[col.strip()]):
+                raise UsageError(f"--state-lag: {item.strip()!r} is not COL=SECONDS (e.g. current_2=0.3)")
+        extra["state_lag"] = lags
     sim = run_simulation(
         scenario, seed=0 if seed is None else seed, duration_s=duration, rate_hz=rate, lag_s=lag_s, **extra
     )

@@ -42,6 +42,9 @@ PAIR_CORRELATION = 0.95
 MIN_TEMPERATURE_SPAN = 3.0
 #: Prefix of a derivative regressor's name: ``d/dt current_1``.
 DERIVATIVE = "d/dt "
+#: Prefix of a state column that a caller already put on the magnetometer's clock (its lag applied over
+#: the whole record, e.g. before a file is corrected chunk by chunk): :func:`apply_terms` uses it as is.
+SHIFTED = "lag applied: "
 
 
 @dataclass(frozen=True)
@@ -437,6 +440,10 @@ def apply_terms(
             )
         if src is not None and nm in state:
             v = _column(state[nm], n, f"state term {nm!r}")  # differentiated by the caller
+        elif lag and SHIFTED + col in state:
+            v = _column(state[SHIFTED + col], n, f"state column {col!r}")  # shifted by the caller
+            if src is not None:
+                v = _derivative(v, validate_time(time, n, f"the derivative term {nm!r}"))
         else:
             v = _column(state[col], n, f"state column {col!r}")
             if lag:

@@ -190,14 +190,29 @@ def term_reader(cal, path, *, columns=None, units=None, delimiter=None, decimal=
         return None
     survey = read_table(path, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
     found = terms_for_survey(path, survey, [cal], delimiter=delimiter, decimal=decimal)
+    from ..estimators._state import SHIFTED
+
     values = dict(found["state"])
+    lags = dict(zip(cal.state.get("names") or [], cal.state.get("lag_s") or []))
+    if any(lags.values()):
+        # per-state-column lags: each column put on the magnetometer's clock over the whole record
+        from .._lag import state_column_at
+
+        if survey.t_s is None:
+            raise InputDataError(
+                f"{path}: the calibration's state-column lags (--state-lag) need a time column (t, time, ...; "
+                "see --columns t=COL)"
+            )
+        for nm, lag in lags.items():
+            if lag and nm in values:
+                values[SHIFTED + nm] = state_column_at(values[nm], survey.t_s, lag)
     if any(src is not None for src in cal.state.get("derivative_of") or []):
         # d/dt terms: differentiated over the whole record (chunk edges would need one-sided differences).
         if survey.t_s is None:
             raise InputDataError(f"{path}: the calibration's d/dt state terms need a time column (see --columns)")
         for nm, src in zip(cal.state["names"], cal.state["derivative_of"]):
             if src is not None:
-                values[nm] = np.gradient(values[src], survey.t_s)
+                values[nm] = np.gradient(values.get(SHIFTED + src, values[src]), survey.t_s)
     if found["temperature"] is not None:
         values["\0temperature"] = found["temperature"]
     rows = np.asarray(survey.row_numbers, dtype=np.int64)
