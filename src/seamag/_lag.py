@@ -615,6 +615,12 @@ def calibrate_with_state_lags(
     dt = float(np.median(np.diff(t)))
     lags = {k: (0.0 if v == "auto" else float(v)) for k, v in spec.items()}
     auto = [k for k, v in spec.items() if v == "auto"]
+    for col in auto:
+        if np.ptp(cols[col]) == 0:
+            raise InputDataError(
+                f"state column {col!r} is constant ({cols[col][0]:g}) over the record: its lag is not resolvable "
+                "(nor its coefficient, which is the offset's); record current (thrust) steps, or leave it out"
+            )
 
     def shifted(current: dict[str, float]) -> dict[str, NDArray[np.float64]]:
         return {k: state_column_at(v, t, current[k]) if current.get(k) else v for k, v in cols.items()}
