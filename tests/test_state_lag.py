@@ -83,6 +83,29 @@ def test_held_out_record_at_the_noise_floor(lagged):
     assert _rms(np.linalg.norm(out, axis=1) - held.reference) > 1.3 * floor
 
 
+def test_several_columns_and_the_vector_method():
+    # every column's lag estimated (two of them non-zero, one negative: a column logged early)
+    sim = seamag.simulate("thrusters", seed=11, duration_s=600, state_lag={"current_2": LAG_S, "current_3": -0.2})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, state=_state(sim), times=sim.columns["t"], state_lag=dict.fromkeys(NAMES, "auto")
+        )
+    lags, std = np.array(cal.state["lag_s"]), np.array(cal.state["lag_std_s"])
+    np.testing.assert_allclose(lags, sim.truth["state"]["lag_s"], atol=0.02)
+    assert np.all(np.abs(lags - sim.truth["state"]["lag_s"]) < 3 * std)
+    # the vector method: the same profile, of the vector residual
+    sim = seamag.simulate("thrusters", seed=4, duration_s=300, state_lag={"current_2": LAG_S})
+    cal = seamag.calibrate(
+        sim.b_raw, method="vector", attitude=sim.attitude, field_ned=sim.field_ned[0], state=_state(sim),
+        times=sim.columns["t"], state_lag={"current_2": "auto"},
+    )  # fmt: skip
+    lag, std = cal.state["lag_s"][1], cal.state["lag_std_s"][1]
+    assert abs(lag - LAG_S) < 0.02 and abs(lag - LAG_S) < 3 * std
+    c, s = np.array(cal.state["coefficients"]), np.array(cal.state["std"])
+    assert np.all(np.abs(c - np.array(sim.truth["state"]["coefficients"])) < 3 * s)
+
+
 def test_slow_current_lag_is_named_not_resolvable():
     sim = seamag.simulate("thrusters", seed=5, duration_s=300)
     t = sim.columns["t"]

@@ -560,6 +560,14 @@ def parse_state_lag(state_lag: Mapping[str, Any], names: Sequence[str]) -> dict[
     return out
 
 
+def _profile_cost(cal, n: int) -> tuple[float, int]:
+    """The fit's cost ``S`` (data units²) and its number of residuals: the vector residual's in vector mode."""
+    vector = cal.metrics.get("vector_rmse_after")
+    if vector is not None:
+        return n * float(vector) ** 2, 3 * n
+    return n * float(cal.rmse_after) ** 2, n
+
+
 def calibrate_with_state_lags(
     fit: Callable[[dict[str, NDArray[np.float64]]], Any],
     state: Mapping[str, ArrayLike],
@@ -594,9 +602,10 @@ def calibrate_with_state_lags(
     -----
     ``τⱼ`` enters only through ``uⱼ(t + τⱼ)`` (:func:`state_column_at`), so the fit's one residual,
     Jacobian and pipeline are unchanged. Each estimated lag minimises the profile cost
-    ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted: a scan over whole samples within
+    ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted (RMS of ``|B| − F``; of the vector
+    residual in vector mode): a scan over whole samples within
     ``±max_lag_s`` (the start), then Brent's method within one scan step of the best point. Its σ is the
-    profile's linearised variance ``σ² = 2·σ̂²/S''(τ̂)``, ``σ̂² = S/(n − p)``, with ``S''`` from ``S`` at
+    profile's linearised variance ``σ² = 2·σ̂²/S''(τ̂)``, ``σ̂² = S/(m − p)`` (``m`` residuals), with ``S''`` from ``S`` at
     ``τ̂ ± Δt/2``. A column that never changes fast (a steady current) gives a flat profile: its lag is
     named as not resolvable (σ above a tenth of a sample), with the manoeuvre that fixes it. With several
     estimated columns the searches run one after another, twice.
@@ -629,7 +638,7 @@ def calibrate_with_state_lags(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             cal = fit(shifted({**lags, col: tau}))
-        return n * float(cal.rmse_after) ** 2
+        return _profile_cost(cal, n)[0]
 
     searches: dict[str, dict] = {}
     for _ in range(2 if len(auto) > 1 else 1):
@@ -648,13 +657,13 @@ def calibrate_with_state_lags(
     # σ from the curvature, and the final fit at the estimates
     cal = fit(shifted(lags))
     n_params = len(cal.uncertainty.get("parameters") or []) or 9
-    s0 = n * float(cal.rmse_after) ** 2
+    s0, n_res = _profile_cost(cal, n)
     warn: list[str] = []
     stds: dict[str, float | None] = {}
     for col in auto:
         half = 0.5 * dt
         curv = (cost(col, lags[col] + half) - 2.0 * s0 + cost(col, lags[col] - half)) / half**2
-        sigma = math.sqrt(2.0 * s0 / max(n - n_params - len(auto), 1) / curv) if curv > 0 else math.inf
+        sigma = math.sqrt(2.0 * s0 / max(n_res - n_params - len(auto), 1) / curv) if curv > 0 else math.inf
         at_edge = abs(lags[col] - searches[col]["start_s"]) < 1e-12 and abs(lags[col]) >= max_lag_s - dt
         resolvable = bool(math.isfinite(sigma) and sigma <= STATE_LAG_RESOLUTION * dt and not at_edge)
         stds[col] = sigma if math.isfinite(sigma) else None

@@ -203,6 +203,11 @@ def _term_lines(cal, u: str) -> list[str]:
     state = getattr(cal, "state", None) or {}
     for name, c, e in zip(state.get("names") or [], state.get("coefficients") or [], state.get("std") or []):
         out.append(f"state {name:<12} {vec(c, [np.nan if x is None else x for x in e], '.4g')}  {u}/unit")
+    lags = dict(zip(state.get("names") or [], zip(state.get("lag_s") or [], state.get("lag_std_s") or [])))
+    for name, (lag_s, std_s) in lags.items():
+        if lag_s or std_s is not None:  # --state-lag: the column's lag behind the magnetometer
+            sigma = f" ± {std_s * 1e3:.2g} ms" if std_s is not None else " (given)"
+            out.append(f"  lag of {name:<10} {lag_s * 1e3:.4g} ms{sigma}")
     temp = getattr(cal, "temperature", None) or {}
     if temp:
         coef, err = temp.get("coefficients") or {}, temp.get("std") or {}
