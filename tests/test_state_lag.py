@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import seamag
-from seamag._lag import state_column_at
 from seamag.errors import IdentifiabilityWarning, InputDataError, UsageError
+from seamag.estimators._state import state_column_at
 
 NAMES = ["current_1", "current_2", "current_3", "current_4"]
 LAG_S = 0.3

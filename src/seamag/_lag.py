@@ -44,7 +44,6 @@ __all__ = [
     "shift_attitude",
     "MAX_LAG_S",
     "calibrate_with_state_lags",
-    "state_column_at",
 ]
 
 #: Default half-width of the lag search (s).
@@ -506,36 +505,6 @@ STATE_SCAN_POINTS = 41
 STATE_LAG_RESOLUTION = 0.1
 
 
-def state_column_at(values: ArrayLike, times: ArrayLike, lag_s: float) -> NDArray[np.float64]:
-    """A state column on the magnetometer's clock: ``u(t + τⱼ)`` by linear interpolation in time.
-
-    The one place a state column's lag is applied, by the fit and by ``apply``.
-
-    Parameters
-    ----------
-    values : array_like, shape (n,)
-        The logged column (its unit).
-    times : array_like, shape (n,)
-        Sample times (s), strictly increasing.
-    lag_s : float
-        ``τⱼ`` (s): the column's sample stamped ``t`` holds the state of ``t − τⱼ`` (τⱼ > 0: the column is
-        late, e.g. logged on a slower clock or filtered by its sensor).
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        The state at each sample's time; held at the column's last (first) value where ``t + τⱼ``
-        lies beyond the record.
-
-    Examples
-    --------
-    >>> state_column_at([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 2.0, 3.0], 0.5).tolist()
-    [0.5, 1.5, 2.5, 3.0]
-    """
-    t = np.asarray(times, dtype=float)
-    return np.interp(t + float(lag_s), t, np.asarray(values, dtype=float))
-
-
 def parse_state_lag(state_lag: Mapping[str, Any], names: Sequence[str]) -> dict[str, float | str]:
     """``{column: "auto" | seconds}`` checked against the state columns (UsageError naming the bad entry)."""
     if not isinstance(state_lag, Mapping):
@@ -588,7 +557,8 @@ def calibrate_with_state_lags(
     times : array_like, shape (n,)
         Sample times (s).
     state_lag : mapping of name → "auto" or float
-        The columns whose lag is estimated (``"auto"``) or given (s, :func:`state_column_at`'s ``τⱼ``).
+        The columns whose lag is estimated (``"auto"``) or given (s; the ``τⱼ`` of
+        :func:`seamag.estimators._state.state_column_at`).
     max_lag_s : float
         Half-width of each estimated lag's search (s).
 
@@ -600,8 +570,8 @@ def calibrate_with_state_lags(
 
     Notes
     -----
-    ``τⱼ`` enters only through ``uⱼ(t + τⱼ)`` (:func:`state_column_at`), so the fit's one residual,
-    Jacobian and pipeline are unchanged. Each estimated lag minimises the profile cost
+    ``τⱼ`` enters only through ``uⱼ(t + τⱼ)`` (:func:`seamag.estimators._state.state_column_at`), so
+    the fit's one residual, Jacobian and pipeline are unchanged. Each estimated lag minimises the profile cost
     ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted (RMS of ``|B| − F``; of the vector
     residual in vector mode): a scan over whole samples within
     ``±max_lag_s`` (the start), then Brent's method within one scan step of the best point. Its σ is the
@@ -614,7 +584,7 @@ def calibrate_with_state_lags(
 
     from scipy.optimize import minimize_scalar
 
-    from .estimators._state import validate_time
+    from .estimators._state import state_column_at, validate_time
 
     names = list(state)
     spec = parse_state_lag(state_lag, names)

@@ -28,6 +28,7 @@ __all__ = [
     "TEMPERATURE_MODELS",
     "apply_terms",
     "build_terms",
+    "state_column_at",
     "term_blocks",
     "term_diagnostics",
 ]
@@ -137,6 +138,36 @@ def _state_columns(state, state_names, n: int) -> list[tuple[str, NDArray[np.flo
 def _derivative(values: NDArray[np.float64], time: NDArray[np.float64]) -> NDArray[np.float64]:
     """``du/dt`` by central differences on the sample times (one-sided at the ends)."""
     return np.gradient(values, time)
+
+
+def state_column_at(values: ArrayLike, times: ArrayLike, lag_s: float) -> NDArray[np.float64]:
+    """A state column on the magnetometer's clock: ``u(t + τⱼ)`` by linear interpolation in time.
+
+    The one place a state column's lag is applied, by the fit and by ``apply``.
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+        The logged column (its unit).
+    times : array_like, shape (n,)
+        Sample times (s), strictly increasing.
+    lag_s : float
+        ``τⱼ`` (s): the column's sample stamped ``t`` holds the state of ``t − τⱼ`` (τⱼ > 0: the column is
+        late, e.g. logged on a slower clock or filtered by its sensor).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The state at each sample's time; held at the column's last (first) value where ``t + τⱼ``
+        lies beyond the record.
+
+    Examples
+    --------
+    >>> state_column_at([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 2.0, 3.0], 0.5).tolist()
+    [0.5, 1.5, 2.5, 3.0]
+    """
+    t = np.asarray(times, dtype=float)
+    return np.interp(t + float(lag_s), t, np.asarray(values, dtype=float))
 
 
 def validate_time(time: ArrayLike | None, n: int, why: str) -> NDArray[np.float64]:
@@ -418,7 +449,7 @@ def apply_terms(
         Sensor temperature (°C).
     time : array_like (n,)
         Sample times (s), for derivative terms and state columns with a lag (``state_block["lag_s"]``:
-        the column is read at ``t + τⱼ``, :func:`seamag._lag.state_column_at`).
+        the column is read at ``t + τⱼ``, :func:`state_column_at`).
 
     Raises
     ------
@@ -447,8 +478,6 @@ def apply_terms(
         else:
             v = _column(state[col], n, f"state column {col!r}")
             if lag:
-                from .._lag import state_column_at
-
                 why = f"state column {col!r}'s lag ({lag:g} s, --state-lag)"
                 v = state_column_at(v, validate_time(time, n, why), lag)
             if src is not None:

@@ -190,14 +190,12 @@ def term_reader(cal, path, *, columns=None, units=None, delimiter=None, decimal=
         return None
     survey = read_table(path, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=True)
     found = terms_for_survey(path, survey, [cal], delimiter=delimiter, decimal=decimal)
-    from ..estimators._state import SHIFTED
+    from ..estimators._state import SHIFTED, state_column_at
 
     values = dict(found["state"])
     lags = dict(zip(cal.state.get("names") or [], cal.state.get("lag_s") or []))
     if any(lags.values()):
         # per-state-column lags: each column put on the magnetometer's clock over the whole record
-        from .._lag import state_column_at
-
         if survey.t_s is None:
             raise InputDataError(
                 f"{path}: the calibration's state-column lags (--state-lag) need a time column (t, time, ...; "
