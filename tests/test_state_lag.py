@@ -204,3 +204,17 @@ def test_cli_state_lag_round_trip_and_exit_codes(tmp_path, capsys):
     assert code == 2 and "--state" in err
     code, _, err = _cli(capsys, "simulate", "thrusters", "-o", tmp_path / "x.csv", "--state-lag", "current_2=abc")
     assert code == 2 and "current_2=abc" in err
+
+
+def test_derivative_terms_follow_the_lagged_column():
+    # d/dt terms are differentiated from the column on the magnetometer's clock, in the fit and in apply
+    sim = seamag.simulate("thrusters", seed=11, duration_s=300, state_lag={"current_2": LAG_S})
+    t = sim.columns["t"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, state=_state(sim), times=t, state_lag={"current_2": LAG_S}, state_derivative=True
+        )
+    assert cal.state["lag_s"] == [0.0, LAG_S, 0.0, 0.0, 0.0, LAG_S, 0.0, 0.0]
+    out = cal.apply(sim.b_raw, state=_state(sim), times=t)
+    assert _rms(np.linalg.norm(out, axis=1) - sim.reference) == pytest.approx(cal.rmse_after, rel=1e-9)
