@@ -486,3 +486,24 @@ def test_readings_near_overflow_are_refused_by_name():
         seamag.calibrate(sim.b_raw * 1e300, sim.reference * 1e300)
     cal = seamag.calibrate(sim.b_raw * 1e9, sim.reference * 1e9, units="counts")  # large but fine
     assert cal.fit["state"] == "converged"
+
+
+@pytest.mark.parametrize("tilt_deg", [10.0, 30.0])
+def test_a_turn_about_a_tilted_axis_does_not_take_the_down_component(tilt_deg):
+    """A case the simulator does not make: a turntable tilted from the vertical. The reference's down
+    component is then not the field along the rotation axis; taken as such (1σ 0.5 % of F) it pulled
+    R_xx to 0.72 ± 0.012 (truth 0.894: 15σ). The conflict with any sensor's scale is detected and the
+    observation dropped: the fit is the anchor's alone, as without the reference vector."""
+    from scipy.spatial.transform import Rotation
+
+    sim = seamag.simulate("tumble", seed=3, duration_s=60)
+    w, h, field = np.asarray(sim.truth["W"]), np.asarray(sim.truth["h"]), np.asarray(sim.field_ned)[0]
+    axis = np.array([np.sin(np.radians(tilt_deg)), 0.0, np.cos(np.radians(tilt_deg))])
+    turns = Rotation.from_rotvec(np.linspace(0.0, 4 * np.pi, 3000)[:, None] * axis)
+    raw = turns.inv().apply(field) @ np.linalg.inv(w).T + h + np.random.default_rng(0).normal(0, 1.5, (3000, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with_field = seamag.calibrate(raw, np.linalg.norm(field), field_ned=field)
+        without = seamag.calibrate(raw, np.linalg.norm(field))
+    assert any("did not turn about the vertical" in m for m in with_field.warnings)
+    np.testing.assert_allclose(with_field.matrix, without.matrix, atol=2e-3)

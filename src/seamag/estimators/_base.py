@@ -385,21 +385,42 @@ class ScalarEstimator:
         if anchor_wanted and geometry.planar and field_ned is not None:
             expected = _expected_component(geometry.normal, field_ned, attitude, n)
             axis_field = None if expected is None else abs(expected) / problem.scale
-        self.axis_field_, self.anchor_single_ = axis_field, single_axis
-        self.anchor_ = (
-            _anchor(problem, theta0, free, single_axis=True, axis_field=axis_field)
-            if anchor_wanted and single_axis
-            else None
-        )
-        outcome = self._run(problem, theta0, free, units)
-        if anchor_wanted and self.anchor_ is None:
-            reuse = outcome.normal if outcome.weights is None else None
-            self.anchor_ = _anchor(problem, outcome.theta, free, axis_field=axis_field, normal=reuse)
-        if self.anchor_ is not None and outcome.extra.get("prior") != "anchor":
-            again = self._run(problem, outcome.theta, free, units)
-            again.nit += outcome.nit
-            again.nfev += outcome.nfev
-            outcome = again
+
+        def anchored_run(axis_field):
+            self.axis_field_, self.anchor_single_ = axis_field, single_axis
+            self.anchor_ = (
+                _anchor(problem, theta0, free, single_axis=True, axis_field=axis_field)
+                if anchor_wanted and single_axis
+                else None
+            )
+            outcome = self._run(problem, theta0, free, units)
+            if anchor_wanted and self.anchor_ is None:
+                reuse = outcome.normal if outcome.weights is None else None
+                self.anchor_ = _anchor(problem, outcome.theta, free, axis_field=axis_field, normal=reuse)
+            if self.anchor_ is not None and outcome.extra.get("prior") != "anchor":
+                again = self._run(problem, outcome.theta, free, units)
+                again.nit += outcome.nit
+                again.nfev += outcome.nfev
+                outcome = again
+            return outcome
+
+        outcome = anchored_run(axis_field)
+        if axis_field is not None and self.anchor_ is not None:
+            scale = _in_plane_scale(outcome.theta, geometry, arr)
+            if ref is not None and abs(scale - 1.0) > AXIS_FIELD_CONFLICT * ANCHOR_SCALE:
+                # The observation assumes a turn about the vertical; a record that turned about another
+                # axis (a tilted turntable) makes it pull the in-plane scale far from any sensor's.
+                notes.append(
+                    f"the reference's down component, taken as the field along the rotation axis, implies an "
+                    f"in-plane scale of {scale:.3g} (a sensor's is 1 ± {ANCHOR_SCALE:g}): the record did not turn "
+                    "about the vertical, so it was not used — give the attitude (roll, pitch, heading columns)"
+                )
+                outcome = anchored_run(None)
+            elif attitude is None:
+                notes.append(
+                    "single-axis record: the field along its rotation axis was taken from the reference's down "
+                    "component (a turn in heading about the vertical); give the attitude if it turned otherwise"
+                )
         if fixed_w is not None:
             outcome.theta[:6] = theta0[:6]
         ambiguity = None
@@ -1009,6 +1030,15 @@ def _anchor(
 
 #: 1σ of the reference's component along a spin's axis, as a fraction of the field (IGRF, anomalies).
 AXIS_FIELD_SIGMA = 0.005
+#: An in-plane scale more than this many anchor σ from 1 means the axis observation does not hold.
+AXIS_FIELD_CONFLICT = 3.0
+
+
+def _in_plane_scale(theta: NDArray[np.float64], geometry: Plane, arr: NDArray[np.float64]) -> float:
+    """Geometric mean of the correction's scale along the readings' plane (dimensionless)."""
+    r, _ = unpack(theta[:N_PARAMS])
+    e1, e2, _, _ = geometry.in_plane(arr[:2])
+    return float(np.sqrt(np.linalg.norm(r @ e1) * np.linalg.norm(r @ e2)))
 
 
 def _axis_observation(problem, theta, free, axis_field):
