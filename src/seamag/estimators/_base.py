@@ -570,10 +570,17 @@ class ScalarEstimator:
                         _anchor(problem, theta, free, single_axis=self.anchor_single_, axis_field=self.axis_field_)
                         or anchor
                     )
+                # The other root only needs its cost: a refit that has not converged in
+                # MIRROR_REFIT_ITERATIONS is far off the data (it spent 80 % of a paper-spin fit failing).
+                limit = getattr(self, "max_iterations", None)
+                if limit is not None:
+                    self.max_iterations = min(int(limit), MIRROR_REFIT_ITERATIONS)
                 try:
                     cand = self._run(problem, theta, free, units)
                 finally:
                     self.anchor_ = anchor
+                    if limit is not None:
+                        self.max_iterations = limit
                 if not free[:6].any():
                     cand.theta[:6] = outcome.theta[:6]
             else:
@@ -1030,6 +1037,8 @@ def _anchor(
 
 #: 1σ of the reference's component along a spin's axis, as a fraction of the field (IGRF, anomalies).
 AXIS_FIELD_SIGMA = 0.005
+#: Iteration limit of the refit at a single-axis record's other offset root (``_resolve_mirror``).
+MIRROR_REFIT_ITERATIONS = 10
 #: An in-plane scale more than this many anchor σ from 1 means the axis observation does not hold.
 AXIS_FIELD_CONFLICT = 3.0
 
