@@ -64,6 +64,11 @@ def test_lag_recovered_with_a_sigma_that_covers_it(lagged):
     assert 0 < std < 0.01 and abs(lag - LAG_S) < 3 * std
     assert cal.state["lag_s"][0] == 0.0 and cal.state["lag_std_s"][0] is None
     assert cal.fit["state_lag"]["columns"]["current_2"]["resolvable"] is True
+    # the profile curve (for the report) has its minimum next to the estimate, at the fit's own RMS there
+    curve = cal.fit["state_lag"]["columns"]["current_2"]["curve"]
+    x, y = np.array(curve["lag_s"]), np.array(curve["rmse"])
+    assert x.size == y.size >= 5 and abs(x[np.argmin(y)] - lag) <= np.diff(x)[0]
+    assert y.min() >= cal.metrics["rmse_after"] * (1 - 1e-6) and y.max() > 1.2 * y.min()
     # coefficients within 3σ of the truth
     c, s = np.array(cal.state["coefficients"]), np.array(cal.state["std"])
     assert np.all(np.abs(c - np.array(sim.truth["state"]["coefficients"])) < 3 * s)

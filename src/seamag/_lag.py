@@ -623,7 +623,14 @@ def calibrate_with_state_lags(
                 lambda x, c=col: cost(c, float(x)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * dt}
             )
             lags[col] = float(res.x)
-            searches[col] = {"start_s": float(grid[best]), "scan_step_s": float(step), "nfev": int(res.nfev)}
+            searches[col] = {
+                "start_s": float(grid[best]),
+                "scan_step_s": float(step),
+                "nfev": int(res.nfev),
+                # the profile, for the report: the refitted fit's RMS residual (data units; the vector
+                # residual's in vector mode) at each scanned lag (s)
+                "curve": {"lag_s": grid.tolist(), "rmse": np.sqrt(scan / n).tolist()},
+            }
     # σ from the curvature, and the final fit at the estimates
     cal = fit(shifted(lags))
     n_params = len(cal.uncertainty.get("parameters") or []) or 9
