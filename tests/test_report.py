@@ -29,7 +29,7 @@ from seamag.cli._progress import progress, progress_enabled, status
 from seamag.errors import OutputExistsError, UsageError
 from seamag.report import parse_meta, render_report, write_report
 from seamag.report._analysis import coverage_counts, envelope, table_indices
-from seamag.report._format import Numbers, insignificant_numbers
+from seamag.report._format import Numbers, insignificant_numbers, sig
 from seamag.report._palette import method_style
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -365,3 +365,193 @@ def test_progress_helper_quiet_and_terminal():
     with status(False, "rendering", stream=stream):
         pass
     assert progress_enabled(False, stream)
+
+
+# --- the field that moves: state-column lags, the magnetometer's lag (issue 13) ------------------
+@pytest.fixture(scope="module")
+def state_lag_fit():
+    """``thrusters``, current_2 logged 0.3 s late, its lag estimated (``--state-lag current_2=auto``)."""
+    sim = seamag.simulate("thrusters", seed=3, duration_s=300, state_lag={"current_2": 0.3})
+    state = {k: sim.columns[k] for k in sim.truth["state"]["names"]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw,
+            reference=sim.reference,
+            state=state,
+            times=sim.columns["t"],
+            state_lag={"current_2": "auto", "current_3": 0.1},
+        )
+    return sim, cal, {"state": state, "times": sim.columns["t"]}
+
+
+def _moving_axes(rep, terms):
+    from seamag.report._moving import fig_moving_field
+
+    return fig_moving_field(rep.view, terms).axes
+
+
+def test_state_lag_report_draws_each_estimated_columns_residual_against_its_lag(state_lag_fit):
+    from seamag.report._moving import lag_text, moving_caption
+
+    sim, cal, terms = state_lag_fit
+    search = cal.fit["state_lag"]["columns"]["current_2"]
+    tau, std = search["lag_s"], search["lag_std_s"]
+    assert search["resolvable"] and abs(tau - 0.3) < 3 * std  # the truth, within 3σ
+    rep = render_report(b_raw=sim.b_raw, calibrations=[cal], reference=sim.reference, t_s=sim.columns["t"], terms=terms)
+    assert "moving-field" in rep.figures
+    axes = _moving_axes(rep, terms)
+    assert len(axes) == 4 + 1  # residual against each current, one lag panel (current_3's lag is given: no curve)
+    ax = axes[-1]
+    assert ax.get_xlabel() == "lag τ of current_2 behind the magnetometer (ms)"  # the scan spans ±1 s: in ms
+    assert "RMS |B| − F, refitted (nT)" == ax.get_ylabel()  # scalar fit: the profile of |B| − F
+    curve = ax.lines[0].get_xydata()
+    np.testing.assert_allclose(curve[:, 0], 1e3 * np.asarray(search["curve"]["lag_s"]))
+    np.testing.assert_allclose(curve[:, 1], search["curve"]["rmse"])
+    assert curve[np.argmin(curve[:, 1]), 0] == pytest.approx(1e3 * tau, abs=100.0)  # the minimum at the estimate
+    assert ax.lines[1].get_xdata()[0] == pytest.approx(1e3 * tau)  # the estimate, dashed
+    assert ax.lines[1].get_linestyle() == "--"
+    band = ax.patches[0].get_extents().transformed(ax.transData.inverted())  # ±2σ shaded
+    assert band.x0 == pytest.approx(1e3 * (tau - 2 * std), rel=1e-6) and band.x1 == pytest.approx(1e3 * (tau + 2 * std))
+    span = max(abs(x) for x in search["curve"]["lag_s"])
+    assert ax.get_title(loc="left") == f"τ = {lag_text(tau, std, span_s=span)} (1σ)"
+    cap = moving_caption(rep.view)
+    assert f"lag of current_2 τ = {lag_text(tau, std, span_s=span)} (1σ)" in cap
+    assert "lag of current_3 τ = 100 ms (given)" in cap and "current_1 τ" not in cap
+    assert "not resolvable" not in cap
+    page = html.unescape(rep.html)
+    assert cap in page
+    # the parameter table: each column's lag (estimated ± σ, given, none) beside its coefficients
+    rows = _parameter_rows(rep.html)
+    assert rows["lag τ of current_2 behind the magnetometer"] == ["s", rep_pm(tau, std)]
+    assert rows["lag τ of current_3 behind the magnetometer"] == ["s", "0.100 (given)"]
+    assert rows["lag τ of current_1 behind the magnetometer"] == ["s", "0 (none)"]
+    c, sc = cal.state["coefficients"][1][0], cal.state["std"][1][0]
+    assert rows["state cx of current_2"] == ["nT per column unit", rep_pm(c, sc)]
+    assert not insignificant_numbers(_visible_text(rep.html))
+    # the downloads: the verdict and the selected calibration file, which keeps the curve
+    p = _parse(rep.html)
+    doc = json.loads(_decode(p.downloads["verdict.json"]))
+    assert doc["selected"] == "lm" and doc["decision"] == rep.verdict.decision
+    kept = json.loads(_decode(p.downloads["lm.cal.json"]))["fit"]["state_lag"]["columns"]["current_2"]
+    assert kept["curve"] == search["curve"] and kept["lag_s"] == tau
+
+
+def rep_pm(value, std):
+    from seamag.report._format import pm
+
+    return pm(value, std)
+
+
+def _parameter_rows(page: str) -> dict[str, list[str]]:
+    """The parameter table as ``{row label: [unit, value per method]}`` (text, markup removed)."""
+    i = page.index('id="parameters"')
+    table = page[i : page.index("</table>", i)]
+    rows = {}
+    for row in re.findall(r"<tr>(.*?)</tr>", table, re.S):
+        cells = [html.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", row, re.S)]
+        rows[cells[0]] = cells[1:]
+    return rows
+
+
+def test_state_lag_panel_without_a_curve_or_unresolvable(state_lag_fit):
+    """A file from before the curves were kept has no panel (the caption keeps τ ± σ); an unresolvable lag says so."""
+    from seamag.report._moving import moving_caption
+
+    sim, cal, terms = state_lag_fit
+    info = cal.fit["state_lag"]
+    old = {k: v for k, v in info["columns"]["current_2"].items() if k != "curve"}
+    older = cal.with_updates(fit={**cal.fit, "state_lag": {**info, "columns": {"current_2": old}}})
+    rep = render_report(b_raw=sim.b_raw, calibrations=[older], reference=sim.reference, terms=terms)
+    assert len(_moving_axes(rep, terms)) == 4
+    assert "lag of current_2 τ = " in moving_caption(rep.view) and "Lag panels" not in moving_caption(rep.view)
+    flat = {**info["columns"]["current_2"], "resolvable": False}
+    unresolved = cal.with_updates(fit={**cal.fit, "state_lag": {**info, "columns": {"current_2": flat}}})
+    rep = render_report(b_raw=sim.b_raw, calibrations=[unresolved], reference=sim.reference, terms=terms)
+    ax = _moving_axes(rep, terms)[-1]
+    assert ax.get_title(loc="left").endswith("— not resolvable by this record")
+    assert "not resolvable by this record" in moving_caption(rep.view)
+    assert _parameter_rows(rep.html)["lag τ of current_2 behind the magnetometer"][1].endswith(" (not resolvable)")
+
+
+def test_magnetometer_lag_panel_and_row():
+    from seamag.report._moving import lag_text, moving_caption
+
+    sim = seamag.simulate("tumble", seed=4, duration_s=120, lag_s=0.25, rate_hz=10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw,
+            method="vector",
+            attitude=sim.attitude,
+            field_ned=sim.field_ned[0],
+            times=sim.columns["t"],
+            lag="auto",
+        )
+    lag = cal.fit["lag"]
+    rep = render_report(b_raw=sim.b_raw, calibrations=[cal], reference=sim.reference, attitude=sim.attitude)
+    (ax,) = _moving_axes(rep, None)
+    assert ax.get_xlabel() == "lag τ of the magnetometer behind the attitude (ms)"
+    np.testing.assert_allclose(ax.lines[0].get_xdata(), 1e3 * np.asarray(lag["curve"]["lag_s"]))
+    assert ax.lines[1].get_xdata()[0] == pytest.approx(250.0, abs=10.0)
+    assert f"lag τ of the magnetometer = {lag_text(lag['lag_s'], lag['lag_std_s'])} (1σ)" in moving_caption(rep.view)
+    row = _parameter_rows(rep.html)["lag τ of the magnetometer behind the attitude"]
+    assert row == ["s", rep_pm(lag["lag_s"], lag["lag_std_s"])]
+
+
+def test_temperature_terms_in_the_parameter_table():
+    sim = seamag.simulate("descent", seed=1, duration_s=300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(sim.b_raw, reference=sim.reference, temperature=sim.columns["temperature"])
+    terms = {"temperature": sim.columns["temperature"]}
+    rep = render_report(b_raw=sim.b_raw, calibrations=[cal], reference=sim.reference, terms=terms)
+    t = cal.temperature
+    rows = _parameter_rows(rep.html)
+    assert rows["temperature offset drift x"] == [
+        "nT/°C",
+        rep_pm(t["coefficients"]["offset_drift"][0], t["std"]["offset_drift"][0]),
+    ]
+    assert rows["temperature scale drift z"][0] == "1/°C"
+    assert rows["temperature reference T0"] == ["°C", sig(t["reference"], 3)]
+    page = html.unescape(rep.html)
+    assert "lag τ" not in page  # no lag was fitted or given
+    assert len(_moving_axes(rep, terms)) == 1  # the residual against the temperature
+
+
+# --- the convergence figure's axis ---------------------------------------------------------------
+def test_convergence_words_follow_the_axis(spin, spin_cals):
+    from seamag.report._figures import fig_history
+
+    for axis, words, other in (
+        ("evaluations", "candidate evaluations", "after each iteration"),
+        ("iterations", "after each iteration", "candidate evaluations"),
+    ):
+        rep = render_report(calibrations=spin_cals, convergence_axis=axis, **_record(spin))
+        assert rep.figures["convergence"].notes["axis"] == axis
+        assert words in rep.html and other not in rep.html
+        per = "candidate evaluation" if axis == "evaluations" else "iteration"
+        assert f"<h2>Convergence per {per}</h2>" in rep.html
+        fig = fig_history(rep.view, x_axis=axis)
+        labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        ga = next(t for t in labels if t.startswith("ga"))
+        assert ga.endswith(" evaluations)" if axis == "evaluations" else " iterations)"), labels
+        if axis == "evaluations":
+            evals = spin_cals[1].fit["history"]["evaluations"]
+            assert ga == f"ga ({evals[-1]} evaluations)" and "lm (final)" in labels
+            assert not any("iteration" in t for t in labels)
+            assert fig.axes[0].get_xlabel() == "candidate evaluations"
+
+
+def test_cli_report_convergence_axis(tmp_path):
+    csv, cal = tmp_path / "spin.csv", tmp_path / "cal.json"
+    assert main(["simulate", "paper-spin", "--duration", "120", "-o", str(csv)]) == 0
+    assert main(["-q", "calibrate", str(csv), "--reference", "37023.3", "-o", str(cal)]) == 0
+    out = tmp_path / "r.html"
+    base = ["-q", "report", str(cal), str(csv), "-o", str(out), "--overwrite"]
+    assert main([*base, "--convergence-axis", "evaluations"]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "against the cumulative number of candidate evaluations" in text and "after each iteration" not in text
+    assert main(base) == 0  # default: iterations
+    assert "after each iteration" in out.read_text(encoding="utf-8")
+    assert main([*base, "--convergence-axis", "seconds"]) == 2  # not a choice: usage error

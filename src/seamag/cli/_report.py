@@ -28,6 +28,21 @@ def report_meta_options(f):
     return click.option("--title", default=None, help="Report title (default names the input).")(f)
 
 
+def convergence_axis_option(f):
+    """``--convergence-axis iterations|evaluations``: the x axis of the report's Fig. 10/11.
+
+    The one definition for every command that writes a report (``seamag report``; ``calibrate
+    --report`` has the same choices and help).
+    """
+    return click.option(
+        "--convergence-axis",
+        type=click.Choice(["iterations", "evaluations"]),
+        default="iterations",
+        show_default=True,
+        help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
+    )(f)
+
+
 def report_progress(ctx):
     """A ``progress(step, done, total)`` for :func:`seamag.report.write_report`: one line per figure on stderr."""
     from ._progress import progress_enabled
@@ -124,6 +139,7 @@ def _reference_of(cals, override: float | None) -> float:
     show_default=True,
     help="Spacing of the Table-1 samples, seconds of record time.",
 )
+@convergence_axis_option
 @click.option("--drop-missing", is_flag=True, help="Drop rows with empty/NaN values instead of stopping.")
 @units_option
 @input_format_options
@@ -144,6 +160,7 @@ def report(
     noise,
     holdout,
     table_interval,
+    convergence_axis,
     drop_missing,
     units,
     delimiter,
@@ -206,6 +223,7 @@ def report(
             overwrite=overwrite,
             png_dir=png_dir,
             table_interval_s=table_interval,
+            convergence_axis=convergence_axis,
             input_info=info,
             meta=fields,
             survey_tilt_deg=survey_tilt,

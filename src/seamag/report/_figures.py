@@ -271,7 +271,7 @@ def _history_curves(hist: dict, key: str, x_axis: str) -> tuple[np.ndarray, np.n
 
 
 def fig_convergence(ctx: FigureContext) -> Figure | None:
-    """RMSE to the reference per iteration (Fig. 10) with the relative error (Fig. 11) as the right axis.
+    """RMSE to the reference per iteration or per candidate evaluation (Fig. 10), relative error (Fig. 11) right.
 
     The paper's Fig. 11 is Fig. 10 divided by the mean reference field, so the two
     share one figure: RMSE in data units on the left axis, the same curve in percent
@@ -303,7 +303,12 @@ def fig_convergence(ctx: FigureContext) -> Figure | None:
             if y[-1] > 0:
                 lo, hi = min(lo, y[-1]), max(hi, y[-1])
             continue
-        what = f"median of {runs} seeds, IQR band" if runs > 1 else f"{y.size - 1} iterations"
+        if runs > 1:
+            what = f"median of {runs} seeds, IQR band"
+        elif x_axis == "evaluations":
+            what = f"{int(round(x[-1]))} evaluations"
+        else:
+            what = f"{y.size - 1} iterations"
         every = max(1, y.size // 12)
         (line,) = ax.plot(
             x,
@@ -635,7 +640,7 @@ def render_figures(ctx: FigureContext, step=None) -> dict[str, RenderedFigure]:
         step("convergence")
         fig = fig_convergence(ctx)
         if fig is not None:
-            out["convergence"] = _render("convergence", fig)
+            out["convergence"] = _render("convergence", fig, {"axis": ctx.convergence_axis})
         step("residual-heading")
         fig, source, clipped = fig_residual_heading(ctx)
         out["residual-heading"] = _render("residual-heading", fig, {"source": source, "clipped": clipped})

@@ -35,7 +35,7 @@ import math
 import re
 from dataclasses import dataclass
 
-__all__ = ["Numbers", "sig", "pct", "deg", "sig_digits", "insignificant_numbers", "NONE"]
+__all__ = ["Numbers", "sig", "pct", "deg", "pm", "sig_digits", "insignificant_numbers", "NONE"]
 
 #: What a missing number (None or NaN) prints as.
 NONE = "—"
@@ -115,6 +115,29 @@ def deg(x: object) -> str:
     return sig(v, 2, whole_from=None)
 
 
+def pm(value: object, std: object, *, plain=None) -> str:
+    """``value ± std``: the uncertainty to two significant digits, the value to the same decimal.
+
+    Without a usable uncertainty (None, NaN, 0 for a fixed entry) the value alone, written by
+    ``plain`` (default three significant digits); an infinite one prints ``± undetermined``.
+    Plain text in whatever unit the caller gives (:meth:`Numbers.pm` for field values).
+
+    >>> pm(0.296872, 0.0022823), pm(0.3, None), pm(15.11, float("inf"))
+    ('0.2969 ± 0.0023', '0.300', '15.1 ± undetermined')
+    """
+    plain = plain or (lambda v: sig(v, 3, whole_from=None))
+    v = _finite(value)
+    if v is None:
+        return sig(value)
+    s = _finite(std)
+    if std is not None and s is None and isinstance(std, float) and math.isinf(std):
+        return f"{plain(v)} ± undetermined"
+    if s is None or s <= 0:
+        return plain(v)
+    d = _places(float(f"{s:.2g}"), 2)
+    return f"{_fixed(v, d)} ± {_fixed(s, d)}"
+
+
 def sig_digits(text: str) -> int:
     """Significant digits of a number as written: leading zeros do not count, trailing ones do.
 
@@ -177,16 +200,7 @@ class Numbers:
         value (or with six significant digits when ``dimensionless``); an infinite one prints
         ``± undetermined``.
         """
-        v = _finite(value)
-        if v is None:
-            return sig(value)
-        s = _finite(std)
-        if std is not None and s is None and isinstance(std, float) and math.isinf(std):
-            return f"{self._plain(v, dimensionless)} ± undetermined"
-        if s is None or s <= 0:
-            return self._plain(v, dimensionless)
-        d = _places(float(f"{s:.2g}"), 2)
-        return f"{_fixed(v, d)} ± {_fixed(s, d)}"
+        return pm(value, std, plain=lambda v: self._plain(v, dimensionless))
 
     def _plain(self, v: float, dimensionless: bool) -> str:
         return sig(v, 6, whole_from=None) if dimensionless else self.value(v)

@@ -23,7 +23,7 @@ from .._version import __version__
 from ._analysis import MethodView, RecordView, table1_sample, unique_weak_directions
 from ._downloads import Download, parameter_block
 from ._figures import RenderedFigure
-from ._format import Numbers, deg, pct, sig, sig_digits
+from ._format import Numbers, deg, pct, pm, sig, sig_digits
 from ._palette import method_style
 from ._swing import SwingTable
 from ._verdict import MethodVerdict, ScoreRow, Verdict
@@ -373,13 +373,26 @@ def _convergence(view: RecordView, figures: dict[str, RenderedFigure], number: i
             why = "closed-form fit, one step" if n == 1 else "no per-iteration history recorded"
             omitted.append(f"{_e(mv.label)} ({why})")
     if "convergence" in figures:
-        cap = (
-            "RMSE of |B| − F to the reference after each iteration (left axis, as the paper's Fig. 10) and the "
-            "same curve relative to the mean reference field (right axis, as the paper's Fig. 11: it is Fig. 10 "
-            "divided by a constant, so one figure shows both). Iteration 0 is the starting point; a method run over "
-            "several seeds is its median with the interquartile range as a band."
-        )
-        body = _figure(figures["convergence"], number, cap, "RMSE and relative error per iteration")
+        if figures["convergence"].notes.get("axis") == "evaluations":
+            cap = (
+                "RMSE of |B| − F to the reference against the cumulative number of candidate evaluations (left "
+                "axis, the paper's Fig. 10 with evaluations in place of iterations: fair between methods whose "
+                "iterations cost differently) and the same curve relative to the mean reference field (right axis, "
+                "as the paper's Fig. 11: it is Fig. 10 divided by a constant, so one figure shows both). The first "
+                "point is the starting population; a method run over several seeds is its median with the "
+                "interquartile range as a band, over the median evaluation count; a method that records no "
+                "evaluation counts (lm) is a dotted level at its final RMSE."
+            )
+            alt = "RMSE and relative error per candidate evaluation"
+        else:
+            cap = (
+                "RMSE of |B| − F to the reference after each iteration (left axis, as the paper's Fig. 10) and the "
+                "same curve relative to the mean reference field (right axis, as the paper's Fig. 11: it is Fig. 10 "
+                "divided by a constant, so one figure shows both). Iteration 0 is the starting point; a method run "
+                "over several seeds is its median with the interquartile range as a band."
+            )
+            alt = "RMSE and relative error per iteration"
+        body = _figure(figures["convergence"], number, cap, alt)
         number += 1
     else:
         body = "<p>No method recorded a per-iteration history, so the paper's Figs. 10–11 have nothing to show.</p>"
@@ -558,6 +571,123 @@ def _weak_names(cal) -> set[str]:
     return names
 
 
+def _term_rows(methods: list[MethodView], std_valid: list[bool], nums: Numbers) -> list[list[str]]:
+    """Rows of the moving-field terms (``docs/moving_field.md``): state, temperature, lags, each ± 1σ.
+
+    One row per component of each state coefficient ``cⱼ`` and temperature coefficient, then each
+    state column's lag (estimated ± σ, given, or none; ``--state-lag``) and the magnetometer's lag
+    (``--lag``). A method without a term prints ``—``; no rows when no method has such terms.
+    """
+    from ._moving import state_lags
+
+    u = _e(nums.units)
+    axes = "xyz"
+    rows: list[list[str]] = []
+
+    def cells(get) -> list[str]:
+        out = []
+        for k, m in enumerate(methods):
+            got = get(m.cal)
+            if got is None:
+                out.append("—")
+            else:
+                value, std, text = got
+                out.append(
+                    _e(text if text is not None else nums.pm(value, std if std_valid[k] else None, dimensionless=True))
+                )
+        return out
+
+    names: list[str] = []
+    for m in methods:
+        for name in (getattr(m.cal, "state", None) or {}).get("names") or []:
+            if name not in names:
+                names.append(name)
+
+    def coefficient(name: str, i: int):
+        def get(cal):
+            block = getattr(cal, "state", None) or {}
+            if name not in (block.get("names") or []):
+                return None
+            j = block["names"].index(name)
+            std = (block.get("std") or [[None] * 3] * (j + 1))[j][i]
+            return block["coefficients"][j][i], std, None
+
+        return get
+
+    for name in names:
+        for i in range(3):
+            rows.append(
+                [f"state c<sub>{axes[i]}</sub> of {_e(name)}", f"{u} per column unit"] + cells(coefficient(name, i))
+            )
+    keys: list[str] = []
+    for m in methods:
+        for key in (getattr(m.cal, "temperature", None) or {}).get("coefficients") or {}:
+            if key not in keys:
+                keys.append(key)
+
+    def drift(key: str, i: int):
+        def get(cal):
+            t = getattr(cal, "temperature", None) or {}
+            if key not in (t.get("coefficients") or {}):
+                return None
+            return t["coefficients"][key][i], (t.get("std") or {}).get(key, [None] * 3)[i], None
+
+        return get
+
+    for key in keys:
+        unit = next(
+            (m.cal.temperature.get("units", {}).get(key) for m in methods if getattr(m.cal, "temperature", None)), ""
+        )
+        unit = (unit or "").replace("degC", "°C").replace("^2", "²")
+        for i in range(3):
+            rows.append(
+                [f"temperature {_e(key.replace('_', ' '))} <sub>{axes[i]}</sub>", _e(unit)] + cells(drift(key, i))
+            )
+    if keys:
+        rows.append(
+            ["temperature reference T<sub>0</sub>", "°C"]
+            + cells(
+                lambda cal: (
+                    (None, None, sig(cal.temperature["reference"], 3)) if getattr(cal, "temperature", None) else None
+                )
+            )
+        )
+    lag_names: list[str] = []
+    for m in methods:
+        for row in state_lags(m.cal):
+            if row["name"] not in lag_names:
+                lag_names.append(row["name"])
+
+    def state_lag(name: str):
+        def get(cal):
+            row = next((r for r in state_lags(cal) if r["name"] == name), None)
+            if row is None:
+                return None
+            if row["how"] == "none":
+                return None, None, "0 (none)"
+            if row["how"] == "given":
+                return None, None, f"{sig(row['lag_s'], 3, whole_from=None)} (given)"
+            text = pm(row["lag_s"], row["lag_std_s"])
+            return None, None, text + ("" if row["resolvable"] else " (not resolvable)")
+
+        return get
+
+    for name in lag_names:
+        rows.append([f"lag τ of {_e(name)} behind the magnetometer", "s"] + cells(state_lag(name)))
+
+    def mag_lag(cal):
+        lag = (cal.fit or {}).get("lag")
+        if not lag:
+            return None
+        if lag.get("lag_std_s") is None:
+            return None, None, f"{sig(lag['lag_s'], 3, whole_from=None)} (given)"
+        return None, None, pm(lag["lag_s"], lag["lag_std_s"])
+
+    if any((m.cal.fit or {}).get("lag") for m in methods):
+        rows.append(["lag τ of the magnetometer behind the attitude", "s"] + cells(mag_lag))
+    return rows
+
+
 def _parameters(view: RecordView, verdicts: list[MethodVerdict], selected: int | None, nums: Numbers) -> str:
     methods = view.methods
     u = _e(view.units)
@@ -625,6 +755,8 @@ def _parameters(view: RecordView, verdicts: list[MethodVerdict], selected: int |
         ["decomposition residual", "—"]
         + ["—" if t is None else ("0" if t.residual == 0 else f"{t.residual:.1e}") for t in terms]
     )
+    moving = _term_rows(methods, [v.std_valid for v in verdicts], nums)
+    rows += moving
     hidden = [m.label for m, v in zip(methods, verdicts) if not v.std_valid]
     notes = [
         "<p>Correction B<sub>cal</sub> = W·(B<sub>raw</sub> − h); ± is one standard deviation "
@@ -641,6 +773,14 @@ def _parameters(view: RecordView, verdicts: list[MethodVerdict], selected: int |
         "A<sub>soft</sub> = W<sup>−1</sup> = C<sub>M</sub>·C<sub>NO</sub>·C<sub>SF</sub>. On paper only the "
         "selected calibration's column is printed.</p>"
     ]
+    if moving:
+        notes.append(
+            "<p class=note>The field that moves (<code>docs/moving_field.md</code>): each state term c<sub>j</sub> "
+            "is in sensor axes, data units per unit of its column u<sub>j</sub>, read at t + τ<sub>j</sub>; the "
+            "temperature terms drift the offset and the scale about T<sub>0</sub>. Each lag is estimated ± 1σ (from "
+            "the curvature of the fit's residual against it), given, or none, and “not resolvable” when the record "
+            "cannot tell it (the moving-field figure draws the residual against each estimated lag).</p>"
+        )
     if any(m.cal.mode != "vector" for m in methods):
         notes.append(
             "<p class=note>In scalar mode W is upper triangular and the misalignment is not "
@@ -821,7 +961,12 @@ def build_html(
     add("total-field", "Total field before and after", _figure(fig, n, cap, "Total field before and after calibration"))
     n += 1
     body, n = _convergence(view, figures, n)
-    add("convergence", "Convergence per iteration", body)
+    per = (
+        "candidate evaluation"
+        if figures.get("convergence") and figures["convergence"].notes.get("axis") == "evaluations"
+        else "iteration"
+    )
+    add("convergence", f"Convergence per {per}", body)
     fig = figures["residual-heading"]
     clipped = fig.notes.get("clipped") or []
     cap = (

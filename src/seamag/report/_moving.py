@@ -7,9 +7,15 @@ One self-contained figure for calibrations with state or temperature terms
   value, before (the static part ``W·(B − h₀)`` of the selected calibration alone) and after
   (the full correction): a residual that still follows a column after calibration is a term the
   model does not hold;
-* the residual-vs-lag curve of the vector fit, with the estimate and its ±2σ.
+* the residual-vs-lag curve of the vector fit (``fit["lag"]``: the magnetometer behind the
+  attitude), and one per state column whose lag was estimated (``fit["state_lag"]``,
+  ``calibrate --state-lag COL=auto``: the refitted fit's RMS residual at each scanned lag), each
+  with the estimate dashed and its ±2σ shaded; a lag the record cannot resolve says so. A
+  calibration file written before the state-lag curves were kept has no curve: its panel is left
+  out (the caption still gives τ ± σ).
 
-The terms and their σ are in the page's parameter table and in the calibration file.
+The terms and their σ (and each column's lag) are in the page's parameter table and in the
+calibration file.
 """
 
 from __future__ import annotations
@@ -17,7 +23,9 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["fig_moving_field", "moving_caption", "term_calibration"]
+from ._format import pm
+
+__all__ = ["fig_moving_field", "moving_caption", "term_calibration", "state_lags", "lag_text"]
 
 #: Bins of a state column or the temperature.
 BINS = 24
@@ -30,6 +38,89 @@ def term_calibration(methods):
         if getattr(cal, "state", None) or getattr(cal, "temperature", None) or cal.fit.get("lag"):
             return mv
     return None
+
+
+def state_lags(cal) -> list[dict]:
+    """Each state column's lag, in the order of ``cal.state["names"]`` (sources of d/dt terms once).
+
+    Returns
+    -------
+    list of dict
+        ``name``; ``lag_s`` and ``lag_std_s`` (s; σ None for a given lag); ``how``: ``"estimated"``
+        (``--state-lag COL=auto``), ``"given"`` (``--state-lag COL=SECONDS``) or ``"none"``;
+        ``resolvable`` (estimated only: False when the record cannot resolve it); ``curve``
+        (estimated, where the file keeps it: ``{"lag_s": [...], "rmse": [...]}``, s and data units).
+        Empty for a calibration without state terms or without lags.
+    """
+    block = getattr(cal, "state", None) or {}
+    names = block.get("names") or []
+    lag = block.get("lag_s")
+    if not names or lag is None:
+        return []
+    std = block.get("lag_std_s") or [None] * len(names)
+    sources = block.get("derivative_of") or [None] * len(names)
+    info = (cal.fit or {}).get("state_lag") or {}
+    searched = info.get("columns") or {}
+    given = info.get("given") or {}
+    out, seen = [], set()
+    for name, src, tau, sd in zip(names, sources, lag, std):
+        col = src or name
+        if col in seen:
+            continue
+        seen.add(col)
+        search = searched.get(col)
+        row = {"name": col, "lag_s": float(tau), "lag_std_s": None if sd is None else float(sd)}
+        if search is not None:
+            row["how"] = "estimated"
+            row["resolvable"] = bool(search.get("resolvable", True))
+            curve = search.get("curve") or {}
+            if curve.get("lag_s") and curve.get("rmse"):
+                row["curve"] = curve
+        else:
+            row["how"] = "given" if col in given or tau else "none"
+        out.append(row)
+    return out
+
+
+def _lag_unit(span_s: float) -> tuple[float, str]:
+    """Scale and unit of a lag axis or number: ms below one second, else s."""
+    return (1e3, "ms") if span_s < 1.0 else (1.0, "s")
+
+
+def lag_text(lag_s: float, std_s: float | None, *, span_s: float | None = None) -> str:
+    """``τ ± σ`` in ms or s (by ``span_s``, default ``|τ|`` and 2σ), plain text with the unit.
+
+    >>> lag_text(0.0151114, 6.37e-05), lag_text(0.296873, 0.0022823, span_s=1.0), lag_text(0.3, None)
+    ('15.111 ± 0.064 ms', '0.2969 ± 0.0023 s', '300 ms')
+    """
+    span = span_s if span_s is not None else max(abs(lag_s), 2 * (std_s or 0.0))
+    k, unit = _lag_unit(span)
+    return f"{pm(k * lag_s, None if std_s is None else k * std_s)} {unit}"
+
+
+def _lag_panel(
+    ax,
+    curve: dict,
+    tau_s: float,
+    std_s: float | None,
+    what: str,
+    ylabel: str,
+    colour: str,
+    note: str = "",
+    note_colour: str = "black",
+) -> None:
+    """One residual-vs-lag panel: the curve, the estimate dashed, ±2σ shaded, in ms or s; τ ± σ and ``note`` above."""
+    x = np.asarray(curve.get("lag_s") or [], dtype=float)
+    y = np.asarray(curve.get("rmse") or [], dtype=float)
+    span = float(np.max(np.abs(x))) if x.size else abs(tau_s)
+    k, unit = _lag_unit(span)
+    ax.plot(k * x, y, "-", color=colour, lw=1.4, marker="o" if x.size <= 40 else None, ms=3)
+    ax.axvline(k * tau_s, color=colour, lw=0.8, ls="--")
+    if std_s is not None and np.isfinite(std_s):
+        ax.axvspan(k * (tau_s - 2 * std_s), k * (tau_s + 2 * std_s), color=colour, alpha=0.15, lw=0)
+    ax.set_xlabel(f"{what} ({unit})")
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"τ = {lag_text(tau_s, std_s, span_s=span)}{note}", loc="left", fontsize=10, color=note_colour)
 
 
 def _binned(x: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,7 +167,8 @@ def fig_moving_field(view, terms: dict | None) -> Figure | None:
             (f"{cal.temperature.get('name') or 'temperature'} (°C)", np.asarray(terms["temperature"], float))
         )
     lag = cal.fit.get("lag")
-    panels = len(columns) + (1 if lag else 0)
+    curves = [row for row in state_lags(cal) if "curve" in row]
+    panels = len(columns) + (1 if lag else 0) + len(curves)
     if panels == 0:
         return None
     ncols = min(panels, 3)
@@ -96,19 +188,33 @@ def fig_moving_field(view, terms: dict | None) -> Figure | None:
         ax.set_xlabel(name)
         ax.set_ylabel(f"mean |B| − F ({u})")
         ax.legend(fontsize=7, loc="best")
+    rest = axes[len(columns) :]
     if lag:
-        ax = axes[-1]
-        curve = lag.get("curve") or {}
-        x = np.asarray(curve.get("lag_s") or [], dtype=float) * 1e3
-        y = np.asarray(curve.get("rmse") or [], dtype=float)
-        ax.plot(x, y, "-", color="#D55E00", lw=1.4)
-        tau = float(lag["lag_s"]) * 1e3
-        ax.axvline(tau, color="#D55E00", lw=0.8, ls="--")
-        std = lag.get("lag_std_s")
-        if std is not None and np.isfinite(std):
-            ax.axvspan(tau - 2e3 * std, tau + 2e3 * std, color="#D55E00", alpha=0.15, lw=0)
-        ax.set_xlabel("lag τ of the magnetometer behind the attitude (ms)")
-        ax.set_ylabel(f"vector residual per component ({u})")
+        _lag_panel(
+            rest.pop(0),
+            lag.get("curve") or {},
+            float(lag["lag_s"]),
+            lag.get("lag_std_s"),
+            "lag τ of the magnetometer behind the attitude",
+            f"vector residual per component ({u})",
+            "#D55E00",
+            " (given)" if lag.get("lag_std_s") is None else " (1σ)",
+        )
+    # the state-lag profile's residual: the vector residual's in vector mode (seamag._lag._profile_cost)
+    what = "vector residual per component" if cal.metrics.get("vector_rmse_after") is not None else "RMS |B| − F"
+    for ax, row in zip(rest, curves):
+        _lag_panel(
+            ax,
+            row["curve"],
+            row["lag_s"],
+            row["lag_std_s"],
+            f"lag τ of {row['name']} behind the magnetometer",
+            f"{what}, refitted ({u})",
+            "#CC79A7",
+            ("" if row["lag_std_s"] is None else " (1σ)")
+            + ("" if row["resolvable"] else " — not resolvable by this record"),
+            "black" if row["resolvable"] else "#b3261e",
+        )
     return fig
 
 
@@ -133,12 +239,28 @@ def moving_caption(view, nums=None) -> str:
     if lag:
         std = lag.get("lag_std_s")
         parts.append(
-            f"lag τ = {1e3 * lag['lag_s']:.3f} ms" + (f" ± {1e3 * std:.3f} ms (1σ)" if std is not None else " (given)")
+            f"lag τ of the magnetometer = {lag_text(lag['lag_s'], std)}" + (" (1σ)" if std is not None else " (given)")
         )
+    lags = [row for row in state_lags(cal) if row["how"] != "none"]
+    for row in lags:
+        span = max(np.abs(row["curve"]["lag_s"])) if "curve" in row else None
+        text = f"lag of {row['name']} τ = {lag_text(row['lag_s'], row['lag_std_s'], span_s=span)}"
+        if row["how"] == "given":
+            text += " (given)"
+        else:
+            text += " (1σ)" if row["lag_std_s"] is not None else " (σ undetermined)"
+            if not row["resolvable"]:
+                text += ", not resolvable by this record (the column never changes fast enough: record thrust steps)"
+        parts.append(text)
+    panels = []
+    if lag:
+        panels.append("the vector fit's residual against the magnetometer's lag")
+    if any("curve" in row for row in lags):
+        panels.append("for each state column whose lag was estimated, the refitted fit's RMS residual against that lag")
     return (
         f"The field that moves ({mv.label}): "
         + "; ".join(parts)
         + ". Mean |B| − F per bin of each column before (static part of the correction alone) and after the "
-        "terms: a residual that still follows a column after calibration is a term the model does not hold. "
-        "Last panel (with a lag): the vector fit's residual against the lag, the estimate dashed, ±2σ shaded."
+        "terms: a residual that still follows a column after calibration is a term the model does not hold."
+        + (f" Lag panels: {'; '.join(panels)}; the estimate dashed, ±2σ shaded." if panels else "")
     )
