@@ -140,3 +140,35 @@ def test_attitude_spline_matches_scipys_rotation_spline_and_its_derivatives():
     jit = AttitudeSpline(tj, *att.T)
     np.testing.assert_allclose(jit.matrices(tj[3:-3]), sp.matrices(t[3:-3]), atol=1e-12)
     assert sp.matrices(np.array([])).shape == (0, 3, 3)
+
+
+def test_orthonormal_basis_falls_back_on_a_rank_deficient_design():
+    """The profile's Cholesky QR is Householder QR's subspace; a collinear column falls back to Householder."""
+    from seamag._lag import _orthonormal_basis
+
+    rng = np.random.default_rng(3)
+    x = np.column_stack([rng.normal(size=(500, 3)) * 0.3 + 0.6, np.ones(500)])
+    q = _orthonormal_basis(x)
+    q_ref = np.linalg.qr(x)[0]
+    np.testing.assert_allclose(q @ q.T @ x, x, atol=1e-12)
+    np.testing.assert_allclose(q @ q.T, q_ref @ q_ref.T, atol=1e-12)
+    bad = np.column_stack([x, x[:, 0] * 2.0])  # exactly collinear: Cholesky fails
+    qb = _orthonormal_basis(bad)
+    np.testing.assert_allclose(qb, np.linalg.qr(bad)[0])
+
+
+def test_spline_matrices_are_trusted_rotations_but_arithmetic_is_not():
+    """Matrices the attitude spline built skip the proper-rotation check; anything computed from them does not."""
+    from seamag._sync import AttitudeSpline, RotationMatrices
+    from seamag.errors import InputDataError
+    from seamag.estimators._vector import validate_attitude
+
+    sp = AttitudeSpline(np.arange(6.0), [0, 10, 20, 30, 20, 10], [0, 5, 0, -5, 0, 5], [0, 90, 180, 270, 0, 90])
+    c = sp.matrices(np.linspace(0, 5, 40))
+    assert isinstance(c, RotationMatrices)
+    np.testing.assert_allclose(np.einsum("nki,nkj->nij", c, c), np.broadcast_to(np.eye(3), (40, 3, 3)), atol=1e-12)
+    assert validate_attitude(c, 40) is not c and np.shares_memory(validate_attitude(c, 40), c)
+    scaled = c * 1.1
+    assert type(scaled) is np.ndarray
+    with pytest.raises(InputDataError, match="proper rotations"):
+        validate_attitude(scaled, 40)

@@ -1,6 +1,7 @@
 """The one residual/Jacobian module every estimator uses."""
 
 import numpy as np
+import pytest
 
 from seamag.estimators._objective import ScalarProblem, pack, unpack
 
@@ -62,3 +63,31 @@ def test_weights_enter_cost():
     pw = ScalarProblem(p.b * p.scale, 36000.0, w)
     theta = p.from_data_units(np.eye(3), [0, 0, 0])
     np.testing.assert_allclose(pw.cost(theta), np.sum(p.residual(theta)[:10] ** 2), rtol=1e-12)
+
+
+def test_vector_information_closed_form_matches_the_jacobian():
+    """VectorProblem.information's closed form for (matrix, offset) equals JᵀΛJ of residual_jacobian."""
+    from seamag._attitude import body_to_ned
+    from seamag.estimators._objective import VectorProblem
+
+    rng = np.random.default_rng(7)
+    n = 400
+    b = rng.normal(size=(n, 3)) * 4e4
+    c_nb = body_to_ned(*rng.uniform(-170, 170, size=(3, n)))
+    prob = VectorProblem(b, c_nb)
+    w = np.eye(3) + rng.normal(size=(3, 3)) * 0.05
+    h, m, a = rng.normal(size=3) * 300, np.array([2e4, 1e3, 4e4]), np.array([1.0, 2.0, 3.0])
+    for sample_w in (None, rng.uniform(0.5, 2.0, n)):
+        gram, rss = prob.information(w, h, m, component_weights=a, weights=sample_w)
+        res, jac = prob.residual_jacobian(w, h, m)
+        row_w = np.tile(a, n) * (1.0 if sample_w is None else np.repeat(sample_w, 3))
+        np.testing.assert_allclose(gram, (jac * row_w[:, None]).T @ jac, rtol=1e-12, atol=1e-9 * np.abs(gram).max())
+        assert rss == pytest.approx(float(res @ (row_w * res)), rel=1e-12)
+        # other blocks take the Jacobian's route, with the same weights
+        g_rot, _ = prob.information(w, h, m, ("rotation", "offset"), component_weights=a, weights=sample_w)
+        res, jac = prob.residual_jacobian(w, h, m, ("rotation", "offset"))
+        np.testing.assert_allclose(g_rot, (jac * row_w[:, None]).T @ jac, rtol=1e-12)
+    # the cached body-frame reference is read-only and follows the field
+    y = prob.reference_body(m)
+    assert not y.flags.writeable
+    np.testing.assert_allclose(prob.reference_body(2 * m), 2 * y)

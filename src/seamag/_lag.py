@@ -17,10 +17,12 @@ The lag is estimated in three steps:
    ``S(τ)`` at whole samples and pull ``τ`` towards them), which also gives ``dy/dτ = −ẏ`` and
    ``d²y/dτ² = ÿ`` in closed form, so ``τ`` takes Newton steps on the exact
    ``S' = 2·(P⊥y)·y_τ`` and ``S'' = 2·(y_τ·P⊥y_τ + (P⊥y)·y_ττ)``: on at most
-   :data:`SEARCH_ROWS` evenly strided rows from the start to convergence, then on every row
-   (one step from there, as the two minima are within the strided σ).
-3. **σ** — from the curvature of the profile, ``σ_τ² = 2·σ̂²/S''(τ̂)`` with ``σ̂²`` the residual
-   variance per component: the profile likelihood's (W and c profiled out) linearised variance.
+   :data:`SEARCH_ROWS` evenly strided rows from the start to convergence, then one Gauss–Newton
+   step on every row (the two minima are within the strided σ, where ``S`` is quadratic to
+   rounding; first derivatives only, ``S'' ≈ 2·y_τ·P⊥y_τ``).
+3. **σ** — from the curvature of the profile on every row, ``σ_τ² = 2·σ̂²/S''(τ̂)`` with ``σ̂²``
+   the residual variance per component: the profile likelihood's (W and c profiled out)
+   linearised (Gauss–Newton) variance.
 
 Rows whose ``t − τ`` would fall outside the attitude record for any lag in the search window
 are left out (a few at each end).
@@ -163,6 +165,24 @@ def _stride(keep: NDArray[np.bool_], rows: int) -> NDArray[np.bool_]:
     return out
 
 
+def _orthonormal_basis(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An orthonormal basis ``Q`` (n, p) of the columns of ``x``: Cholesky QR twice, else Householder.
+
+    Two passes of ``Q = X·L⁻ᵀ`` with ``LLᵀ = XᵀX`` are orthonormal to rounding for any ``x`` with a
+    condition number below ~10⁶ (the profile's columns, scaled to O(1), are far inside) and take a
+    third of ``numpy.linalg.qr``'s time; an ill-conditioned ``x`` falls back to Householder QR.
+    """
+    try:
+        q = x
+        for _ in range(2):
+            q = q @ np.linalg.inv(np.linalg.cholesky(q.T @ q)).T
+        if np.all(np.isfinite(q)) and np.max(np.abs(q.T @ q - np.eye(q.shape[1]))) < 1e-10:
+            return q
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.qr(x)[0]
+
+
 class _Profile:
     """``S(τ)``: the linear vector fit's residual sum of squares with the attitude at ``t − τ``.
 
@@ -183,8 +203,7 @@ class _Profile:
         if extra is not None:
             x[:, 4:] = extra / np.maximum(np.abs(extra).max(axis=0), 1e-300)
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float)[keep])
-        q, _ = np.linalg.qr(x if self.sw is None else x * self.sw[:, None])
-        self.q = q
+        self.q = _orthonormal_basis(x if self.sw is None else x * self.sw[:, None])
         self.x = x
         self.n = int(keep.sum())
 
@@ -221,14 +240,19 @@ class _Profile:
         proj = y @ self.q
         return np.sum(y * y, axis=(0, 2)) - np.sum(proj * proj, axis=(0, 2))
 
-    def newton(self, lag: float) -> tuple[float, float, float]:
-        """``S(τ)``, ``S'(τ)`` and ``S''(τ)`` in closed form (see the module's docstring)."""
-        y, d1, d2 = self.reference(lag, 2)
+    def newton(self, lag: float, exact: bool = True) -> tuple[float, float, float]:
+        """``S(τ)``, ``S'(τ)`` and ``S''(τ)`` in closed form (see the module's docstring).
+
+        ``exact=False``: the Gauss–Newton curvature ``2·y_τ·P⊥y_τ`` (no ``(P⊥y)·y_ττ`` term, which
+        vanishes at the minimum but for noise; half the cost).
+        """
+        ref = self.reference(lag, 2 if exact else 1)
+        y, d1 = ref[0], ref[1]
         r = self._residual(y)
         pd1 = d1 @ self.q
         s = float(np.sum(r * r))
         g = 2.0 * float(np.sum(r * d1))
-        h = 2.0 * (float(np.sum(d1 * d1) - np.sum(pd1 * pd1)) + float(np.sum(r * d2)))
+        h = 2.0 * (float(np.sum(d1 * d1) - np.sum(pd1 * pd1)) + (float(np.sum(r * ref[2])) if exact else 0.0))
         return s, g, h
 
     def corrected(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -258,15 +282,9 @@ def _xcorr_start(profile: _Profile, max_lag: float, dt: float) -> float:
     size = a.shape[1]
     half = min(int(math.floor(max_lag / dt)), size - 1)
     # Σ_k correlate(a_k, c_k) at lag L: Σ_i a_k[i + L]·c_k[i] for |L| ≤ half.
-    if half <= DIRECT_LAGS:  # a few lags: dot products
-        total = np.array(
-            [
-                sum(float(a[k, lag:] @ c[k, : size - lag]) for k in range(3))
-                if lag >= 0
-                else sum(float(a[k, : size + lag] @ c[k, -lag:]) for k in range(3))
-                for lag in range(-half, half + 1)
-            ]
-        )
+    if half <= DIRECT_LAGS:  # a few lags: direct sums, over the rows that every lag has
+        inner = c[:, half : size - half]
+        total = sum(np.correlate(a[k], inner[k], mode="valid") for k in range(3))
     else:  # one inverse transform for the three, padded so the circular correlation does not wrap
         from scipy.fft import irfft, next_fast_len, rfft
 
@@ -406,7 +424,11 @@ def estimate_lag(
             best = float(grid[int(np.argmin([search.cost(g) for g in grid]))])
             tau, s_min, curvature = _newton(search, best, dt, max_lag_s, 1e-3 * dt)
         if search is not profile:  # the two minima are within the strided σ: one step on every row
-            tau, s_min, curvature = _newton(profile, tau, dt, max_lag_s, 0.05 * dt)
+            s_min, grad, curvature = profile.newton(tau, exact=False)
+            if curvature > 0:
+                step = float(np.clip(-grad / curvature, -dt, dt))
+                tau = float(np.clip(tau + step, -max_lag_s, max_lag_s))
+                s_min -= 0.5 * grad * grad / curvature
         sigma2 = s_min / dof
         std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
         if not std < 0.1 * dt:

@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "AttitudeSpline",
+    "RotationMatrices",
     "quaternions_from_attitude",
     "rotations_from_attitude",
     "attitude_from_rotations",
@@ -84,6 +85,17 @@ def quaternions_from_attitude(roll: ArrayLike, pitch: ArrayLike, heading: ArrayL
     return q
 
 
+class RotationMatrices(np.ndarray):
+    """``C_nb`` matrices (n, 3, 3) that seamag built from unit quaternions: proper rotations to rounding.
+
+    :func:`seamag.estimators._vector.validate_attitude` takes them as they are (checking a user's
+    matrices costs 3 ms per 36 000); any arithmetic on them gives a plain array again.
+    """
+
+    def __array_wrap__(self, obj, context=None, return_scalar=False):  # results of ufuncs are plain arrays
+        return np.asarray(obj) if not return_scalar else obj[()]
+
+
 def _cross(a, b):
     """Cross product of two 3-vectors given as sequences of components (arrays or scalars)."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
@@ -136,9 +148,9 @@ class AttitudeSpline:
         if times.size == 3:  # one interior knot: LAPACK's tridiagonal solver wants a sub-diagonal
             curv[:, 1] = 6.0 * (slope[:, 1] - slope[:, 0]) / (2.0 * (h[0] + h[1]))
         elif times.size > 3:
-            sub = h[1:-1].copy()
+            # symmetric, positive definite (diagonally dominant): LAPACK's ptsv, no pivoting (30 % faster than gtsv)
             rhs = 6.0 * np.diff(slope, axis=1)
-            _, _, _, sol, info = lapack.dgtsv(sub, 2.0 * (h[:-1] + h[1:]), sub.copy(), rhs.T, overwrite_b=True)
+            _, _, sol, info = lapack.dptsv(2.0 * (h[:-1] + h[1:]), h[1:-1], rhs.T, overwrite_b=True)
             if info != 0:  # pragma: no cover - the system is diagonally dominant
                 raise ValueError(f"AttitudeSpline: tridiagonal solve failed (LAPACK info {info})")
             curv[:, 1:-1] = sol.T
@@ -242,10 +254,13 @@ class AttitudeSpline:
         xx, yy, zz, xy, xz, yz, wx, wy, wz = (
             f * a * b for a, b in ((x, x), (y, y), (z, z), (x, y), (x, z), (y, z), (w, x), (w, y), (w, z))
         )
-        c = np.stack(
-            [1 - yy - zz, xy - wz, xz + wy, xy + wz, 1 - xx - zz, yz - wx, xz - wy, yz + wx, 1 - xx - yy], axis=1
-        )
-        return c.reshape(-1, 3, 3)
+        c = np.empty((w.size, 3, 3))
+        for (i, j), v in zip(
+            ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)),
+            (1 - yy - zz, xy - wz, xz + wy, xy + wz, 1 - xx - zz, yz - wx, xz - wy, yz + wx, 1 - xx - yy),
+        ):
+            c[:, i, j] = v
+        return c.view(RotationMatrices)
 
     def attitude(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Roll, pitch, heading (degrees) at times ``t``; heading in ``[0, 360)``, roll in ``[−180, 180)``."""

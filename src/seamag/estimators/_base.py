@@ -103,15 +103,16 @@ def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.flo
         raise InputDataError(f"{name}: cannot be read as numbers ({exc})") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputDataError(f"{name}: expected an (n, 3) array of x, y, z readings, got shape {arr.shape}")
-    bad = ~np.all(np.isfinite(arr), axis=1)
-    if bad.any():
+    if not np.isfinite(arr).all():  # the rows only when there are any (the common case costs 0.1 ms)
+        bad = ~np.all(np.isfinite(arr), axis=1)
         rows = np.flatnonzero(bad)[:5] + 1
         raise InputDataError(
             f"{name}: {int(bad.sum())} rows hold NaN or inf (first rows {', '.join(map(str, rows))}); "
             "remove them before calibrating"
         )
-    big = np.flatnonzero(np.any(np.abs(arr) > MAX_READING, axis=1))
-    if big.size:
+    scale = float(np.max(np.abs(arr), initial=0.0))
+    if scale > MAX_READING:
+        big = np.flatnonzero(np.any(np.abs(arr) > MAX_READING, axis=1))
         raise InputDataError(
             f"{name}: {big.size} rows hold values beyond ±{MAX_READING:.0e} (first: row {big[0] + 1}, "
             f"{np.max(np.abs(arr[big[0]])):.3g}), larger than any field in any unit — their squares overflow; "
@@ -123,7 +124,6 @@ def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.flo
             f"record at least {FEW_SAMPLES} (a full turn or more)"
         )
     spread = np.ptp(arr, axis=0)
-    scale = np.max(np.abs(arr))
     if np.all(spread <= 1e-9 * max(scale, 1e-300)):
         raise InputDataError(f"{name}: the readings are constant: the vehicle did not turn; nothing to calibrate")
     spread = _principal_spread(arr)

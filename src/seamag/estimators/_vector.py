@@ -51,8 +51,9 @@ from scipy.spatial.transform import Rotation
 
 from .._attitude import body_to_ned
 from .._calibration import Calibration
-from .._identifiability import analyse_gram, analyse_information
+from .._identifiability import analyse_gram
 from .._model import decompose_correction
+from .._sync import RotationMatrices
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
 from ._base import (
     ANCHOR_SCALE,
@@ -107,6 +108,8 @@ def validate_attitude(attitude: ArrayLike, n: int) -> NDArray[np.float64]:
     )
     if attitude is None:
         raise need
+    if isinstance(attitude, RotationMatrices) and attitude.shape == (n, 3, 3):  # seamag's own, proper by construction
+        return np.asarray(attitude)
     try:
         att = np.asarray(attitude, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -118,8 +121,8 @@ def validate_attitude(attitude: ArrayLike, n: int) -> NDArray[np.float64]:
             f"attitude: expected ({n}, 3) roll, pitch, heading in degrees (or ({n}, 3, 3) matrices), "
             f"got shape {att.shape}"
         )
-    bad = ~np.all(np.isfinite(att.reshape(n, -1)), axis=1)
-    if bad.any():
+    if not np.isfinite(att).all():
+        bad = ~np.all(np.isfinite(att.reshape(n, -1)), axis=1)
         rows = np.flatnonzero(bad)[:5] + 1
         raise InputDataError(
             f"attitude: {int(bad.sum())} rows hold NaN or inf (first rows {', '.join(map(str, rows))}); "
@@ -759,29 +762,27 @@ class VectorCalibrator:
         else:
             blocks = ("rotation",) + (("field",) if estimate else ())
         names = VectorProblem.parameter_names(blocks)
-        res, jac = problem.residual_jacobian(w, h, m, blocks)
         # Per-component residual variance (rows 3i+j): σ_j² (JᵀJ)⁻¹ per component, as weights.
         comp_var = np.maximum(
             np.average(comp_after**2, axis=0, weights=fit_weights) * problem.n / max(problem.n - len(names) / 3, 1),
             1e-300,
         )
-        row_w = np.tile(1.0 / comp_var, problem.n)
-        if fit_weights is not None:
-            row_w = row_w * np.repeat(fit_weights, 3)
+        full_gram, rss = problem.information(w, h, m, blocks, component_weights=1.0 / comp_var, weights=fit_weights)
+        n_rows = 3 * problem.n
         gauge = None
         if mode_kind == "free" and estimate:
             gauge = np.zeros((len(names), len(names) - 1))
             gauge[:12, :12] = np.eye(12)
             gauge[12:, 12:] = _tangent(m)
             names_fit = names[:12] + ("m_perp_1", "m_perp_2")
-            info = analyse_information(jac @ gauge, res, names_fit, weights=row_w)
+            info = analyse_gram(gauge.T @ full_gram @ gauge, rss, n_rows, names_fit)
             finite = np.isfinite(np.diag(info.covariance))
             cov = gauge @ np.where(np.isfinite(info.covariance), info.covariance, 0.0) @ gauge.T
             bad = np.any(np.abs(gauge[:, ~finite]) > 1e-12, axis=1)
             cov[bad, :] = np.inf
             cov[:, bad] = np.inf
         else:
-            info = analyse_information(jac, res, names, weights=row_w)
+            info = analyse_gram(full_gram, rss, n_rows, names)
             cov = info.covariance
             axis = run["extra"].get("anchored_axis")
             if axis is not None:
@@ -789,7 +790,7 @@ class VectorCalibrator:
                 # The noise's own spread of B·n shows as information along the anchored directions: remove
                 # it (Schur complement on those directions), then the anchor's prior is all that is known there.
                 ax = np.asarray(axis)
-                gram = (jac * row_w[:, None]).T @ jac / info.sigma**2
+                gram = full_gram / info.sigma**2
                 t_bar = float(np.average(arr @ ax, weights=fit_weights))
                 w_inv = np.linalg.inv(w)
                 vdir = np.zeros((len(names), 3))
@@ -800,7 +801,7 @@ class VectorCalibrator:
                 gram = gram - gv @ np.linalg.pinv(vdir.T @ gv) @ gv.T
                 prior = np.zeros_like(gram)
                 prior[:9, :9] = _anchor_precision(w, ax)
-                post = analyse_gram(gram + prior, float(len(res) - len(names)), len(res), names)
+                post = analyse_gram(gram + prior, float(n_rows - len(names)), n_rows, names)
                 cov = post.covariance
         std = np.sqrt(np.diag(cov))
         by_name = dict(zip(names, std))
