@@ -93,7 +93,8 @@ def _check_table(out, sim, *, att_tol=1e-6, mag_tol=1e-6, current=True):
 # --------------------------------------------------------------------------------------------------
 
 _DF_STRUCT = {"B": "B", "h": "h", "H": "H", "f": "f", "N": "16s", "Q": "Q", "c": "h", "C": "H", "I": "I"}
-_DF_MULT = {"c": 100.0, "C": 100.0}
+_DF_STRUCT.update({"L": "i", "e": "i"})  # L: int32 × 1e-7 (degrees), e: int32 × 0.01 (metres)
+_DF_MULT = {"c": 100.0, "C": 100.0, "L": 1e7, "e": 100.0}
 
 
 class DataFlashWriter:
@@ -145,7 +146,21 @@ def _ardupilot_calibrate(raw_mg, current_a, ofs):
     return (_SCALE * (raw_mg + ofs)) @ m.T + mot, mot
 
 
-def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None):
+GPS_EVERY = 10  # 5 Hz GPS
+GPS_EPOCH = np.datetime64("1980-01-06T00:00:00", "ns")
+
+
+def _gps_week_ms(utc):
+    """GPS week and milliseconds of week of UTC times after 2017 (GPS − UTC = 18 s)."""
+    gps_ms = (utc + np.timedelta64(18, "s") - GPS_EPOCH).astype("timedelta64[ms]").astype(np.int64)
+    return gps_ms // 604_800_000, gps_ms % 604_800_000
+
+
+def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None, gps_fix_from=None, second_compass=False):
+    """``gps_fix_from`` (s): also log ``GPS`` at 5 Hz from the record's track, with a 3-D fix from then on.
+
+    ``second_compass``: also ``MAG`` instance 1 at 5 Hz, 20 ms after instance 0, uncalibrated (raw × 1.01).
+    """
     t, raw, att, bat, m = _parts(sim)
     tm = t[m]
     cur_at_mag = np.interp(tm, t[::BAT_EVERY], bat[::BAT_EVERY])
@@ -163,6 +178,10 @@ def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None):
         w.define("ATT", "QccccCCffB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF")
         w.define("BAT", "QBfffffcfBBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H,SH")
         w.define("RCOU", "Q" + "H" * 14, "TimeUS," + ",".join(f"C{k}" for k in range(1, 15)))
+        if gps_fix_from is not None:  # ArduPilot 4.x AP_GPS::Write_GPS
+            w.define("GPS", "QBBIHBcLLeffffB", "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U")
+            utc = np.datetime64(sim.truth["start"], "ns") + np.round(t * 1e9).astype("timedelta64[ns]")
+            week, ms = _gps_week_ms(utc)
         params = {
             "COMPASS_OFS_X": _OFS[0],
             "COMPASS_OFS_Y": _OFS[1],
@@ -189,6 +208,13 @@ def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None):
                 w.write("PARM", us[i] - 1, "COMPASS_OFS_X", _OFS[0] + 50.0, 0.0)
                 changed = True
             w.write("ATT", us[i], 0, att[i, 0], 0, att[i, 1], 0, att[i, 2], 0, 0, 0)
+            if gps_fix_from is not None and i % GPS_EVERY == 0:
+                c = sim.columns
+                fix = t[i] >= gps_fix_from
+                alt = -c["depth"][i]  # ArduPilot's Alt: metres above mean sea level
+                where = [c["lat"][i], c["lon"][i], alt] if fix else [0, 0, 0]
+                when = [ms[i], week[i]] if fix else [0, 0]
+                w.write("GPS", us[i] + 150, 0, 3 if fix else 1, *when, 12, 0.8, *where, 0, 0, 0, 0, 1)
             if i % BAT_EVERY == 0:
                 w.write("BAT", us[i], 0, 15.8, 15.9, bat[i], 0, 0, 25.0, 0.01, 80, 0, 0)
                 j_bat += 1
@@ -196,6 +222,8 @@ def _write_dataflash(path, sim, *, modern=True, ofs_change_at=None):
                 lg = np.round(logged[j_mag])
                 if modern:
                     w.write("MAG", us[i], 0, *lg, *ofs[j_mag], *np.round(mot[j_mag]), 1, 0)
+                    if second_compass and i % (2 * MAG_EVERY) == 0:
+                        w.write("MAG", us[i] + 20_000, 1, *np.round(raw[i] * 1.01 / 100.0), 0, 0, 0, 0, 0, 0, 1, 0)
                 else:
                     w.write("MAG", us[i], *lg, 1, 0)
                 pwm = [1500 + 10 * sim.columns[f"current_{k}"][i] for k in range(1, 5)] + [1500] * 10
@@ -243,7 +271,7 @@ def test_dataflash_compass_choice_and_bad_files(tmp_path, sim, capsys):
 # PX4 ULog
 # --------------------------------------------------------------------------------------------------
 
-_UL_TYPES = {"uint64_t": "Q", "uint32_t": "I", "float": "f", "uint8_t": "B"}
+_UL_TYPES = {"uint64_t": "Q", "uint32_t": "I", "float": "f", "uint8_t": "B", "int32_t": "i"}
 
 
 class ULogWriter:
@@ -278,7 +306,8 @@ class ULogWriter:
         self._msg(b"D", struct.pack("<H", self.ids[(name, multi_id)]) + struct.pack(fmt, *flat))
 
 
-def _write_ulog(path, sim):
+def _write_ulog(path, sim, *, gps=False):
+    """``gps``: also ``vehicle_gps_position`` at 5 Hz from the record's track (PX4's fields and units)."""
     from scipy.spatial.transform import Rotation
 
     t, raw, att, bat, m = _parts(sim)
@@ -302,7 +331,17 @@ def _write_ulog(path, sim):
         w.format("vehicle_attitude", [("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[4]", "q")])
         w.format("battery_status", [("uint64_t", "timestamp"), ("float", "voltage_v"), ("float", "current_a")])
         w.format("actuator_outputs", [("uint64_t", "timestamp"), ("uint32_t", "noutputs"), ("float[16]", "output")])
-        for name in ("sensor_mag", "vehicle_attitude", "battery_status", "actuator_outputs"):
+        topics = ["sensor_mag", "vehicle_attitude", "battery_status", "actuator_outputs"]
+        if gps:
+            w.format(
+                "vehicle_gps_position",
+                [("uint64_t", "timestamp"), ("uint64_t", "time_utc_usec"), ("int32_t", "lat"), ("int32_t", "lon"),
+                 ("int32_t", "alt"), ("int32_t", "alt_ellipsoid"), ("uint8_t", "fix_type")],
+            )  # fmt: skip
+            topics.append("vehicle_gps_position")
+            c = sim.columns
+            utc0_us = int(np.datetime64(sim.truth["start"], "us").astype(np.int64))
+        for name in topics:
             w.subscribe(name)
         for i in range(t.size):
             # published 2 ms after sampling: the reader must use timestamp_sample
@@ -314,6 +353,10 @@ def _write_ulog(path, sim):
                 w.data("sensor_mag", [us[i] + 2000, us[i], 1, *g, 20.0 - 0.01 * t[i], 0])
                 out = [1500 + 10 * sim.columns[f"current_{k}"][i] for k in range(1, 5)] + [900.0] * 12
                 w.data("actuator_outputs", [us[i], 4, out])
+            if gps and i % GPS_EVERY == 0:
+                alt_mm = int(round(-c["depth"][i] * 1000))  # the track's depth is below the ellipsoid here
+                row = [us[i] + 100, utc0_us + int(round(t[i] * 1e6)), int(round(c["lat"][i] * 1e7))]
+                w.data("vehicle_gps_position", row + [int(round(c["lon"][i] * 1e7)), alt_mm - 40_000, alt_mm, 3])
 
 
 def test_ulog_round_trip(tmp_path, sim, capsys):
@@ -341,7 +384,7 @@ def test_ulog_round_trip(tmp_path, sim, capsys):
 # --------------------------------------------------------------------------------------------------
 
 
-def _write_rosbag(path, sim, *, frames="enu", two_mags=False):
+def _write_rosbag(path, sim, *, frames="enu", two_mags=False, gps=False):
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
     from scipy.spatial.transform import Rotation
@@ -358,7 +401,7 @@ def _write_rosbag(path, sim, *, frames="enu", two_mags=False):
     else:
         rot, b = c_nb, raw
     q = rot.as_quat()
-    t0 = 1_714_564_800_000_000_000  # 2024-05-01T12:00:00Z, ns
+    t0 = int(np.datetime64(sim.truth["start"], "ns").astype(np.int64)) if gps else 1_714_564_800_000_000_000
     ns = t0 + np.round(t * 1e9).astype(np.int64)
     zero3 = np.zeros(9)
 
@@ -376,6 +419,7 @@ def _write_rosbag(path, sim, *, frames="enu", two_mags=False):
         c_imu = w.add_connection("/imu/data", "sensor_msgs/msg/Imu", typestore=ts)
         c_bat = w.add_connection("/battery", "sensor_msgs/msg/BatteryState", typestore=ts)
         c_mag2 = w.add_connection("/mag2", "sensor_msgs/msg/MagneticField", typestore=ts) if two_mags else None
+        c_fix = w.add_connection("/fix", "sensor_msgs/msg/NavSatFix", typestore=ts) if gps else None
         for i in range(t.size):
             recv = int(ns[i] + 3_000_000)  # received 3 ms after the stamp
             imu = T["sensor_msgs/msg/Imu"](
@@ -416,6 +460,18 @@ def _write_rosbag(path, sim, *, frames="enu", two_mags=False):
                 w.write(c_mag, recv, raw_msg)
                 if c_mag2 is not None:
                     w.write(c_mag2, recv, raw_msg)
+            if c_fix is not None and i % GPS_EVERY == 0:
+                c = sim.columns
+                fix = T["sensor_msgs/msg/NavSatFix"](
+                    header=header(ns[i]),
+                    status=T["sensor_msgs/msg/NavSatStatus"](status=0 if i > 0 else -1, service=1),
+                    latitude=float(c["lat"][i]),
+                    longitude=float(c["lon"][i]),
+                    altitude=float(-c["depth"][i]),  # NavSatFix: metres above the WGS84 ellipsoid
+                    position_covariance=zero3,
+                    position_covariance_type=0,
+                )
+                w.write(c_fix, recv, ts.serialize_cdr(fix, "sensor_msgs/msg/NavSatFix"))
 
 
 @pytest.mark.parametrize("frames", ["enu", "ned"])
@@ -703,3 +759,251 @@ def test_dataflash_real_ardusub_log(tmp_path, capsys):
             survey.attitude[:, 0], np.interp(t, atts[:, 0], atts[:, 1]) + np.rad2deg(0.026867162436246872), atol=0.02
         )
     assert main(["convert", str(src), "-o", str(tmp_path / "x.csv"), "--streams", "mag=MAG[2]"]) == 3
+
+
+# --------------------------------------------------------------------------------------------------
+# Positions from logs (GPS / GNSS), --igrf-track, --streams on calibrate, apply on a log
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sim_gps():
+    """A record on a surface track off Trondheim, 2024-05-01 12:00 UTC (after the last leap second)."""
+    from datetime import datetime
+
+    return simulate(
+        "thrusters", seed=11, duration_s=40, rate_hz=50.0, site=(63.43, 10.39, -120.0), start=datetime(2024, 5, 1, 12)
+    )
+
+
+def _track_at(sim, survey, shift_s=0.0):
+    """The simulated track (lat, lon, depth) at the survey's times, GPS at 5 Hz as the logs carry it."""
+    c = sim.columns
+    tg = c["t"][::GPS_EVERY]
+    t = (survey.time - np.datetime64(sim.truth["start"], "ns")).astype(np.int64) * 1e-9 + shift_s
+    return np.column_stack([np.interp(t, tg, c[k][::GPS_EVERY]) for k in ("lat", "lon", "depth")])
+
+
+def _calibrate_json(capsys, *args):
+    import json
+
+    code = main(["calibrate", *map(str, args), "--json"])
+    out = capsys.readouterr()
+    assert code in (0, 4), out.err
+    return json.loads(out.out)
+
+
+def test_dataflash_gps_gives_position_and_utc(tmp_path, sim_gps, capsys):
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim_gps, gps_fix_from=0.0)
+    out, err = _convert(tmp_path, src, capsys)
+    assert "GPS time minus leap seconds" in err and "above mean sea level" in err
+    survey = read_table(out)
+    # GPS week/ms minus 18 leap seconds is UTC. Each GPS row is logged 0.15 ms after its fix, so the log's
+    # clock lands 0.15 ms early: the first sample, at the record's start, is at 11:59:59.99985 UTC (a
+    # leap-second error would be whole seconds).
+    first = (survey.time[0] - np.datetime64("2024-05-01T12:00:00", "ns")).astype(np.int64) * 1e-9
+    assert abs(first + 0.00015) < 1e-6
+    assert survey.position is not None
+    want = _track_at(sim_gps, survey, shift_s=0.00015)
+    np.testing.assert_allclose(survey.position[:, :2], want[:, :2], atol=2e-7)  # int32 × 1e-7 deg
+    np.testing.assert_allclose(survey.position[:, 2], want[:, 2], atol=0.006)  # Alt in cm: depth = −Alt
+    _check_table(out, sim_gps, mag_tol=150.0, att_tol=2e-4)  # whole mG, after M⁻¹ and 1/s of the rounding
+
+
+def test_dataflash_leap_seconds_by_date():
+    from seamag.io.logs._dataflash import LEAP_TABLE_VALID_UNTIL, gps_to_utc
+
+    # 2016-12-31 23:59:59 UTC was GPS + 17 s; 2017-01-01 00:00:01 UTC is GPS + 18 s (IERS Bulletin C 52).
+    epoch = np.datetime64("1980-01-06T00:00:00", "s")
+    for utc, leap in (("2016-12-31T23:59:59", 17), ("2017-01-01T00:00:01", 18), ("2012-06-30T12:00:00", 15)):
+        gps_s = int((np.datetime64(utc, "s") - epoch).astype(np.int64)) + leap
+        got, beyond = gps_to_utc(np.array([gps_s // 604800]), np.array([(gps_s % 604800) * 1000]))
+        assert str(got[0]) == utc + ".000000000" and not beyond
+    late = np.datetime64(LEAP_TABLE_VALID_UNTIL, "s") + np.timedelta64(40, "D") - epoch
+    gps_s = int(late.astype(np.int64)) + 18
+    assert gps_to_utc(np.array([gps_s // 604800]), np.array([(gps_s % 604800) * 1000]))[1]
+
+
+def test_calibrate_dataflash_igrf_track_end_to_end(tmp_path, sim_gps, capsys):
+    """calibrate LOG --igrf-track: the IGRF along the log's GPS track at its UTC times, as on the converted CSV."""
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim_gps, gps_fix_from=0.0)
+    out, _ = _convert(tmp_path, src, capsys)
+    a = _calibrate_json(capsys, src, "--igrf-track")
+    b = _calibrate_json(capsys, out, "--igrf-track")
+    assert a["reference"]["kind"] == b["reference"]["kind"] == "igrf-track"
+    assert a["reference"]["total"] == b["reference"]["total"]
+    # The simulated field is the IGRF along the same track and times.
+    assert abs(a["reference"]["total"] - sim_gps.truth["total_field_mean"]) < 0.01
+    np.testing.assert_allclose(a["matrix"], b["matrix"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["offset"], b["offset"], rtol=0, atol=1e-9)
+    # Without its GPS (gps=none) the log has no position: --igrf-track says what is missing (exit 2).
+    assert main(["calibrate", str(src), "--igrf-track", "--streams", "gps=none"]) == 2
+    assert "--igrf-track needs a position" in capsys.readouterr().err
+
+
+def test_partial_gps_fix_leaves_position_out_unless_trimmed(tmp_path, sim_gps, capsys):
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim_gps, gps_fix_from=10.0)  # no fix for the first 10 s
+    out, err = _convert(tmp_path, src, capsys)
+    assert "no lat, lon, depth columns" in err and "position=trim" in err
+    full = read_table(out)
+    assert full.position is None and full.time is not None  # UTC from the later fixes still
+    assert main(["calibrate", str(src), "--igrf-track"]) == 2
+    assert "position=trim" in capsys.readouterr().err
+    out2, err2 = _convert(tmp_path, src, capsys, "--streams", "position=trim", "--overwrite")
+    trimmed = read_table(out2)
+    t0 = (trimmed.time[0] - np.datetime64("2024-05-01T12:00:00", "ns")).astype(np.int64) * 1e-9
+    # the first fix is at 10 s; its position is held for one gap length (10 fix intervals = 2 s) before it
+    assert 7.9 < t0 < 8.1 and trimmed.n < full.n
+    np.testing.assert_allclose(trimmed.position[:, 0], _track_at(sim_gps, trimmed)[:, 0], atol=2e-7)
+    a = _calibrate_json(capsys, src, "--igrf-track", "--streams", "position=trim")
+    assert a["n_samples"] == trimmed.n
+    assert main(["convert", str(src), "-o", str(tmp_path / "x.csv"), "--streams", "position=keep"]) == 2
+
+
+def test_ulog_gps_gives_position_and_utc(tmp_path, sim_gps, capsys):
+    pytest.importorskip("pyulog", reason="pyulog (the logs extra) reads PX4 logs")
+    src = tmp_path / "flight.ulg"
+    _write_ulog(src, sim_gps, gps=True)
+    out, err = _convert(tmp_path, src, capsys)
+    assert "above the WGS84 ellipsoid" in err  # alt_ellipsoid preferred to alt (MSL, 40 m off here)
+    survey = read_table(out)
+    first = (survey.time[0] - np.datetime64("2024-05-01T12:00:00", "ns")).astype(np.int64) * 1e-9
+    assert abs(first + 0.0001) < 1e-6  # the record's start, less the 0.1 ms the GPS rows are published late
+    want = _track_at(sim_gps, survey, shift_s=0.0001)
+    np.testing.assert_allclose(survey.position[:, :2], want[:, :2], atol=2e-7)
+    np.testing.assert_allclose(survey.position[:, 2], want[:, 2], atol=0.002)
+    a = _calibrate_json(capsys, src, "--igrf-track")
+    assert abs(a["reference"]["total"] - sim_gps.truth["total_field_mean"]) < 0.01
+
+
+def test_ulog_real_px4_log_position_and_utc(tmp_path, capsys):
+    """Real data: the Cube Orange sample log's vehicle_gps_position (Trondheim, 2021-04-21)."""
+    pyulog = pytest.importorskip("pyulog", reason="pyulog (the logs extra) reads PX4 logs")
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "pyulog_sample_log_small" / "sample_log_small.ulg"
+    out, _ = _convert(tmp_path, src, capsys)
+    survey = read_table(out)
+    ul = pyulog.ULog(str(src), ["vehicle_gps_position", "sensor_mag"])
+    gps = next(d for d in ul.data_list if d.name == "vehicle_gps_position").data
+    mag = next(d for d in ul.data_list if d.name == "sensor_mag" and d.multi_id == 0).data
+    boot_us = np.median(gps["time_utc_usec"].astype(np.int64) - gps["timestamp"].astype(np.int64))
+    want = (mag["timestamp_sample"].astype(np.int64) + boot_us).astype("datetime64[us]")
+    assert np.all(np.abs((survey.time - want).astype("timedelta64[ns]").astype(np.int64)) < 1000)
+    assert str(survey.time[0]).startswith("2021-04-21T06:30:59")
+    t = mag["timestamp_sample"] * 1e-6
+    tg = gps["timestamp"] * 1e-6
+    np.testing.assert_allclose(survey.position[:, 0], np.interp(t, tg, gps["lat"] * 1e-7), atol=1e-9)
+    np.testing.assert_allclose(survey.position[:, 2], -np.interp(t, tg, gps["alt_ellipsoid"] * 1e-3), atol=1e-6)
+
+
+def test_rosbag_folder_through_calibrate_with_navsatfix(tmp_path, sim_gps, capsys):
+    pytest.importorskip("rosbags", reason="rosbags (the logs extra) reads ROS bags")
+    bag = tmp_path / "bag"
+    _write_rosbag(bag, sim_gps, gps=True)
+    out, err = _convert(tmp_path, bag, capsys)
+    assert "/fix" in err and "ellipsoid" in err
+    survey = read_table(out)
+    # The first NavSatFix is no fix (status -1): the first good one (0.2 s) is held for the two samples before it.
+    want = _track_at(sim_gps, survey)
+    np.testing.assert_allclose(survey.position[2:], want[2:], atol=1e-9)
+    np.testing.assert_allclose(survey.position[:2], np.tile(want[2], (2, 1)), atol=1e-9)
+    db3 = next(bag.glob("*.db3"))
+    results = [_calibrate_json(capsys, p, "--igrf-track") for p in (bag, db3, out)]
+    for r in results[1:]:
+        np.testing.assert_allclose(r["matrix"], results[0]["matrix"], rtol=0, atol=1e-12)
+        assert r["reference"]["total"] == results[0]["reference"]["total"]
+    assert abs(results[0]["reference"]["total"] - sim_gps.truth["total_field_mean"]) < 0.01
+    # a folder that is not a bag is a usage error, not a crash
+    (tmp_path / "empty").mkdir()
+    assert main(["calibrate", str(tmp_path / "empty"), "--reference", "50000"]) == 2
+    assert "folder" in capsys.readouterr().err
+
+
+def test_hdf5_position_from_altitude(tmp_path, sim_gps, capsys):
+    h5py = pytest.importorskip("h5py", reason="h5py (the logs extra) reads HDF5")
+    t, raw, att, bat, m = _parts(sim_gps)
+    c = sim_gps.columns
+    src = tmp_path / "dive.h5"
+    with h5py.File(src, "w") as f:
+        f["mag/time"] = t[m]
+        f["mag/field"] = raw[m]
+        f["mag/field"].attrs["units"] = "nT"
+        for k in ("roll", "pitch", "heading"):
+            f[f"nav/{k}"] = c[k]
+        f["nav/t"] = t
+        f["gps/time"] = t[::GPS_EVERY]
+        f["gps/latitude"] = c["lat"][::GPS_EVERY]
+        f["gps/longitude"] = c["lon"][::GPS_EVERY]
+        f["gps/altitude"] = -c["depth"][::GPS_EVERY]
+        f["gps/altitude"].attrs["units"] = "m"
+    out, err = _convert(tmp_path, src, capsys)
+    assert "depth = -altitude" in err
+    cols = read_table(out)
+    assert cols.position is not None
+    tm = t[m][: cols.n]
+    for k, name in enumerate(("lat", "lon", "depth")):
+        np.testing.assert_allclose(cols.position[:, k], np.interp(tm, t[::GPS_EVERY], c[name][::GPS_EVERY]), atol=1e-9)
+    header = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")][0].split(",")
+    assert "altitude" not in header and "latitude" not in header  # used as the position, not as states
+
+
+def _vector_reference(sim):
+    # The vector method: the scalar fit with state terms on this short record reaches a crash in the anchor
+    # (estimators/_base.py _anchor: shapes (9,9) and (12,12)), reported to the lead, not this file's to fix.
+    return ["--method", "vector", "--field-ned", ",".join(f"{v:.6f}" for v in sim.truth["field_ned_mean"])]
+
+
+def test_calibrate_streams_picks_the_compass_and_its_state_rows(tmp_path, sim, capsys):
+    """--streams on calibrate: the compass chosen, and the --state column read on that compass's rows."""
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim, second_compass=True)
+    out, _ = _convert(tmp_path, src, capsys, "--streams", "mag=MAG[1]")
+    assert read_table(out).n < read_table(_convert(tmp_path, src, capsys, "--overwrite")[0]).n
+    out, _ = _convert(tmp_path, src, capsys, "--streams", "mag=MAG[1]", "--overwrite")
+    ref = [*_vector_reference(sim), "--state", "bat_current_A"]
+    a = _calibrate_json(capsys, src, "--streams", "mag=MAG[1]", *ref)
+    b = _calibrate_json(capsys, out, *ref)
+    assert a["n_samples"] == b["n_samples"] == read_table(out).n
+    np.testing.assert_allclose(a["matrix"], b["matrix"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["offset"], b["offset"], rtol=0, atol=1e-9)
+    # --streams is for logs: on a CSV it is refused by name (exit 2)
+    assert main(["calibrate", str(out), "--reference", "50000", "--streams", "mag=MAG[1]"]) == 2
+    assert "--streams is for logs" in capsys.readouterr().err
+    assert main(["calibrate", str(src), "--reference", "50000", "--streams", "mag"]) == 2
+    capsys.readouterr()
+
+
+def test_apply_reads_a_log(tmp_path, sim, capsys):
+    """apply CAL LOG: the log read as calibrate reads it, state columns included; a missing one is named."""
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim)
+    out, _ = _convert(tmp_path, src, capsys)
+    cal = tmp_path / "cal.json"
+    state = "rcou_1,rcou_2,rcou_3,rcou_4"
+    code = main(["calibrate", str(src), *_vector_reference(sim), "--state", state, "-o", str(cal)])
+    assert code in (0, 4) and cal.exists(), capsys.readouterr().err
+    capsys.readouterr()
+    assert main(["apply", str(cal), str(src), "-o", str(tmp_path / "a.csv")]) == 0, capsys.readouterr().err
+    assert main(["apply", str(cal), str(out), "-o", str(tmp_path / "b.csv")]) == 0, capsys.readouterr().err
+    a, b = (read_table(tmp_path / n, columns={"x": "x_cal", "y": "y_cal", "z": "z_cal"}) for n in ("a.csv", "b.csv"))
+    assert a.n == b.n == read_table(out).n
+    np.testing.assert_array_equal(a.b, b.b)
+    # The state terms did something: corrected without them the field is further from constant.
+    f = np.linalg.norm(a.b, axis=1)
+    assert f.std() < 0.5 * np.linalg.norm(read_table(out).b, axis=1).std()
+    # A log without the state columns the calibration needs: one line naming them, nothing written (exit 3).
+    code = main(["apply", str(cal), str(src), "--streams", "outputs=none", "-o", str(tmp_path / "c.csv")])
+    err = capsys.readouterr().err
+    assert code == 3 and "rcou_1" in err and str(src) in err and "seamag-log-" not in err
+    assert not (tmp_path / "c.csv").exists()
+    assert main(["apply", str(cal), str(out), "--streams", "mag=MAG", "-o", str(tmp_path / "d.csv")]) == 2
+    assert "--streams is for logs" in capsys.readouterr().err

@@ -106,6 +106,7 @@ class CalibrateOptions:
     temperature_reference: float | None = None
     lag: str | None = None
     state_lag: str | None = None
+    streams: str | None = None  # logs only: ``--streams ROLE=NAME,...`` (seamag.io.logs.parse_streams)
 
     @classmethod
     def from_mapping(cls, values: dict) -> CalibrateOptions:
@@ -616,12 +617,29 @@ def reference_in_units(ref_value, ref_info: dict, units: str, where: str) -> tup
 
 
 def read_input(path: str, opts: CalibrateOptions):
-    """Read one calibration record (``--columns``, ``--units``, ``--delimiter``, ``--decimal``, ``--drop-missing``)."""
+    """Read one calibration record (``--columns``, ``--units``, ``--delimiter``, ``--decimal``, ``--drop-missing``).
+
+    A log (``docs/logs.md``; a ROS 2 bag is its folder) is read through the CSV ``seamag convert``
+    would write, with ``--streams``; ``--streams`` on any other input is a usage error.
+    """
     from .io import read_table
-    from .io.logs import detect_log_format, read_log_survey
+    from .io.logs import detect_log_format, parse_streams, read_log_survey
 
     if detect_log_format(path) is not None:  # an autopilot/robot/array log (docs/logs.md), read as its CSV
-        survey = read_log_survey(path, columns=opts.columns, units=opts.units, allow_missing=opts.drop_missing)
+        survey = read_log_survey(
+            path,
+            streams=parse_streams(opts.streams),
+            columns=opts.columns,
+            units=opts.units,
+            allow_missing=opts.drop_missing,
+        )
+    elif Path(path).is_dir():
+        raise UsageError(f"{path} is a folder, not a record file (a ROS 2 bag folder holds a metadata.yaml)")
+    elif opts.streams is not None:
+        raise UsageError(
+            f"--streams is for logs (ArduPilot .bin, PX4 .ulg, ROS bag, HDF5, NetCDF, Parquet); {path} reads as a "
+            "delimited table: name its columns with --columns instead"
+        )
     else:
         survey = read_table(
             path,
@@ -699,6 +717,14 @@ def track_reference(path: str, survey, date: str | None) -> np.ndarray:
 
     nt_per_unit(survey.units, what=f"{path}: the IGRF-14 reference (--igrf-track)")  # refuse counts, V early
     if survey.position is None:
+        from .io.logs import detect_log_format
+
+        if detect_log_format(path) is not None:
+            raise UsageError(
+                f"{path}: --igrf-track needs a position for every sample, and this log gives none (no GPS/GNSS "
+                "fixes, or fixes over only part of it: see the notes of seamag convert, or add --streams "
+                "position=trim to keep only the samples with one); else give --site LAT,LON,DEPTH_M --date"
+            )
         raise UsageError(f"{path}: --igrf-track needs lat, lon and depth columns (see --columns)")
     if survey.time is not None:
         times = survey.time

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import click
 
@@ -14,7 +15,7 @@ log = logging.getLogger("seamag")
 
 @cli.command()
 @click.argument("calibration", type=click.Path(dir_okay=False))
-@click.argument("input", type=click.Path(dir_okay=False))
+@click.argument("input", type=click.Path())
 @click.option(
     "-o",
     "--output",
@@ -34,11 +35,18 @@ log = logging.getLogger("seamag")
     "Piecewise-time (segmented): 'representative' applies its best whole-record segment to other data; "
     "default: each row of the segmented record by its time ('by-time' for a copy under another name).",
 )
+@click.option(
+    "--streams",
+    default=None,
+    metavar="ROLE=NAME,...",
+    help="Logs only: the streams to read, as for calibrate and convert (give the ones the calibration was "
+    "fitted with, e.g. mag=MAG[1]).",
+)
 @units_option
 @input_format_options
 @overwrite_option
 @verbosity_options
-def apply(calibration, input, output, columns, drop_missing, piece, units, delimiter, decimal, overwrite):
+def apply(calibration, input, output, columns, drop_missing, piece, streams, units, delimiter, decimal, overwrite):
     """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
 
     Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
@@ -46,23 +54,60 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
     A per-dive file (several dives calibrated together) applies INPUT's dive; a piecewise-time
     file (ellipsoid-segmented) corrects each row with the segment its time falls in (rows outside
     every segment get empty cells).
+
+    INPUT may be a log (ArduPilot .bin, PX4 .ulg, ROS bag or its folder, HDF5, NetCDF, Parquet;
+    docs/logs.md): it is read as seamag convert writes it (and as calibrate reads it), and the
+    output holds that table's columns plus the corrected ones.
     """
-    from .._calibration import PiecewiseCalibration
-    from .._units import check_data_units
-    from .._workflow import calibration_for, corrected_columns
-    from ..io import append_columns, plan_outputs
-    from ..io._named import term_reader
+    from .._workflow import calibration_for
+    from ..errors import InputDataError, UsageError
+    from ..io import plan_outputs
+    from ..io.logs import converted_log, detect_log_format, parse_streams
 
     plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
     cal = calibration_for(calibration, input, piece=piece)
+    if detect_log_format(input) is None:
+        if streams is not None:
+            raise UsageError(f"--streams is for logs; {input} reads as a delimited table (see --columns)")
+        if Path(input).is_dir():
+            raise UsageError(f"{input} is a folder, not a record file (a ROS 2 bag folder holds a metadata.yaml)")
+        _apply_table(
+            cal, calibration, input, input, output, columns, drop_missing, units, delimiter, decimal, overwrite
+        )
+    else:
+        if delimiter is not None or decimal != ".":
+            raise UsageError("--delimiter and --decimal are for delimited text; a log says its own layout")
+        with converted_log(input, streams=parse_streams(streams)) as (csv, notes):
+            for note in notes:
+                log.info("%s: %s", input, note)
+            try:
+                _apply_table(
+                    cal, calibration, str(csv), input, output, columns, drop_missing, units, None, ".", overwrite
+                )
+            except (InputDataError, UsageError) as exc:  # name the log, not its temporary CSV
+                text = str(exc).replace(str(csv), str(input))
+                if "no column" in text:
+                    text += "; a log's columns are its streams (seamag convert LOG lists them; --streams picks others)"
+                raise type(exc)(text) from None
+    log.info("wrote %s", output)
+
+
+def _apply_table(cal, calibration, path, name, output, columns, drop_missing, units, delimiter, decimal, overwrite):
+    """Correct the delimited table ``path`` chunk by chunk into ``output`` (``name``: INPUT, for messages)."""
+    from .._calibration import PiecewiseCalibration
+    from .._units import check_data_units
+    from .._workflow import corrected_columns
+    from ..io import append_columns
+    from ..io._named import term_reader
+
     by_time = isinstance(cal, PiecewiseCalibration)
     checked = []
-    terms = term_reader(cal, input, columns=columns, units=units, delimiter=delimiter, decimal=decimal)
+    terms = term_reader(cal, path, columns=columns, units=units, delimiter=delimiter, decimal=decimal)
 
     def compute(chunk):
         if not checked:  # the first chunk: before anything is written
             check_data_units(
-                cal.units, chunk, reference_total=cal.reference.get("total"), calibration=calibration, data=input
+                cal.units, chunk, reference_total=cal.reference.get("total"), calibration=calibration, data=name
             )
             checked.append(True)
         if by_time:
@@ -72,7 +117,7 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
         return corrected_columns(cal, chunk.b)
 
     append_columns(
-        input,
+        path,
         output,
         compute,
         columns=columns,
@@ -82,4 +127,3 @@ def apply(calibration, input, output, columns, drop_missing, piece, units, delim
         overwrite=overwrite,
         allow_missing=drop_missing,
     )
-    log.info("wrote %s", output)

@@ -15,8 +15,16 @@ log = logging.getLogger("seamag")
 
 
 @cli.command()
-@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path())
 @calibrate_options
+@click.option(
+    "--streams",
+    default=None,
+    metavar="ROLE=NAME,...",
+    help="Logs only (as seamag convert): which message/topic/array is which, e.g. mag=MAG[1],gps=GPS[1] "
+    "(DataFlash), mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu "
+    "(HDF5/NetCDF/Parquet); position=trim keeps only the samples with a GPS fix (docs/logs.md).",
+)
 @click.option(
     "--seeds",
     "n_seeds",
@@ -58,7 +66,10 @@ log = logging.getLogger("seamag")
 def calibrate(
     ctx, inputs, output, report_path, title, meta, show_table1, convergence_axis, as_json, overwrite, **options
 ):
-    """Estimate a correction from a calibration manoeuvre in INPUT (CSV/text with a header).
+    """Estimate a correction from a calibration manoeuvre in INPUT (CSV/text with a header, or a log).
+
+    A log (ArduPilot .bin, PX4 .ulg, ROS bag or its folder, HDF5, NetCDF, Parquet; docs/logs.md) is read
+    as seamag convert would write it: --igrf-track then takes the log's GPS position and time.
 
     Several INPUT files are calibrated jointly: one sensor matrix, one hard-iron offset per dive,
     written as one per-dive calibration file that apply and report read (--dive picks the offset).

@@ -16,12 +16,16 @@ format         files                                            library
 =============  ===============================================  ==========
 
 :func:`read_log` returns the streams (:class:`LogRecord`); :func:`log_table`
-puts them on the magnetometer's clock (attitude by SLERP, states linearly);
-:func:`convert_log` writes the CSV that ``seamag calibrate`` reads.
+puts them on the magnetometer's clock (attitude by SLERP, states and position
+linearly); :func:`convert_log` writes the CSV that ``seamag calibrate`` reads;
+:func:`read_log_survey` and :func:`converted_log` are how ``calibrate`` and
+``apply`` read a log directly, through that same CSV.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 from ...errors import InputDataError, UsageError
@@ -32,6 +36,7 @@ __all__ = [
     "LogRecord",
     "Stream",
     "convert_log",
+    "converted_log",
     "detect_log_format",
     "log_table",
     "parse_streams",
@@ -124,8 +129,11 @@ def read_log(path: str | Path, *, format: str | None = None, streams: dict[str, 
     format : str, optional
         One of :data:`LOG_FORMATS`; default: from the first bytes, else the extension.
     streams : dict, optional
-        Which message, topic or array plays which role (``{"mag": "MAG[1]"}``) and
-        format-specific choices (``frames``, ``quaternion``); see each reader.
+        Which message, topic or array plays which role (``{"mag": "MAG[1]"}``, ``gps``:
+        the position stream or ``none``), format-specific choices (``frames``,
+        ``quaternion``; see each reader) and ``position``: ``trim`` to drop the
+        magnetometer samples without a position fix (default: the position is written only
+        when it covers every sample, and never drops one).
 
     Returns
     -------
@@ -160,21 +168,51 @@ def read_log(path: str | Path, *, format: str | None = None, streams: dict[str, 
         from ._tables import read_netcdf as reader
     else:
         from ._tables import read_parquet as reader
-    return reader(str(p), streams=streams)
+    streams = dict(streams or {})
+    position = streams.pop("position", None)
+    if position is not None and position.lower() != "trim":
+        raise UsageError(f"--streams position={position}: the only choice is position=trim (or leave it out)")
+    record = reader(str(p), streams=streams)
+    record.trim_to_position = position is not None
+    return record
+
+
+#: The ``--streams`` a log was last read with by :func:`read_log_survey`, by file: the second pass
+#: that reads its ``--state``/``--temperature`` columns (``seamag.io._named``) asks for the table
+#: without streams and must get the same rows.
+_STREAMS_IN_FORCE: dict[tuple, dict[str, str]] = {}
+
+
+def _file_key(path: str | Path) -> tuple:
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError:
+        return (str(p),)
+    return (str(p.resolve()), st.st_mtime_ns, st.st_size)
 
 
 def log_table(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None):
     """A log as one table on the magnetometer's timestamps.
 
+    Parameters
+    ----------
+    path, format, streams :
+        As for :func:`read_log`. ``streams=None``: the streams :func:`read_log_survey` last
+        read this file with (none: the defaults).
+
     Returns
     -------
     columns : dict of str to ndarray
         ``t`` (s) or ``time`` (ISO, UTC), ``mag_x_nT, mag_y_nT, mag_z_nT`` (or the file's
-        unit), ``roll, pitch, heading`` (deg) when the log has an attitude, then the state
-        columns (``bat_current_A``, ``rcou_1``, ``temperature``...).
+        unit), ``roll, pitch, heading`` (deg) when the log has an attitude, ``lat, lon``
+        (deg) and ``depth`` (m, positive down) when it has position fixes over every sample,
+        then the state columns (``bat_current_A``, ``rcou_1``, ``temperature``...).
     notes : list of str
         What was read, converted, undone and dropped.
     """
+    if streams is None:
+        streams = _STREAMS_IN_FORCE.get(_file_key(path))
     record = read_log(path, format=format, streams=streams)
     cols, notes = synchronise(record)
     if next(iter(cols.values())).size == 0:
@@ -208,13 +246,44 @@ def convert_log(
     return cols, notes
 
 
+@contextlib.contextmanager
+def converted_log(
+    path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None
+) -> Iterator[tuple[Path, list[str]]]:
+    """The log converted into a temporary CSV (removed on exit): what ``calibrate`` and ``apply`` read.
+
+    Parameters
+    ----------
+    path, format, streams :
+        As for :func:`read_log`.
+
+    Yields
+    ------
+    csv : Path
+        The CSV, named after the log (``dive.bin.csv``) in a temporary folder.
+    notes : list of str
+        What the conversion read, converted, undone and dropped (also its ``#`` comments).
+    """
+    import tempfile
+
+    from .._writing import write_table
+
+    cols, notes = log_table(path, format=format, streams=streams)
+    with tempfile.TemporaryDirectory(prefix="seamag-log-") as tmp:
+        csv = Path(tmp) / (Path(path).name + ".csv")
+        write_table(csv, cols, comments=[f"converted from {Path(path).name}"] + notes)
+        yield csv, notes
+
+
 def read_log_survey(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None, **read):
     """A log read as :func:`seamag.io.read_table` reads a CSV: what ``seamag calibrate LOG`` uses.
 
-    The log goes through :func:`log_table` into a temporary CSV that ``read_table``
+    The log goes through :func:`converted_log` into a temporary CSV that ``read_table``
     reads with ``read`` (``columns=``, ``units=``, ``allow_missing=``), so a log and
     its converted CSV give the same :class:`~seamag.io.Survey`; its ``path`` is the
-    log and ``sha256`` the log file's bytes.
+    log and ``sha256`` the log file's bytes (None for a ROS 2 bag folder). The
+    ``streams`` are remembered for this file, so that reading its state columns
+    later (``log_table(path)``) gives the same rows.
 
     Returns
     -------
@@ -223,17 +292,14 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
     import dataclasses
     import hashlib
     import logging
-    import tempfile
 
     from .._reading import read_table
-    from .._writing import write_table
 
-    cols, notes = log_table(path, format=format, streams=streams)
-    for note in notes:
-        logging.getLogger("seamag").info("%s: %s", path, note)
-    with tempfile.TemporaryDirectory(prefix="seamag-log-") as tmp:
-        csv = Path(tmp) / (Path(path).name + ".csv")
-        write_table(csv, cols, comments=[f"converted from {Path(path).name}"] + notes)
+    streams = dict(streams or {})
+    _STREAMS_IN_FORCE[_file_key(path)] = streams
+    with converted_log(path, format=format, streams=streams) as (csv, notes):
+        for note in notes:
+            logging.getLogger("seamag").info("%s: %s", path, note)
         survey = read_table(csv, **read)
     digest = None
     if Path(path).is_file():

@@ -1,8 +1,20 @@
 """ArduPilot / ArduSub DataFlash logs (``.bin``), read with pymavlink.
 
 Messages used: ``MAG`` (the compass, milligauss), ``ATT`` (roll, pitch, yaw in
-degrees), ``BAT`` (``Curr``, amperes), ``RCOU`` (servo/motor outputs, PWM µs)
-and ``PARM`` (parameters).
+degrees), ``BAT`` (``Curr``, amperes), ``RCOU`` (servo/motor outputs, PWM µs),
+``GPS`` (position and GPS time) and ``PARM`` (parameters).
+
+``GPS``: ``Lat``, ``Lng`` (degrees; pymavlink applies the format's 1e-7) and
+``Alt`` (metres above mean sea level, as ArduPilot logs it) of the rows with a
+3-D fix or better (``Status`` ≥ 3) become ``lat, lon`` and ``depth = −Alt``.
+``GWk``/``GMS`` (GPS week and milliseconds of week) give UTC: GPS time runs
+from 1980-01-06 without leap seconds, so UTC = GPS − (GPS − UTC), taken from
+the table of leap seconds below by date (18 s since 2017-01-01). The table is
+known up to :data:`LEAP_TABLE_VALID_UNTIL`; a log after it is read with the
+last offset and a note says so (a later leap second would put the times 1 s
+late: nothing for a magnetic reference, whose field changes by ~1e-6 nT/s).
+The log's clock (``TimeUS``, since boot) is put on UTC by the median of
+``UTC − TimeUS`` over the fixes.
 
 ArduPilot logs the compass *after* its onboard calibration. Per sample it
 computes (AP_Compass ``correct_field``, and MAVProxy's MagFit which undoes it
@@ -39,6 +51,52 @@ from ._record import LogRecord, Stream, require
 __all__ = ["read_dataflash", "undo_compass_calibration"]
 
 MG_TO_NT = 100.0
+
+#: GPS − UTC in seconds from each UTC date on (IERS Bulletin C; GPS time began at 0 on 1980-01-06).
+LEAP_SECONDS = (
+    ("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-07-01", 4), ("1988-01-01", 5),
+    ("1990-01-01", 6), ("1991-01-01", 7), ("1992-07-01", 8), ("1993-07-01", 9), ("1994-07-01", 10),
+    ("1996-01-01", 11), ("1997-07-01", 12), ("1999-01-01", 13), ("2006-01-01", 14), ("2009-01-01", 15),
+    ("2012-07-01", 16), ("2015-07-01", 17), ("2017-01-01", 18),
+)  # fmt: skip
+#: The last day the table is known to hold (IERS Bulletin C 70: no leap second at the end of 2025).
+LEAP_TABLE_VALID_UNTIL = "2025-12-31"
+GPS_EPOCH = np.datetime64("1980-01-06T00:00:00", "ns")
+
+
+def gps_to_utc(week: np.ndarray, ms_of_week: np.ndarray) -> tuple[np.ndarray, bool]:
+    """UTC of GPS week and milliseconds of week, leap seconds removed by date.
+
+    Parameters
+    ----------
+    week : ndarray of int
+        GPS week (full, not modulo 1024), as ArduPilot logs ``GPS.GWk``.
+    ms_of_week : ndarray
+        Milliseconds into the week (``GPS.GMS``).
+
+    Returns
+    -------
+    utc : ndarray of datetime64[ns]
+    beyond_table : bool
+        True when a time lies after :data:`LEAP_TABLE_VALID_UNTIL` (the last offset is assumed there).
+
+    Examples
+    --------
+    >>> str(gps_to_utc(np.array([2312]), np.array([302418000]))[0][0])  # GPS 12:00:18 is UTC 12:00:00
+    '2024-05-01T12:00:00.000000000'
+    """
+    gps_ns = np.asarray(week, dtype=np.int64) * 604_800_000_000_000 + np.round(
+        np.asarray(ms_of_week, dtype=float) * 1e6
+    ).astype(np.int64)
+    gps = GPS_EPOCH + gps_ns.astype("timedelta64[ns]")
+    dates = np.array([np.datetime64(d, "ns") for d, _ in LEAP_SECONDS])
+    offsets = np.array([0] + [o for _, o in LEAP_SECONDS], dtype=np.int64)
+    # a leap second starts at a UTC date, i.e. at GPS time date + the new offset
+    starts = dates + (offsets[1:] * 1_000_000_000).astype("timedelta64[ns]")
+    off = offsets[np.searchsorted(starts, gps, side="right")]
+    utc = gps - (off * 1_000_000_000).astype("timedelta64[ns]")
+    beyond = bool(np.any(utc > np.datetime64(LEAP_TABLE_VALID_UNTIL) + np.timedelta64(1, "D")))
+    return utc, beyond
 
 
 def _param_series(parms: dict[str, list[tuple[float, float]]], name: str, t: np.ndarray, default: float) -> np.ndarray:
@@ -127,13 +185,16 @@ def read_dataflash(path: str, *, streams: dict[str, str] | None = None) -> LogRe
     streams : dict, optional
         ``mag``: ``MAG`` (instance 0, the default), ``MAG[1]`` (instance 1) or ``MAG2``
         (older logs' second compass); ``battery``: battery instance (``0``, default);
-        ``attitude``: ``ATT`` (default). ``outputs``: ``RCOU`` (default) or ``none``.
+        ``attitude``: ``ATT`` (default). ``outputs``: ``RCOU`` (default) or ``none``;
+        ``gps``: ``GPS`` (instance 0, default), ``GPS[1]``, ``GPS2`` (older logs) or ``none``.
 
     Returns
     -------
     LogRecord
         Magnetometer in nT (raw, as the sensor saw it), attitude (deg), states
-        ``bat_current_A`` and ``rcou_1 … rcou_14`` (µs; channels that never change are left out).
+        ``bat_current_A`` and ``rcou_1 … rcou_14`` (µs; channels that never change are left out),
+        position (``lat, lon`` deg, ``depth`` = −altitude above mean sea level, m) and UTC start
+        time from the GPS's fixes.
     """
     mavutil = require("pymavlink.mavutil", "ArduPilot DataFlash logs")
     streams = dict(streams or {})
@@ -141,13 +202,15 @@ def read_dataflash(path: str, *, streams: dict[str, str] | None = None) -> LogRe
     att_type = streams.get("attitude", "ATT").upper()
     bat_inst = int(streams.get("battery", "0"))
     out_type = streams.get("outputs", "RCOU").upper()
+    gps_choice = streams.get("gps", "GPS")
+    gps_type, gps_inst, _ = _parse_mag_choice(gps_choice) if gps_choice.lower() != "none" else ("", None, "")
     try:
         mlog = mavutil.mavlink_connection(str(path))
     except Exception as exc:  # pymavlink raises bare Exceptions on unreadable files
         raise InputDataError(f"{path}: not a readable DataFlash log ({exc}); is it an ArduPilot .bin file?") from None
-    types = ["PARM", mag_type, att_type, "BAT", out_type]
+    types = ["PARM", mag_type, att_type, "BAT", out_type] + ([gps_type] if gps_type else [])
     parms: dict[str, list[tuple[float, float]]] = {}
-    mag_rows, att_rows, bat_rows, out_rows = [], [], [], []
+    mag_rows, att_rows, bat_rows, out_rows, gps_rows = [], [], [], [], []
     mag_fields = None
     while True:
         try:
@@ -179,6 +242,10 @@ def read_dataflash(path: str, *, streams: dict[str, str] | None = None) -> LogRe
             bat_rows.append((t_us, m.Curr))
         elif kind == out_type:
             out_rows.append([t_us] + [getattr(m, f"C{k}", np.nan) for k in range(1, 15)])
+        elif kind == gps_type:
+            if gps_inst is not None and int(getattr(m, "I", 0)) != gps_inst:
+                continue
+            gps_rows.append((t_us, m.Status, m.GWk, m.GMS, m.Lat, m.Lng, m.Alt))
     if not mag_rows:
         found = f"instance {mag_inst} of " if mag_inst else ""
         raise InputDataError(
@@ -240,4 +307,41 @@ def read_dataflash(path: str, *, streams: dict[str, str] | None = None) -> LogRe
                 cols[f"{out_type.lower()}_{k + 1}"] = v
         if cols:
             record.states.append(Stream(out_type, o[:, 0] * 1e-6, cols))
+    if gps_type:
+        _add_gps(record, gps_rows, f"{gps_type}{'' if gps_inst is None else f'[{gps_inst}]'}")
     return record
+
+
+def _add_gps(record: LogRecord, rows: list, name: str) -> None:
+    """Position and UTC start time from ``GPS`` rows (TimeUS, Status, GWk, GMS, Lat, Lng, Alt)."""
+    from ._record import position_stream
+
+    if not rows:
+        record.notes.append(f"no {name} messages: no position columns, times since boot")
+        return
+    g = np.asarray(rows, dtype=float)
+    fix = g[:, 1] >= 3  # 3-D fix or better (ArduPilot GPS_Status: 3 = 3D, 4 DGPS, 5 RTK float, 6 RTK fixed)
+    t = g[:, 0] * 1e-6
+    record.position = position_stream(name, t, g[:, 4], g[:, 5], g[:, 6], fix)
+    if record.position is None:
+        record.notes.append(f"{name}: no 3-D fix in the log: no position columns, times since boot")
+        return
+    record.notes.append(f"position from {name} (3-D fixes): depth = -Alt (metres above mean sea level)")
+    timed = fix & (g[:, 2] > 0)
+    if not timed.any():
+        record.notes.append(f"{name}: no GPS week in the fixes: times since boot")
+        return
+    utc, beyond = gps_to_utc(g[timed, 2].astype(np.int64), g[timed, 3])
+    boot = utc - np.round(t[timed] * 1e9).astype("timedelta64[ns]")
+    off_ns = (boot - boot[0]).astype(np.int64)
+    record.start_time = boot[0] + np.timedelta64(int(np.median(off_ns)), "ns")
+    spread = float(np.ptp(off_ns)) * 1e-9
+    record.notes.append(
+        f"UTC from {name}.GWk/GMS (GPS time minus leap seconds), boot at {record.start_time} "
+        f"(spread of GPS time - TimeUS over {int(timed.sum())} fixes: {spread:.3f} s)"
+    )
+    if beyond:
+        record.notes.append(
+            f"the log is after {LEAP_TABLE_VALID_UNTIL}, the last date seamag's leap-second table is known for: "
+            f"GPS - UTC taken as {LEAP_SECONDS[-1][1]} s"
+        )

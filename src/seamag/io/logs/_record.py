@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ...errors import InputDataError, UsageError
 
-__all__ = ["Stream", "LogRecord", "synchronise", "require"]
+__all__ = ["Stream", "LogRecord", "synchronise", "require", "position_at", "position_stream"]
 
 #: A gap in a stream longer than this many median sample intervals (and at least MIN_GAP_S) is not bridged.
 GAP_FACTOR = 10.0
@@ -110,6 +110,13 @@ class LogRecord:
         ``time`` column instead of ``t``).
     has_time : bool
         False for a file without times (one stream; its rows are the clock): no time column.
+    position : Stream or None
+        ``lat, lon`` (degrees, WGS84) and ``depth`` (metres, positive down: minus the
+        altitude the log gives, whose datum :attr:`notes` says), from a GNSS receiver's fixes.
+    trim_to_position : bool
+        True (``--streams position=trim``): magnetometer samples the position stream does not
+        cover are dropped, as for any other stream. False (default): the position never drops
+        a sample; it is written only when it covers every sample the other streams keep.
     """
 
     source: str
@@ -121,6 +128,8 @@ class LogRecord:
     notes: list[str] = field(default_factory=list)
     start_time: np.datetime64 | None = None
     has_time: bool = True
+    position: Stream | None = None
+    trim_to_position: bool = False
 
 
 def _max_gap(t: NDArray[np.float64]) -> float:
@@ -128,10 +137,10 @@ def _max_gap(t: NDArray[np.float64]) -> float:
     return max(MIN_GAP_S, GAP_FACTOR * float(np.median(dt))) if dt.size else MIN_GAP_S
 
 
-def _covered(stream: Stream, t_new: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Which of ``t_new`` lie inside the stream's span and not inside one of its gaps."""
+def _covered(stream: Stream, t_new: NDArray[np.float64], ends: float = 0.0) -> NDArray[np.bool_]:
+    """Which of ``t_new`` lie inside the stream's span (widened by ``ends`` s) and not inside one of its gaps."""
     t = stream.t
-    ok = (t_new >= t[0]) & (t_new <= t[-1])
+    ok = (t_new >= t[0] - ends) & (t_new <= t[-1] + ends)
     gaps = np.flatnonzero(np.diff(t) > _max_gap(t))
     for g in gaps:
         ok &= ~((t_new > t[g]) & (t_new < t[g + 1]))
@@ -181,6 +190,31 @@ def synchronise(record: LogRecord) -> tuple[dict[str, NDArray], list[str]]:
         if (~cov & keep).any():
             notes.append(f"{int((~cov & keep).sum())} magnetometer samples outside or in a gap of {s.name} dropped")
         keep &= cov
+    pos = record.position
+    if pos is not None and len(pos) < 2:
+        notes.append(f"{pos.name}: fewer than two position fixes: no lat, lon, depth columns")
+        pos = None
+    if pos is not None:
+        # A position is held for up to one gap length (10 fix intervals, >= 1 s) past the first and last fix:
+        # metres of travel, a few tenths of a nT of IGRF at most, where dropping or refusing would lose the track.
+        cov = _covered(pos, mag.t, ends=_max_gap(pos.t))
+        if record.trim_to_position:
+            if not (cov & keep).any():
+                raise InputDataError(
+                    f"{record.source}: the position stream {pos.name} covers none of the magnetometer samples the "
+                    "other streams keep; leave out --streams position=trim"
+                )
+            if (~cov & keep).any():
+                dropped = int((~cov & keep).sum())
+                notes.append(f"{dropped} magnetometer samples outside or in a gap of {pos.name} dropped")
+            keep &= cov
+        elif (~cov & keep).any():
+            notes.append(
+                f"{pos.name} covers {int((cov & keep).sum())} of {int(keep.sum())} magnetometer samples "
+                "(no fix before, after or between): no lat, lon, depth columns, since a position there would be "
+                "made up; --streams position=trim keeps only the samples with one"
+            )
+            pos = None
     t = mag.t[keep]
     unit = record.units
     cols: dict[str, NDArray] = {}
@@ -202,6 +236,8 @@ def synchronise(record: LogRecord) -> tuple[dict[str, NDArray], list[str]]:
                 att.t, att.values["roll"], att.values["pitch"], att.values["heading"], t
             )
         cols.update(roll=roll, pitch=pitch, heading=heading)
+    if pos is not None:
+        cols.update(position_at(pos, t))
     for s in record.states:
         if len(s) < 2:
             continue
@@ -210,3 +246,65 @@ def synchronise(record: LogRecord) -> tuple[dict[str, NDArray], list[str]]:
                 raise InputDataError(f"{record.source}: two streams give a column {k!r}; choose one with --streams")
             cols[k] = interpolate_linear(s.t, v, t, name=s.name)
     return cols, notes
+
+
+def position_stream(
+    name: str,
+    t: NDArray[np.float64],
+    lat: NDArray[np.float64],
+    lon: NDArray[np.float64],
+    altitude: NDArray[np.float64],
+    good: NDArray[np.bool_],
+) -> Stream | None:
+    """A GNSS receiver's fixes as a position stream (``lat, lon`` degrees; ``depth = -altitude``, metres).
+
+    Parameters
+    ----------
+    name : str
+        The stream (``"GPS[0]"``, ``"vehicle_gps_position:0"``), for messages.
+    t : ndarray, shape (n,)
+        Time of each fix, seconds on the log's clock.
+    lat, lon : ndarray, shape (n,)
+        Geodetic latitude and longitude, degrees.
+    altitude : ndarray, shape (n,)
+        Height in metres, positive up (above the ellipsoid or mean sea level, as the log says).
+    good : ndarray of bool, shape (n,)
+        The rows that are fixes (3-D fix or better); the others are left out.
+
+    Returns
+    -------
+    Stream or None
+        None when no row is a fix with finite values inside ±90°, ±360°.
+    """
+    lat, lon, alt = (np.asarray(a, dtype=float) for a in (lat, lon, altitude))
+    ok = np.asarray(good, bool) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+    ok &= (np.abs(lat) <= 90.0) & (np.abs(lon) <= 360.0) & ~((lat == 0.0) & (lon == 0.0))
+    if not ok.any():
+        return None
+    return Stream(name, np.asarray(t, dtype=float)[ok], {"lat": lat[ok], "lon": lon[ok], "depth": -alt[ok]})
+
+
+def position_at(position: Stream, t_new: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    """``lat, lon, depth`` linearly at ``t_new``; longitude unwrapped first, so a track over ±180° stays on it.
+
+    Parameters
+    ----------
+    position : Stream
+        ``lat, lon`` (degrees) and ``depth`` (metres).
+    t_new : ndarray, shape (m,)
+        Times, seconds; those before the first fix or after the last get that fix.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``lat`` (degrees), ``lon`` (degrees in [-180, 180)), ``depth`` (metres).
+    """
+    from ..._sync import interpolate_linear
+
+    v = position.values
+    lon = np.rad2deg(np.unwrap(np.deg2rad(v["lon"])))
+    t_in = np.clip(t_new, position.t[0], position.t[-1])  # past the ends: the end fix, held (see synchronise)
+    lat, lon_i, depth = interpolate_linear(
+        position.t, np.column_stack([v["lat"], lon, v["depth"]]), t_in, name=position.name
+    ).T
+    return {"lat": lat, "lon": (lon_i + 180.0) % 360.0 - 180.0, "depth": depth}

@@ -6,7 +6,11 @@ Message types used (by type, whatever the topic is called):
 * ``sensor_msgs/msg/Imu``: ``orientation``, a quaternion of the body in the world frame;
 * ``sensor_msgs/msg/BatteryState``: ``current`` (A, negative while discharging by
   the message's definition; written as logged) → ``bat_current_A``;
-* ``sensor_msgs/msg/Temperature``: ``temperature`` (°C) → ``temperature``.
+* ``sensor_msgs/msg/Temperature``: ``temperature`` (°C) → ``temperature``;
+* ``sensor_msgs/msg/NavSatFix``: ``latitude``, ``longitude`` (degrees) and
+  ``altitude`` (metres above the WGS84 ellipsoid, by the message's definition) of
+  the fixes (``status.status`` ≥ 0, a finite altitude) → ``lat, lon`` and
+  ``depth = −altitude``.
 
 Times are the messages' ``header.stamp`` (when the data was taken), else the
 bag's receive time. Both are UTC, so the table gets an ISO ``time`` column.
@@ -37,6 +41,7 @@ TYPES = {
     "attitude": "sensor_msgs/msg/Imu",
     "battery": "sensor_msgs/msg/BatteryState",
     "temperature": "sensor_msgs/msg/Temperature",
+    "gps": "sensor_msgs/msg/NavSatFix",
 }
 FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -72,7 +77,7 @@ def read_rosbag(path: str, *, streams: dict[str, str] | None = None) -> LogRecor
     path : str
         ROS 2 bag folder (or a ``.db3``/``.mcap`` file in it), or a ROS 1 ``.bag``.
     streams : dict, optional
-        ``mag``, ``attitude``, ``battery``, ``temperature``: a topic name (or ``none``), needed
+        ``mag``, ``attitude``, ``battery``, ``temperature``, ``gps``: a topic name (or ``none``), needed
         when a bag has several topics of that type; ``frames``: ``enu`` (REP 103, default)
         or ``ned``.
 
@@ -80,7 +85,8 @@ def read_rosbag(path: str, *, streams: dict[str, str] | None = None) -> LogRecor
     -------
     LogRecord
         Magnetometer in nT (FRD), attitude as body(FRD)-to-NED quaternions, states
-        ``bat_current_A`` (A) and ``temperature`` (°C); absolute start time.
+        ``bat_current_A`` (A) and ``temperature`` (°C); position (``lat, lon`` deg, ``depth`` =
+        −altitude above the ellipsoid, m); absolute start time.
     """
     require("rosbags", "ROS bags")
     from rosbags.highlevel import AnyReader
@@ -119,6 +125,8 @@ def read_rosbag(path: str, *, streams: dict[str, str] | None = None) -> LogRecor
                 rows[role].append((ns, q.x, q.y, q.z, q.w))
             elif role == "battery":
                 rows[role].append((ns, msg.current))
+            elif role == "gps":
+                rows[role].append((ns, msg.latitude, msg.longitude, msg.altitude, msg.status.status))
             else:
                 rows[role].append((ns, msg.temperature))
     finally:
@@ -165,4 +173,16 @@ def read_rosbag(path: str, *, streams: dict[str, str] | None = None) -> LogRecor
     if rows["temperature"]:
         tt, temp = arr("temperature")
         record.states.append(Stream(conns["temperature"][0].topic, tt, {"temperature": temp[:, 0]}))
+    if rows["gps"]:
+        from ._record import position_stream
+
+        tg, g = arr("gps")
+        topic = conns["gps"][0].topic
+        record.position = position_stream(topic, tg, g[:, 0], g[:, 1], g[:, 2], g[:, 3] >= 0)
+        if record.position is None:
+            notes.append(f"{topic}: no fix with an altitude: no position columns")
+        else:
+            notes.append(f"position from {topic} (NavSatFix): depth = -altitude above the WGS84 ellipsoid (m)")
+    elif conns["gps"] is None:
+        notes.append("no sensor_msgs/msg/NavSatFix topic: no position columns")
     return record

@@ -21,6 +21,11 @@ for seamag's roles by name, as the CSV reader does (``docs/input_files.md``):
   quaternion whose name contains ``quat`` or ``orientation``: scalar first and
   body→NED unless ``streams={"quaternion": "wxyz-enu"}`` (or ``xyzw-ned``,
   ``xyzw-enu``) says otherwise.
+* **position**: 1-D ``lat``/``latitude`` and ``lon``/``longitude`` (degrees) with
+  ``depth`` (metres, positive down) or, without one, ``alt``/``altitude``/``height``
+  (metres, positive up: ``depth = −altitude``, on the file's datum) in one stream;
+  ``streams={"gps": NAME}`` picks the stream when several have one, ``"none"`` leaves
+  it out.
 * **states**: every other 1-D numeric array, under its own name.
 
 A cluster may be sparse (streams merged on one time axis with empty cells, as
@@ -240,6 +245,7 @@ def _record(path: str, fmt: str, clusters: list[_Cluster], streams: dict[str, st
             c, k = quats[0]
             record.attitude = _quat_stream(c, k, np.asarray(c.arrays.pop(k), dtype=float), convention)
             notes.append(f"attitude from quaternion {c.name}/{k} ({convention})")
+    _take_position(record, clusters, streams.get("gps"), where)
     left = []
     for c in clusters:
         for k, v in list(c.arrays.items()):
@@ -254,6 +260,71 @@ def _record(path: str, fmt: str, clusters: list[_Cluster], streams: dict[str, st
         notes.append("no time in the file: rows written in file order, without a t column")
         record.has_time = False
     return record
+
+
+_POSITION_NAMES = {
+    "lat": ("lat", "latitude"),
+    "lon": ("lon", "longitude", "lng"),
+    "depth": ("depth",),
+    "altitude": ("alt", "altitude", "height"),
+}
+_METRES = ("m", "meter", "meters", "metre", "metres")
+
+
+def _position_names(c: _Cluster) -> dict[str, str]:
+    """The 1-D arrays of a cluster named like latitude, longitude, depth, altitude (each found once)."""
+    from .._columns import _split_unit
+
+    found: dict[str, list[str]] = {role: [] for role in _POSITION_NAMES}
+    for k, v in c.arrays.items():
+        if v.ndim != 1:
+            continue
+        base, _ = _split_unit(k)
+        for role, names in _POSITION_NAMES.items():
+            if base in names:
+                found[role].append(k)
+    return {role: ks[0] for role, ks in found.items() if len(ks) == 1}
+
+
+def _take_position(record: LogRecord, clusters: list[_Cluster], choice: str | None, where: str) -> None:
+    """Move a stream's latitude, longitude and depth (or altitude) arrays into ``record.position``."""
+    from .._columns import _split_unit
+    from ._record import position_stream
+
+    if choice is not None and choice.lower() == "none":
+        return
+    cands = []
+    for c in clusters:
+        names = _position_names(c)
+        if "lat" in names and "lon" in names and ("depth" in names or "altitude" in names):
+            if choice is None or choice == c.name:
+                cands.append((c, names))
+    if choice is not None and not cands:
+        raise InputDataError(f"{where}: no stream {choice!r} with latitude, longitude and depth or altitude arrays")
+    if len(cands) > 1:
+        raise UsageError(
+            f"{where}: several streams hold a position ({', '.join(c.name for c, _ in cands)}); "
+            "choose with --streams gps=NAME"
+        )
+    if not cands:
+        return
+    c, names = cands[0]
+    vertical = "depth" if "depth" in names else "altitude"
+    unit = c.units.get(names[vertical]) or _split_unit(names[vertical])[1]
+    if unit is not None and unit.strip().lower() not in _METRES:
+        record.notes.append(f"{c.name}/{names[vertical]} is in {unit!r}, not metres: no position columns")
+        return
+    lat, lon, z = (np.asarray(c.arrays.pop(names[r]), dtype=float) for r in ("lat", "lon", vertical))
+    altitude = -z if vertical == "depth" else z
+    record.position = position_stream(
+        f"{c.name}/{names['lat']},{names['lon']}", c.t, lat, lon, altitude, np.ones(lat.size, bool)
+    )
+    if record.position is None:
+        record.notes.append(f"{c.name}: no finite latitude, longitude and {vertical}: no position columns")
+    elif vertical == "altitude":
+        record.notes.append(f"position from {c.name}: depth = -{names['altitude']} (the file's datum)")
+    else:
+        record.notes.append(f"position from {c.name}: {names['lat']}, {names['lon']}, {names['depth']} (m)")
 
 
 def _looks_like_mag(name: str) -> bool:

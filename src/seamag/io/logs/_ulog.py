@@ -13,6 +13,14 @@ Topics used:
 * ``battery_status``: ``current_a`` (A) → ``bat_current_A``.
 * ``actuator_outputs``: ``output[0..15]`` → ``actuator_output_1 … 16`` (only the
   outputs that change).
+* ``vehicle_gps_position`` (else ``sensor_gps``, PX4 ≥ 1.14's name): rows with
+  ``fix_type`` ≥ 3 give ``lat, lon`` (``lat``/``lon`` in 1e-7 degrees, or
+  ``latitude_deg``/``longitude_deg``) and ``depth`` = −altitude: above the WGS84
+  ellipsoid (``alt_ellipsoid`` mm, ``altitude_ellipsoid_m``) where logged, which is
+  the height the IGRF takes, else above mean sea level (``alt`` mm,
+  ``altitude_msl_m``). ``time_utc_usec`` (UTC from the receiver, µs since 1970;
+  0 until it knows) minus ``timestamp`` puts the log's clock on UTC (the median
+  over the fixes).
 """
 
 from __future__ import annotations
@@ -56,13 +64,15 @@ def read_ulog(path: str, *, streams: dict[str, str] | None = None) -> LogRecord:
     streams : dict, optional
         ``mag``, ``attitude``, ``battery``, ``outputs``: ``topic`` or ``topic:instance``
         (defaults ``sensor_mag:0``, ``vehicle_attitude:0``, ``battery_status:0``,
-        ``actuator_outputs:0``; ``none`` leaves a state stream out).
+        ``actuator_outputs:0``; ``none`` leaves a state stream out); ``gps``: the same
+        (default ``vehicle_gps_position:0``, else ``sensor_gps:0``; ``none`` leaves it out).
 
     Returns
     -------
     LogRecord
         Magnetometer in nT, attitude as body-to-NED quaternions, states
-        ``temperature`` (°C), ``bat_current_A`` (A), ``actuator_output_k``.
+        ``temperature`` (°C), ``bat_current_A`` (A), ``actuator_output_k``; position and
+        UTC start time from the GPS.
     """
     pyulog = require("pyulog", "PX4 ULog files")
     streams = dict(streams or {})
@@ -70,8 +80,11 @@ def read_ulog(path: str, *, streams: dict[str, str] | None = None) -> LogRecord:
     att_name, att_inst = _split(streams.get("attitude"), "vehicle_attitude")
     bat_name, bat_inst = _split(streams.get("battery"), "battery_status")
     out_name, out_inst = _split(streams.get("outputs"), "actuator_outputs")
+    gps_choice = streams.get("gps")
+    gps_names = [] if (gps_choice or "").lower() == "none" else [gps_choice or "vehicle_gps_position", "sensor_gps"]
+    gps_names = list(dict.fromkeys(_split(g, g)[0] for g in gps_names[: 1 if gps_choice else 2]))
     try:
-        ulog = pyulog.ULog(str(path), [mag_name, att_name, bat_name, out_name])
+        ulog = pyulog.ULog(str(path), [mag_name, att_name, bat_name, out_name, *gps_names])
     except Exception as exc:  # pyulog raises plain exceptions on a bad header
         raise InputDataError(f"{path}: not a readable ULog file ({exc}); is it a PX4 .ulg log?") from None
     mag = _topic(ulog, mag_name, mag_inst)
@@ -115,4 +128,55 @@ def read_ulog(path: str, *, streams: dict[str, str] | None = None) -> LogRecord:
             k += 1
         if cols:
             record.states.append(Stream(f"{out_name}:{out_inst}", _times(out), cols))
+    if gps_names:
+        gps_inst = _split(gps_choice, "x")[1] if gps_choice else 0
+        gps = next((d for name in gps_names if (d := _topic(ulog, name, gps_inst)) is not None), None)
+        if gps is None:
+            notes.append(f"no {' or '.join(gps_names)} topic: no position columns, times since boot")
+        else:
+            _add_gps(record, gps)
     return record
+
+
+def _field(d, *choices: tuple[str, float]):
+    """The first ``(field, scale)`` of ``choices`` the topic has, as float × scale; None if it has none."""
+    for name, scale in choices:
+        if name in d.data:
+            return np.asarray(d.data[name], dtype=float) * scale
+    return None
+
+
+def _add_gps(record: LogRecord, d) -> None:
+    """Position (and the UTC of boot) from a ``vehicle_gps_position``/``sensor_gps`` topic."""
+    from ._record import position_stream
+
+    name = f"{d.name}:{d.multi_id}"
+    lat = _field(d, ("latitude_deg", 1.0), ("lat", 1e-7))
+    lon = _field(d, ("longitude_deg", 1.0), ("lon", 1e-7))
+    alt = _field(d, ("altitude_ellipsoid_m", 1.0), ("alt_ellipsoid", 1e-3))
+    datum = "the WGS84 ellipsoid"
+    if alt is None or not np.any(alt):
+        alt = _field(d, ("altitude_msl_m", 1.0), ("alt", 1e-3))
+        datum = "mean sea level"
+    fix = d.data.get("fix_type")
+    if lat is None or lon is None or alt is None or fix is None:
+        record.notes.append(f"{name}: no lat/lon/alt/fix_type fields: no position columns")
+        return
+    t = np.asarray(d.data["timestamp"], dtype=float) * 1e-6
+    good = np.asarray(fix) >= 3
+    record.position = position_stream(name, t, lat, lon, alt, good)
+    if record.position is None:
+        record.notes.append(f"{name}: no 3-D fix in the log: no position columns, times since boot")
+        return
+    record.notes.append(f"position from {name} (fix_type >= 3): depth = -altitude above {datum} (m)")
+    utc = np.asarray(d.data.get("time_utc_usec", np.zeros(t.size)), dtype=np.int64)
+    timed = good & (utc > 0)
+    if not timed.any():
+        record.notes.append(f"{name}: time_utc_usec never set: times since boot")
+        return
+    boot_us = utc[timed] - np.asarray(d.data["timestamp"], dtype=np.int64)[timed]
+    record.start_time = np.datetime64(int(np.median(boot_us)), "us").astype("datetime64[ns]")
+    record.notes.append(
+        f"UTC from {name}.time_utc_usec, boot at {record.start_time} "
+        f"(spread over {int(timed.sum())} fixes: {np.ptp(boot_us) * 1e-6:.3f} s)"
+    )
