@@ -627,10 +627,18 @@ def test_parquet_sparse_merge_of_streams(tmp_path, sim, capsys):
     b = nan.copy()
     b[::BAT_EVERY] = bat[::BAT_EVERY]
     cols["bat_current_A"] = b
+    for name in ("lat", "lon", "depth"):  # a GPS at 5 Hz, merged in the same way
+        v = nan.copy()
+        v[::GPS_EVERY] = sim.columns[name][::GPS_EVERY]
+        cols[name] = v
     src = tmp_path / "dive.parquet"
     pq.write_table(pa.table(cols), src)
     out, _ = _convert(tmp_path, src, capsys)
-    _check_table(out, sim)
+    survey, _ = _check_table(out, sim)
+    tm = t[m][: survey.n]
+    for k, name in enumerate(("lat", "lon", "depth")):
+        want = np.interp(tm, t[::GPS_EVERY], sim.columns[name][::GPS_EVERY])
+        np.testing.assert_allclose(survey.position[:, k], want, atol=1e-9)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -916,6 +924,13 @@ def test_rosbag_folder_through_calibrate_with_navsatfix(tmp_path, sim_gps, capsy
     np.testing.assert_allclose(survey.position[:2], np.tile(want[2], (2, 1)), atol=1e-9)
     db3 = next(bag.glob("*.db3"))
     results = [_calibrate_json(capsys, p, "--igrf-track") for p in (bag, db3, out)]
+    # the folder's provenance hash covers its files (a folder has no bytes of its own)
+    import json
+
+    assert main(["calibrate", str(bag), "--igrf-track", "-o", str(tmp_path / "cal.json")]) in (0, 4)
+    capsys.readouterr()
+    provenance = json.loads((tmp_path / "cal.json").read_text())["provenance"]["input"]
+    assert provenance["path"] == str(bag) and len(provenance["sha256"]) == 64
     for r in results[1:]:
         np.testing.assert_allclose(r["matrix"], results[0]["matrix"], rtol=0, atol=1e-12)
         assert r["reference"]["total"] == results[0]["reference"]["total"]
@@ -1007,3 +1022,35 @@ def test_apply_reads_a_log(tmp_path, sim, capsys):
     assert not (tmp_path / "c.csv").exists()
     assert main(["apply", str(cal), str(out), "--streams", "mag=MAG", "-o", str(tmp_path / "d.csv")]) == 2
     assert "--streams is for logs" in capsys.readouterr().err
+
+
+def test_netcdf_streams_with_absolute_times_share_one_clock(tmp_path, sim_gps, capsys):
+    """Streams whose CF times start at different moments (a GPS 5 s after the magnetometer) stay on one clock."""
+    from scipy.io import netcdf_file
+
+    t, raw, att, bat, m = _parts(sim_gps)
+    c = sim_gps.columns
+    late = t >= 5.0
+    src = tmp_path / "dive.nc"
+    with netcdf_file(src, "w") as nc:
+        for dim, times in (("time_mag", t[m]), ("time_nav", t), ("time_gps", t[late][::GPS_EVERY])):
+            nc.createDimension(dim, times.size)
+            v = nc.createVariable(dim, "d", (dim,))
+            v[:] = times
+            v.units = "seconds since 2024-05-01 12:00:00"
+        for k, ax in enumerate("xyz"):
+            v = nc.createVariable(f"mag_{ax}", "d", ("time_mag",))
+            v[:] = raw[m][:, k]
+            v.units = "nT"
+        for k, name in enumerate(("roll", "pitch", "heading")):
+            nc.createVariable(name, "d", ("time_nav",))[:] = att[:, k]
+        for name in ("lat", "lon", "depth"):
+            nc.createVariable(name, "d", ("time_gps",))[:] = c[name][late][::GPS_EVERY]
+    out, _ = _convert(tmp_path, src, capsys, "--streams", "position=trim")
+    survey = read_table(out)
+    first = (survey.time[0] - np.datetime64("2024-05-01T12:00:00", "ns")).astype(np.int64) * 1e-9
+    assert 2.9 < first < 3.15  # the first fix at 5.02 s, held for 2 s before it
+    ts = (survey.time - np.datetime64("2024-05-01T12:00:00", "ns")).astype(np.int64) * 1e-9
+    tg = t[late][::GPS_EVERY]
+    want = np.column_stack([np.interp(ts, tg, c[k][late][::GPS_EVERY]) for k in ("lat", "lon", "depth")])
+    np.testing.assert_allclose(survey.position, want, atol=1e-9)  # before the first fix: that fix (np.interp's ends)

@@ -38,8 +38,9 @@ _LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")  # s
     "--streams",
     default=None,
     metavar="ROLE=NAME,...",
-    help="Logs: which message/topic/array is which, e.g. mag=MAG[1],battery=1 (DataFlash), "
-    "mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu (HDF5/NetCDF/Parquet).",
+    help="Logs: which message/topic/array is which, e.g. mag=MAG[1],battery=1,gps=GPS[1] (DataFlash), "
+    "mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu (HDF5/NetCDF/Parquet); "
+    "gps=none leaves the position out, position=trim keeps only the samples with a GPS fix.",
 )
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None, help=_CONFIG_HELP)
 @overwrite_option
@@ -52,9 +53,10 @@ def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
     the counts of decoded, missing, damaged and out-of-sequence frames go to stderr.
 
     Logs (ArduPilot DataFlash, PX4 ULog, ROS bags, HDF5, NetCDF, Parquet; docs/logs.md; needs seamag[logs]):
-    t or time, mag_x_nT, mag_y_nT, mag_z_nT (raw: an ArduPilot log's onboard calibration is undone), roll,
-    pitch, heading (deg) and state columns (bat_current_A, rcou_N, actuator_output_N, temperature), all on
-    the magnetometer's timestamps (attitude by SLERP, states linearly).
+    t or time (UTC, from the GPS where the log has no other), mag_x_nT, mag_y_nT, mag_z_nT (raw: an ArduPilot
+    log's onboard calibration is undone), roll, pitch, heading (deg), lat, lon (deg), depth (m, = -altitude)
+    from the GPS fixes, and state columns (bat_current_A, rcou_N, actuator_output_N, temperature), all on
+    the magnetometer's timestamps (attitude by SLERP, position and states linearly).
 
     Example: seamag convert dive3.bin -o dive3.csv --config sensor.json
     """

@@ -281,7 +281,8 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
     The log goes through :func:`converted_log` into a temporary CSV that ``read_table``
     reads with ``read`` (``columns=``, ``units=``, ``allow_missing=``), so a log and
     its converted CSV give the same :class:`~seamag.io.Survey`; its ``path`` is the
-    log and ``sha256`` the log file's bytes (None for a ROS 2 bag folder). The
+    log and ``sha256`` the log file's bytes (a ROS 2 bag folder: its files' names and
+    bytes, in name order). The
     ``streams`` are remembered for this file, so that reading its state columns
     later (``log_table(path)``) gives the same rows.
 
@@ -301,11 +302,13 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
         for note in notes:
             logging.getLogger("seamag").info("%s: %s", path, note)
         survey = read_table(csv, **read)
-    digest = None
-    if Path(path).is_file():
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
+    p = Path(path)
+    files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else []
+    h = hashlib.sha256()
+    for f in files:
+        if p.is_dir():  # a ROS 2 bag folder: each file's name (inside the folder) then its bytes
+            h.update(f.relative_to(p).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
                 h.update(block)
-        digest = h.hexdigest()
-    return dataclasses.replace(survey, path=Path(path), sha256=digest)
+    return dataclasses.replace(survey, path=p, sha256=h.hexdigest() if files else None)

@@ -182,6 +182,14 @@ def _record(path: str, fmt: str, clusters: list[_Cluster], streams: dict[str, st
     clusters = [c for c in clusters if c.arrays]
     for c in clusters:
         _finish_time(c, where)
+    # Absolute times (CF units, timestamps): every stream on one clock, from the earliest start.
+    starts = [c.start_time for c in clusters if c.start_time is not None]
+    if starts:
+        first = min(starts)
+        for c in clusters:
+            if c.start_time is not None and c.t is not None:
+                c.t = c.t + float((c.start_time - first).astype("timedelta64[ns]").astype(np.int64)) * 1e-9
+                c.start_time = first
     # The magnetometer: an (n, 3) array named like one, else x/y/z columns.
     choice = streams.get("mag")
     vec = [
