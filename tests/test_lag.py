@@ -172,3 +172,21 @@ def test_spline_matrices_are_trusted_rotations_but_arithmetic_is_not():
     assert type(scaled) is np.ndarray
     with pytest.raises(InputDataError, match="proper rotations"):
         validate_attitude(scaled, 40)
+
+
+def test_lag_fit_takes_a_per_sample_reference():
+    """A per-sample reference follows the rows the lag fit keeps (it was 'reference: 1197 values for 1194 samples')."""
+    sim = seamag.simulate("tumble", seed=1, duration_s=120, lag_s=0.25)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw,
+            np.asarray(sim.reference, dtype=float),
+            method="vector",
+            attitude=sim.attitude,
+            field_ned=sim.field_ned[0],
+            times=sim.columns["t"],
+            lag="auto",
+        )
+    assert abs(cal.lag_s - 0.25) < 1e-3
+    assert cal.fit["lag"]["n_rows_dropped"] > 0

@@ -193,22 +193,24 @@ def _vector(
     if terms is None and term_settings:
         raise UsageError(f"{', '.join(sorted(term_settings))}: need state= or temperature= (--state, --temperature)")
 
-    def plain(b_k, att_k, w_k, m_k):
+    def plain(b_k, att_k, w_k, m_k, rows=slice(None)):
         kw = dict(settings)
         if m_k is not None:
             kw["field_ned"] = m_k
             kw.pop("estimate_field", None)
         est = cls(**kw)
-        est.fit(b_k, att_k, reference=reference, weights=w_k, units=units, provenance=provenance)
+        # a per-sample reference follows the rows a lag fit keeps
+        ref_k = reference[rows] if reference is not None and np.ndim(reference) == 1 else reference
+        est.fit(b_k, att_k, reference=ref_k, weights=w_k, units=units, provenance=provenance)
         return est.calibration_
 
     def fit_vector(b_k, att_k, w_k, m_k, rows=slice(None)):
         if terms is None or m_k is None:
-            return plain(b_k, att_k, w_k, None if settings.get("estimate_field") else m_k)
+            return plain(b_k, att_k, w_k, None if settings.get("estimate_field") else m_k, rows)
         c_nb = validate_attitude(att_k, np.asarray(b_k).shape[0])
         sub = terms.take(rows)
         return vector_with_terms(
-            lambda b_eff: plain(b_eff, att_k, w_k, m_k), b_k, c_nb, m_k, sub, weights=w_k, units=units
+            lambda b_eff: plain(b_eff, att_k, w_k, m_k, rows), b_k, c_nb, m_k, sub, weights=w_k, units=units
         )
 
     if field_ned is None and not settings.get("estimate_field"):

@@ -57,7 +57,7 @@ SEARCH_ROWS = 4000
 #: Up to this many samples of lag either side, the start's cross-correlation is summed directly (FFT beyond).
 DIRECT_LAGS = 64
 #: Rows the residual-vs-lag curve (display only) is evaluated on, at most (evenly strided).
-CURVE_ROWS = 1000
+CURVE_ROWS = 500
 
 
 @dataclass(frozen=True)

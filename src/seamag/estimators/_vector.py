@@ -168,7 +168,9 @@ def _field_array(field_ned: ArrayLike, n: int, b: NDArray[np.float64]) -> NDArra
 # --- the solvers ----------------------------------------------------------------------------
 def _design(problem: VectorProblem, weights: NDArray[np.float64] | None, scale: float):
     """Weighted design ``[B/s, 1]`` (n, 4) and the row weights' square roots."""
-    x = np.column_stack([problem.b / scale, np.ones(problem.n)])
+    x = np.empty((problem.n, 4))
+    np.multiply(problem.b, 1.0 / scale, out=x[:, :3])
+    x[:, 3] = 1.0
     sw = None if weights is None else np.sqrt(weights)
     return (x if sw is None else x * sw[:, None]), sw
 
@@ -196,7 +198,7 @@ def solve_matrix(
     with no shear would have) and the rest is solved with it, iterated to a
     fixed point (:func:`_completion`).
     """
-    s = float(np.mean(np.linalg.norm(problem.b, axis=1)))
+    s = float(np.mean(np.sqrt(np.einsum("ni,ni->n", problem.b, problem.b))))
     y = problem.reference_body(m)
     if anchor_normal is not None:
         return _solve_anchored(problem, y, weights, anchor_normal, s)
@@ -744,12 +746,16 @@ class VectorCalibrator:
         cal_vec = problem.corrected(w, h)
         comp_before = arr - ref_body
         comp_after = cal_vec - ref_body
+        # mean squares per component (a BLAS product: numpy's axis-0 reductions of (n, 3) are 10× slower)
+        ms_before = np.ones(problem.n) @ (comp_before * comp_before) / problem.n
+        sq_after = comp_after * comp_after
+        ms_after = np.ones(problem.n) @ sq_after / problem.n
         metrics = {
             **total_field_metrics(arr, cal_vec, total_ref),
-            "component_rmse_before": np.sqrt(np.mean(comp_before**2, axis=0)).tolist(),
-            "component_rmse_after": np.sqrt(np.mean(comp_after**2, axis=0)).tolist(),
-            "vector_rmse_before": float(np.sqrt(np.mean(np.sum(comp_before**2, axis=1)))),
-            "vector_rmse_after": float(np.sqrt(np.mean(np.sum(comp_after**2, axis=1)))),
+            "component_rmse_before": np.sqrt(ms_before).tolist(),
+            "component_rmse_after": np.sqrt(ms_after).tolist(),
+            "vector_rmse_before": float(np.sqrt(ms_before.sum())),
+            "vector_rmse_after": float(np.sqrt(ms_after.sum())),
         }
 
         # Covariance and identifiability from the Jacobian in the physical parameters.
@@ -763,10 +769,8 @@ class VectorCalibrator:
             blocks = ("rotation",) + (("field",) if estimate else ())
         names = VectorProblem.parameter_names(blocks)
         # Per-component residual variance (rows 3i+j): σ_j² (JᵀJ)⁻¹ per component, as weights.
-        comp_var = np.maximum(
-            np.average(comp_after**2, axis=0, weights=fit_weights) * problem.n / max(problem.n - len(names) / 3, 1),
-            1e-300,
-        )
+        mean_sq = ms_after if fit_weights is None else fit_weights @ sq_after / float(np.sum(fit_weights))
+        comp_var = np.maximum(mean_sq * problem.n / max(problem.n - len(names) / 3, 1), 1e-300)
         full_gram, rss = problem.information(w, h, m, blocks, component_weights=1.0 / comp_var, weights=fit_weights)
         n_rows = 3 * problem.n
         gauge = None
@@ -836,7 +840,7 @@ class VectorCalibrator:
             warn_list.append(msg)
             warnings.warn(msg, IdentifiabilityWarning, stacklevel=3)
         if self.loss == "linear":
-            spikes = spike_rows(np.linalg.norm(comp_after, axis=1), float(np.mean(total_ref)))
+            spikes = spike_rows(np.sqrt(sq_after.sum(axis=1)), float(np.mean(total_ref)))
             if spikes.size:
                 warn_list.append(
                     f"{spikes.size} samples (first: sample {spikes[0] + 1}) are off the fit by more than "
