@@ -931,6 +931,10 @@ def test_rosbag_folder_through_calibrate_with_navsatfix(tmp_path, sim_gps, capsy
     capsys.readouterr()
     provenance = json.loads((tmp_path / "cal.json").read_text())["provenance"]["input"]
     assert provenance["path"] == str(bag) and len(provenance["sha256"]) == 64
+    # apply takes the folder too, and corrects the rows the converted CSV holds
+    assert main(["apply", str(tmp_path / "cal.json"), str(bag), "-o", str(tmp_path / "bag.corrected.csv")]) == 0
+    corrected = read_table(tmp_path / "bag.corrected.csv", columns={"x": "x_cal", "y": "y_cal", "z": "z_cal"})
+    assert corrected.n == survey.n and np.all(np.isfinite(corrected.b))
     for r in results[1:]:
         np.testing.assert_allclose(r["matrix"], results[0]["matrix"], rtol=0, atol=1e-12)
         assert r["reference"]["total"] == results[0]["reference"]["total"]

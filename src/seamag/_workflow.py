@@ -723,7 +723,8 @@ def track_reference(path: str, survey, date: str | None) -> np.ndarray:
             raise UsageError(
                 f"{path}: --igrf-track needs a position for every sample, and this log gives none (no GPS/GNSS "
                 "fixes, or fixes over only part of it: see the notes of seamag convert, or add --streams "
-                "position=trim to keep only the samples with one); else give --site LAT,LON,DEPTH_M --date"
+                "position=trim to keep only the samples with one), or calibrate with --site LAT,LON,DEPTH_M "
+                "--date YYYY-MM-DD instead"
             )
         raise UsageError(f"{path}: --igrf-track needs lat, lon and depth columns (see --columns)")
     if survey.time is not None:
