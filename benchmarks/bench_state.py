@@ -6,7 +6,9 @@
   - the 12 thruster coefficients ``c_j`` (``thrusters``, 4 thrusters, 600 s at 10 Hz, 1.5 nT), by lm
     and by the vector method;
   - the 6 temperature coefficients ``h₁``, ``s₁`` (``descent``, 1500 s, 20 → 11 °C);
-  - the lag ``τ`` (``tumble`` with ``lag_s=0.25``, 300 s, vector method).
+  - the lag ``τ`` (``tumble`` with ``lag_s=0.25``, 300 s, vector method);
+  - a state column's lag ``τ₂`` and the coefficients (``thrusters``, ``current_2`` logged 0.3 s late,
+    600 s, lm, ``state_lag={"current_2": "auto"}``), with the fits each search took.
 * **Time**: each term against the plain fit of its method (lm, or the vector method for the
   lag) and against plain lm, on the same 36 000-sample record, best of 5 with the fits
   interleaved (issue 13's target: ≤ 2×). Run with ``OPENBLAS_NUM_THREADS=1`` on a shared machine.
@@ -107,6 +109,39 @@ def lag(repeats: int) -> None:
     print(f"  mean σ {np.mean(s) * 1e3:.4f} ms")
 
 
+def state_lag(repeats: int) -> None:
+    errs, stds, c_err, c_std, fits, secs = [], [], [], [], [], []
+    for seed in range(repeats):
+        sim = seamag.simulate("thrusters", seed=5000 + seed, duration_s=600, state_lag={"current_2": 0.3})
+        names = sim.truth["state"]["names"]
+        state = {k: sim.columns[k] for k in names}
+        t0 = time.perf_counter()
+        cal = seamag.calibrate(
+            sim.b_raw, sim.reference, state=state, times=sim.columns["t"], state_lag={"current_2": "auto"}
+        )
+        secs.append(time.perf_counter() - t0)
+        errs.append(cal.state["lag_s"][1] - 0.3)
+        stds.append(cal.state["lag_std_s"][1])
+        c_err.append(np.array(cal.state["coefficients"]) - np.array(sim.truth["state"]["coefficients"]))
+        c_std.append(np.array(cal.state["std"]))
+        fits.append(cal.fit["state_lag"]["fits"])
+    e, s = np.array(errs), np.array(stds)
+    cover, bias = _coverage(e, s)
+    ce, cs = np.array(c_err).reshape(repeats, -1), np.array(c_std).reshape(repeats, -1)
+    per = np.mean(np.abs(ce / cs) <= 2.0, axis=0)
+    print(f"state-column lag: {repeats} repeats, current_2 logged 0.3 s late (thrusters, 600 s at 10 Hz, lm)")
+    print(
+        f"  τ: ±2σ coverage {100 * cover:.1f} %, bias {bias:+.2f}σ, error std {1e3 * np.std(e):.2f} ms, "
+        f"mean σ {1e3 * np.mean(s):.2f} ms, max |error| {1e3 * np.max(np.abs(e)):.2f} ms"
+    )
+    print(
+        f"  coefficients: ±2σ coverage {100 * np.mean(np.abs(ce / cs) <= 2):.1f} % "
+        f"({100 * per.min():.0f}–{100 * per.max():.0f} %), "
+        f"|bias| ≤ {np.max(np.abs(ce.mean(axis=0)) / cs.mean(axis=0)):.2f}σ"
+    )
+    print(f"  fits per search: median {int(np.median(fits))}; time median {np.median(secs):.3f} s")
+
+
 def _best(fs: dict, k: int = 5) -> dict:
     """Best of ``k`` wall-clock times (s) of each callable, run in turn (so load on a shared machine hits all alike)."""
     best = {name: float("inf") for name in fs}
@@ -161,10 +196,17 @@ def timing() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=100)
-    parser.add_argument("--only", choices=["thrusters", "vector", "descent", "lag", "timing"], default=None)
+    parser.add_argument("--only", choices=["thrusters", "vector", "descent", "lag", "statelag", "timing"], default=None)
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    for name, run in (("thrusters", thrusters), ("vector", vector_thrusters), ("descent", descent), ("lag", lag)):
+    runs = (
+        ("thrusters", thrusters),
+        ("vector", vector_thrusters),
+        ("descent", descent),
+        ("lag", lag),
+        ("statelag", state_lag),
+    )
+    for name, run in runs:
         if args.only in (None, name):
             run(args.repeats)
     if args.only in (None, "timing"):

@@ -404,7 +404,8 @@ def test_state_lag_report_draws_each_estimated_columns_residual_against_its_lag(
     assert len(axes) == 4 + 1  # residual against each current, one lag panel (current_3's lag is given: no curve)
     ax = axes[-1]
     assert ax.get_xlabel() == "lag τ of current_2 behind the magnetometer (ms)"  # the scan spans ±1 s: in ms
-    assert "RMS |B| − F, refitted (nT)" == ax.get_ylabel()  # scalar fit: the profile of |B| − F
+    assert search["curve"]["kind"].startswith("total field")  # the calibration held at the estimates
+    assert "RMS |B| − F, calibration held (nT)" == ax.get_ylabel()
     curve = ax.lines[0].get_xydata()
     np.testing.assert_allclose(curve[:, 0], 1e3 * np.asarray(search["curve"]["lag_s"]))
     np.testing.assert_allclose(curve[:, 1], search["curve"]["rmse"])

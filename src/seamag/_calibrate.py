@@ -119,7 +119,13 @@ def calibrate(
             raise UsageError("state_lag: needs state= as a mapping of column name → values (--state COL[,COL…])")
         common = dict(method=method, attitude=attitude, weights=weights, units=units, provenance=provenance)
         common.update(field_ned=field_ned, temperature=temperature, times=times, lag=lag, **settings)
-        return calibrate_with_state_lags(lambda s: calibrate(b, reference, state=s, **common), state, times, state_lag)
+        return calibrate_with_state_lags(
+            lambda s: calibrate(b, reference, state=s, **common),
+            state,
+            times,
+            state_lag,
+            held_rmse=lambda cal, s: _held_rmse(cal, b, s, reference, field_ned, temperature, times),
+        )
     try:
         cls = METHODS[method]
     except KeyError:
@@ -163,6 +169,26 @@ def calibrate(
         **extra,
     )
     return estimator.calibration_
+
+
+def _held_rmse(cal, b, state, reference, field_ned, temperature, times) -> float:
+    """RMS of ``|B_cal| − F`` (data units) of ``cal`` applied as it is with the state columns ``state``.
+
+    ``F``: the scalar reference, else the magnitude of the given (or the fit's) NED field. The state-lag
+    search's start and curve (:func:`seamag._lag.calibrate_with_state_lags`); nothing is refitted.
+    """
+    import numpy as np
+
+    out = cal.apply(b, state=state, temperature=temperature, times=times)
+    if reference is not None:
+        total = np.asarray(reference, dtype=float)
+    else:
+        m = field_ned if field_ned is not None else (cal.fit or {}).get("field_ned")
+        if m is None:
+            raise ValueError("no reference field to measure the held calibration against")
+        total = np.linalg.norm(np.asarray(m, dtype=float), axis=-1)
+    err = np.sqrt(np.einsum("ni,ni->n", out, out)) - total
+    return float(np.sqrt(np.mean(err * err)))
 
 
 def _vector(

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import IdentifiabilityWarning, InputDataError, UsageError
+from .errors import IdentifiabilityWarning, InputDataError, SeamagError, UsageError
 
 __all__ = [
     "LagResult",
@@ -566,6 +566,7 @@ def calibrate_with_state_lags(
     state_lag: Mapping[str, Any],
     *,
     max_lag_s: float = MAX_STATE_LAG_S,
+    held_rmse: Callable[[Any, dict[str, NDArray[np.float64]]], float] | None = None,
 ):
     """A fit with per-state-column lags, given or estimated by profiling the fit over each lag.
 
@@ -583,24 +584,40 @@ def calibrate_with_state_lags(
         :func:`seamag.estimators._state.state_column_at`).
     max_lag_s : float
         Half-width of each estimated lag's search (s).
+    held_rmse : callable, optional
+        ``held_rmse(cal, state) → RMS of |B| − F`` (data units) of the calibration ``cal`` applied with the
+        state columns ``state``, nothing refitted (``Calibration.apply``: the one correction formula).
+        Given, each search starts from a scan of it (no refits) and the report's curve is it; without
+        it the scan refits the fit at every point (about 3× the fits).
 
     Returns
     -------
     Calibration
         Its ``state`` block adds ``lag_s`` and ``lag_std_s`` per term (0 and None for columns without a
-        lag; None σ for a given lag); ``fit["state_lag"]`` keeps each search (start, points, resolvable).
+        lag; None σ for a given lag); ``fit["state_lag"]`` keeps each search (start, points, resolvable,
+        curve).
 
     Notes
     -----
     ``τⱼ`` enters only through ``uⱼ(t + τⱼ)`` (:func:`seamag.estimators._state.state_column_at`), so
-    the fit's one residual, Jacobian and pipeline are unchanged. Each estimated lag minimises the profile cost
-    ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted (RMS of ``|B| − F``; of the vector
-    residual in vector mode): a scan over whole samples within
-    ``±max_lag_s`` (the start), then Brent's method within one scan step of the best point. Its σ is the
-    profile's linearised variance ``σ² = 2·σ̂²/S''(τ̂)``, ``σ̂² = S/(m − p)`` (``m`` residuals), with ``S''`` from ``S`` at
-    ``τ̂ ± Δt/2``. A column that never changes fast (a steady current) gives a flat profile: its lag is
-    named as not resolvable (σ above a tenth of a sample), with the manoeuvre that fixes it. With several
-    estimated columns the searches run one after another, twice.
+    the fit's one residual, Jacobian and pipeline are unchanged. Each estimated lag minimises the profile
+    cost ``S(τⱼ) = n·RMS²`` of the fit with every other parameter refitted (RMS of ``|B| − F``; of the
+    vector residual in vector mode). The search:
+
+    1. **Start**: a scan over whole samples within ``±max_lag_s`` of the current calibration held fixed
+       (``held_rmse``; the lags found so far applied, this column shifted): its minimum is the profile's
+       to first order, as the other parameters move only by second-order amounts with the lag.
+    2. **Refine**: Brent's method on ``S(τⱼ)`` (refits) within one scan step of the start. A refined lag
+       at the edge of that bracket (the held scan was misled, e.g. by a coefficient the lag-free fit got
+       wrong) falls back to the scan by refits, then Brent again.
+    3. **σ**: the profile's linearised variance ``σ² = 2·σ̂²/S''(τ̂)``, ``σ̂² = S/(m − p)`` (``m``
+       residuals), with ``S''`` from ``S`` at ``τ̂ ± Δt/2``.
+
+    A column that never changes fast (a steady current) gives a flat profile: its lag is named as not
+    resolvable (σ above a tenth of a sample), with the manoeuvre that fixes it. With several estimated
+    columns the searches run one after another, twice. The curve kept for the report is the held scan
+    around ``τ̂`` of the final calibration (total-field RMS, data units), or the refitted scan without
+    ``held_rmse``.
     """
     import warnings
 
@@ -626,35 +643,58 @@ def calibrate_with_state_lags(
     def shifted(current: dict[str, float]) -> dict[str, NDArray[np.float64]]:
         return {k: state_column_at(v, t, current[k]) if current.get(k) else v for k, v in cols.items()}
 
-    def cost(col: str, tau: float) -> float:
+    fits = [0]
+
+    def refit(current: dict[str, float]):
+        fits[0] += 1
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            cal = fit(shifted({**lags, col: tau}))
-        return _profile_cost(cal, n)[0]
+            return fit(shifted(current))
+
+    def cost(col: str, tau: float) -> float:
+        return _profile_cost(refit({**lags, col: tau}), n)[0]
+
+    def held(cal, col: str, grid: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = np.full(grid.size, np.inf)
+        for i, g in enumerate(grid):
+            try:
+                out[i] = held_rmse(cal, shifted({**lags, col: float(g)}))
+            except (SeamagError, ArithmeticError, ValueError):  # a refused or failing calibration: no point
+                continue
+        return out
+
+    step = max(dt, 2.0 * max_lag_s / (STATE_SCAN_POINTS - 1))
+    k = int(math.floor(max_lag_s / step))
+    grid = np.arange(-k, k + 1) * step
+
+    def brent(col: str, best: int):
+        lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+        res = minimize_scalar(
+            lambda x: cost(col, float(x)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * dt}
+        )
+        edge = min(abs(res.x - lo), abs(res.x - hi)) < 1e-3 * step and lo > grid[0] and hi < grid[-1]
+        return float(res.x), int(res.nfev), edge
 
     searches: dict[str, dict] = {}
+    cal = refit(lags)
     for _ in range(2 if len(auto) > 1 else 1):
         for col in auto:
-            step = max(dt, 2.0 * max_lag_s / (STATE_SCAN_POINTS - 1))
-            k = int(math.floor(max_lag_s / step))
-            grid = np.arange(-k, k + 1) * step
-            scan = np.array([cost(col, float(g)) for g in grid])
-            best = int(np.argmin(scan))
-            lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
-            res = minimize_scalar(
-                lambda x, c=col: cost(c, float(x)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * dt}
-            )
-            lags[col] = float(res.x)
-            searches[col] = {
-                "start_s": float(grid[best]),
-                "scan_step_s": float(step),
-                "nfev": int(res.nfev),
-                # the profile, for the report: the refitted fit's RMS residual (data units; the vector
-                # residual's in vector mode) at each scanned lag (s)
-                "curve": {"lag_s": grid.tolist(), "rmse": np.sqrt(scan / n).tolist()},
-            }
-    # σ from the curvature, and the final fit at the estimates
-    cal = fit(shifted(lags))
+            scan_kind = "held" if held_rmse is not None else "refitted"
+            scan = held(cal, col, grid) if held_rmse is not None else np.array([cost(col, float(g)) for g in grid])
+            best = int(np.argmin(scan)) if np.isfinite(scan).any() else k
+            tau, nfev, edge = brent(col, best)
+            if held_rmse is not None and (edge or not np.isfinite(scan).any()):
+                scan_kind = "refitted (the held scan's start was off)"
+                scan = np.array([cost(col, float(g)) for g in grid])
+                best = int(np.argmin(scan))
+                tau, more, _ = brent(col, best)
+                nfev += more
+            lags[col] = tau
+            searches[col] = {"start_s": float(grid[best]), "scan_step_s": float(step), "nfev": nfev, "scan": scan_kind}
+            if scan_kind != "held":  # the refitted profile, for the report: RMS (data units) at each scanned lag
+                searches[col]["curve"] = {"lag_s": grid.tolist(), "rmse": np.sqrt(scan / n).tolist()}
+            cal = refit(lags)
+    # σ from the curvature of the profile at the estimates (the last refit is at them)
     n_params = len(cal.uncertainty.get("parameters") or []) or 9
     s0, n_res = _profile_cost(cal, n)
     warn: list[str] = []
@@ -667,6 +707,16 @@ def calibrate_with_state_lags(
         resolvable = bool(math.isfinite(sigma) and sigma <= STATE_LAG_RESOLUTION * dt and not at_edge)
         stds[col] = sigma if math.isfinite(sigma) else None
         searches[col].update(lag_s=lags[col], lag_std_s=stds[col], resolvable=resolvable)
+        if held_rmse is not None and "curve" not in searches[col]:
+            around = grid + round(lags[col] / step) * step
+            around = around[np.abs(around) <= max_lag_s + 1e-12]
+            rms = held(cal, col, around)
+            ok = np.isfinite(rms)
+            searches[col]["curve"] = {
+                "lag_s": around[ok].tolist(),
+                "rmse": rms[ok].tolist(),
+                "kind": "total field, calibration held at the estimates",
+            }
         if not resolvable:
             warn.append(
                 f"state column {col!r}: its lag is not resolvable by this record (τ = {lags[col]:.3g} s, σ = "
@@ -680,7 +730,7 @@ def calibrate_with_state_lags(
     block["lag_std_s"] = [stds.get(src) for src in sources]
     fit_info = {
         **(cal.fit or {}),
-        "state_lag": {"columns": searches, "given": {k: lags[k] for k in spec if k not in auto}},
+        "state_lag": {"columns": searches, "given": {k: lags[k] for k in spec if k not in auto}, "fits": fits[0]},
     }
     for text in warn:
         warnings.warn(text, IdentifiabilityWarning, stacklevel=3)

@@ -9,7 +9,8 @@ One self-contained figure for calibrations with state or temperature terms
   model does not hold;
 * the residual-vs-lag curve of the vector fit (``fit["lag"]``: the magnetometer behind the
   attitude), and one per state column whose lag was estimated (``fit["state_lag"]``,
-  ``calibrate --state-lag COL=auto``: the refitted fit's RMS residual at each scanned lag), each
+  ``calibrate --state-lag COL=auto``: the RMS of ``|B| − F`` at each scanned lag with the
+  calibration held at the estimates, or the refitted fit's where the search fell back to refits), each
   with the estimate dashed and its ±2σ shaded; a lag the record cannot resolve says so. A
   calibration file written before the state-lag curves were kept has no curve: its panel is left
   out (the caption still gives τ ± σ).
@@ -200,16 +201,18 @@ def fig_moving_field(view, terms: dict | None) -> Figure | None:
             "#D55E00",
             " (given)" if lag.get("lag_std_s") is None else " (1σ)",
         )
-    # the state-lag profile's residual: the vector residual's in vector mode (seamag._lag._profile_cost)
-    what = "vector residual per component" if cal.metrics.get("vector_rmse_after") is not None else "RMS |B| − F"
+    # the state-lag curve: the calibration held at the estimates, |B| − F (seamag._lag.calibrate_with_state_lags),
+    # or (older files, or a search that fell back to refits) the refitted profile's residual
+    refitted = "vector residual per component" if cal.metrics.get("vector_rmse_after") is not None else "RMS |B| − F"
     for ax, row in zip(rest, curves):
+        held = str(row["curve"].get("kind", "")).startswith("total field")
         _lag_panel(
             ax,
             row["curve"],
             row["lag_s"],
             row["lag_std_s"],
             f"lag τ of {row['name']} behind the magnetometer",
-            f"{what}, refitted ({u})",
+            f"RMS |B| − F, calibration held ({u})" if held else f"{refitted}, refitted ({u})",
             "#CC79A7",
             ("" if row["lag_std_s"] is None else " (1σ)")
             + ("" if row["resolvable"] else " — not resolvable by this record"),
@@ -256,7 +259,10 @@ def moving_caption(view, nums=None) -> str:
     if lag:
         panels.append("the vector fit's residual against the magnetometer's lag")
     if any("curve" in row for row in lags):
-        panels.append("for each state column whose lag was estimated, the refitted fit's RMS residual against that lag")
+        panels.append(
+            "for each state column whose lag was estimated, the RMS of |B| − F against that lag with the calibration "
+            "held at the estimates (the refitted fit's residual where the search fell back to refits)"
+        )
     return (
         f"The field that moves ({mv.label}): "
         + "; ".join(parts)
