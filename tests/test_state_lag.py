@@ -223,3 +223,30 @@ def test_derivative_terms_follow_the_lagged_column():
     assert cal.state["lag_s"] == [0.0, LAG_S, 0.0, 0.0, 0.0, LAG_S, 0.0, 0.0]
     out = cal.apply(sim.b_raw, state=_state(sim), times=t)
     assert _rms(np.linalg.norm(out, axis=1) - sim.reference) == pytest.approx(cal.rmse_after, rel=1e-9)
+
+
+def test_a_misleading_held_scan_falls_back_to_the_scan_by_refits(lagged):
+    """The held scan only starts the search: a start one bracket off ends at the bracket's edge, so the
+    search rescans by refits and still finds the lag (and the default search agrees with it)."""
+    from seamag._lag import calibrate_with_state_lags
+
+    sim, cal = lagged
+    state = _state(sim)
+
+    def fit(s):
+        return seamag.calibrate(sim.b_raw, sim.reference, state=s)
+
+    calls = []
+
+    def misleading(c, s):  # smallest at the scan's 6th point (−0.5 s, far from the lag of +0.3 s)
+        calls.append(1)
+        return 0.0 if len(calls) == 6 else 1.0
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = calibrate_with_state_lags(fit, state, sim.columns["t"], {"current_2": "auto"}, held_rmse=misleading)
+    search = out.fit["state_lag"]["columns"]["current_2"]
+    assert search["scan"].startswith("refitted")
+    assert search["lag_s"] == pytest.approx(cal.state["lag_s"][1], abs=1e-4)
+    assert cal.fit["state_lag"]["columns"]["current_2"]["scan"] == "held"
+    assert cal.fit["state_lag"]["fits"] <= 15 < out.fit["state_lag"]["fits"]
