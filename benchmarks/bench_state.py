@@ -10,7 +10,7 @@
   - a state column's lag ``τ₂`` and the coefficients (``thrusters``, ``current_2`` logged 0.3 s late,
     600 s, lm, ``state_lag={"current_2": "auto"}``), with the fits each search took.
 * **Time**: each term against the plain fit of its method (lm, or the vector method for the
-  lag) and against plain lm, on the same 36 000-sample record, best of 5 with the fits
+  lag) and against plain lm, on the same 36 000-sample record, best of 9 with the fits
   interleaved (issue 13's target: ≤ 2×). Run with ``OPENBLAS_NUM_THREADS=1`` on a shared machine.
 
 No pass/fail: ``docs/moving_field.md`` quotes the numbers.
@@ -142,55 +142,66 @@ def state_lag(repeats: int) -> None:
     print(f"  fits per search: median {int(np.median(fits))}; time median {np.median(secs):.3f} s")
 
 
-def _best(fs: dict, k: int = 5) -> dict:
-    """Best of ``k`` wall-clock times (s) of each callable, run in turn (so load on a shared machine hits all alike)."""
-    best = {name: float("inf") for name in fs}
+ROUNDS = 9
+
+
+def _rounds(fs: dict, k: int = ROUNDS) -> dict:
+    """Wall-clock times (s) of each callable over ``k`` rounds, run in turn within each round.
+
+    Interleaved, so that load on a shared machine hits the fits of one round alike: the ratios are
+    taken within each round, then their median.
+    """
+    times = {name: [] for name in fs}
     for _ in range(k):
         for name, f in fs.items():
             t0 = time.perf_counter()
             f()
-            best[name] = min(best[name], time.perf_counter() - t0)
-    return best
+            times[name].append(time.perf_counter() - t0)
+    return {name: np.array(v) for name, v in times.items()}
 
 
 def timing() -> None:
-    print("time on 36 000 samples (best of 5, interleaved; ratios to the plain fit of the same record)")
+    print(
+        f"time on 36 000 samples (best of {ROUNDS} rounds, interleaved; ratios: median over the rounds of "
+        "the ratio within each round)"
+    )
     print(f"  {'':34s} {'terms':>8s} {'plain':>8s} {'ratio':>7s} {'plain lm':>9s} {'ratio to lm':>12s}")
 
-    def row(label, t_terms, t_plain, t_lm):
+    def row(label, t, lm_key="plain"):
+        terms, plain, lm = t["terms"], t["plain"], t[lm_key]
         print(
-            f"  {label:34s} {t_terms:7.3f}s {t_plain:7.3f}s {t_terms / t_plain:6.2f}× {t_lm:8.3f}s "
-            f"{t_terms / t_lm:11.2f}×"
+            f"  {label:34s} {terms.min():7.3f}s {plain.min():7.3f}s {np.median(terms / plain):6.2f}× "
+            f"{lm.min():8.3f}s {np.median(terms / lm):11.2f}×"
         )
 
     thr = seamag.simulate("thrusters", seed=1, duration_s=3600)
     state = {k: thr.columns[k] for k in thr.truth["state"]["names"]}
-    t = _best(
+    t = _rounds(
         {
             "plain": lambda: seamag.calibrate(thr.b_raw, thr.reference),
             "terms": lambda: seamag.calibrate(thr.b_raw, thr.reference, state=state),
         }
     )
-    row("lm, 4 state columns (thrusters)", t["terms"], t["plain"], t["plain"])
+    row("lm, 4 state columns (thrusters)", t)
     de = seamag.simulate("descent", seed=1, duration_s=3600)
     temp = de.columns["temperature"]
-    t = _best(
+    t = _rounds(
         {
             "plain": lambda: seamag.calibrate(de.b_raw, de.reference),
             "terms": lambda: seamag.calibrate(de.b_raw, de.reference, temperature=temp),
         }
     )
-    row("lm, linear temperature (descent)", t["terms"], t["plain"], t["plain"])
+    row("lm, linear temperature (descent)", t)
     tu = seamag.simulate("tumble", seed=1, duration_s=3600, lag_s=0.25)
     kw = dict(method="vector", attitude=tu.attitude, field_ned=tu.field_ned[0])
-    t = _best(
+    t = _rounds(
         {
             "lm": lambda: seamag.calibrate(tu.b_raw, tu.reference),
             "plain": lambda: seamag.calibrate(tu.b_raw, **kw),
             "terms": lambda: seamag.calibrate(tu.b_raw, times=tu.columns["t"], lag="auto", **kw),
         }
     )
-    row("vector, lag auto (tumble)", t["terms"], t["plain"], t["lm"])
+    row("vector, lag auto (tumble)", t, "lm")
 
 
 def main() -> None:
