@@ -361,3 +361,25 @@ def test_state_column_read_from_a_log_directly(tmp_path, capsys):
     np.testing.assert_allclose(docs[0]["state"]["coefficients"], docs[1]["state"]["coefficients"], atol=1e-9)
     code, _, err = _cli(capsys, "calibrate", src, "--state", "current_9")
     assert code == 2 and "current_9" in err
+
+
+def test_state_terms_on_a_level_spin_with_the_axis_observation():
+    """A level spin (anchored, with the IGRF down component as an observation) takes state terms.
+
+    It crashed (IndexError in the anchor's axis observation, sized for the 9 core parameters);
+    now the current's coefficient is recovered and the offset's wide σ covers its truth.
+    """
+    sim = seamag.simulate("level-spin", seed=4, duration_s=600)
+    rng = np.random.default_rng(0)
+    n = sim.b_raw.shape[0]
+    u = np.repeat(rng.uniform(0, 10, size=-(-n // 150)), 150)[:n]  # current steps every 15 s
+    c = np.array([40.0, -25.0, 15.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(
+            sim.b_raw + np.outer(u, c), sim.reference, state={"current": u}, field_ned=sim.field_ned[0]
+        )
+    assert cal.fit["anchored"]
+    coef, std = np.array(cal.state["coefficients"][0]), np.array(cal.state["std"][0])
+    assert np.all(np.abs(coef - c) < 3 * std) and np.all(std < 0.2)
+    assert np.all(np.abs(cal.offset - np.array(sim.truth["h"])) < 3 * np.asarray(cal.offset_std))

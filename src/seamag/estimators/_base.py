@@ -27,7 +27,7 @@ from .._identifiability import InformationAnalysis, analyse_gram, describe_param
 from .._model import scalar_reduction
 from .._region import region_problems
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
-from ._objective import COSTS, N_PARAMS, ScalarProblem, in_data_units, pack, unpack
+from ._objective import COSTS, N_PARAMS, ScalarProblem, in_data_units, pack, remove_terms, unpack
 from ._quadric import closed_form_start, fit_sphere
 from ._roots import Plane, choose_root, circle_offset, mirror_roots, null_spread, planar_start, plane_of
 
@@ -1013,13 +1013,15 @@ def _anchor(
         return None
     tau = _anchor_tau()
     k = basis.shape[1]
-    u_full = np.zeros((N_PARAMS, k))
+    n_par = int(np.asarray(theta).size)  # 9, or more with state and temperature terms (never anchored)
+    u_full = np.zeros((n_par, k))
     u_full[:6] = basis
     p_fit = u_full @ u_full.T * (1e-3 * float(np.trace(gram)) / max(int(free.sum()), 1))
     sigma_u = basis.T @ np.diag(tau**2) @ basis  # prior covariance along the anchored directions
     p_prior = u_full @ np.linalg.inv(sigma_u) @ u_full.T
     mask = np.outer(free, free)
-    mu = pack(np.eye(3), np.zeros(3))
+    mu = np.zeros(n_par)
+    mu[:N_PARAMS] = pack(np.eye(3), np.zeros(3))
     if obs is not None:
         grad, target, _ = obs
         p_c = np.outer(grad, grad) / AXIS_FIELD_SIGMA**2  # per unit residual variance, as p_prior
@@ -1030,7 +1032,7 @@ def _anchor(
         p_pin = strength * np.outer(grad, grad)
         p_both = p_fit + p_pin
         inv = np.linalg.pinv(p_both)
-        mu = inv @ (p_fit @ mu + p_pin @ mu_c) + (np.eye(N_PARAMS) - inv @ p_both) @ theta
+        mu = inv @ (p_fit @ mu + p_pin @ mu_c) + (np.eye(n_par) - inv @ p_both) @ theta
         return mu, p_both * mask, (p_prior + p_c) * mask
     return mu, p_fit * mask, p_prior * mask
 
@@ -1054,17 +1056,48 @@ def _axis_observation(problem, theta, free, axis_field):
     """Gradient, residual and robust σ̂² of the observation ``|c(θ)| = axis_field`` (normalised units).
 
     ``c = n̂ᵀR(b̄ − h)``, ``n̂`` the corrected readings' plane normal at ``θ`` (held
-    fixed): the corrected field's mean component along the rotation axis.
+    fixed): the corrected field's mean component along the rotation axis. With state and
+    temperature terms (:class:`~._objective.StateProblem`) ``b̄ − h`` is the mean effective reading
+    ``d̄`` and the gradient has their blocks too: ``−(Rᵀn̂)·ū_j`` for ``c_j``, ``−(Rᵀn̂)·mean(ΔT^p)``
+    for ``h_T``, ``−(Rᵀn̂)_k·mean(d_k·ΔT^p/D_k)`` for ``s_T,k``.
     """
     r, h = unpack(theta[:N_PARAMS])
-    normal = plane_of((problem.b - h) @ r.T).normal
-    d = problem.b.mean(axis=0) - h
+    eff = problem.effective(theta) if hasattr(problem, "effective") else None  # (3, n), normalised
+    if eff is None:
+        normal = plane_of((problem.b - h) @ r.T).normal
+        d = problem.b.mean(axis=0) - h
+    else:
+        normal = plane_of(eff.T @ r.T).normal
+        d = eff.mean(axis=1)
     c = float(normal @ r @ d)
     sign = 1.0 if c >= 0 else -1.0
-    grad = np.zeros(N_PARAMS)
+    grad = np.zeros(np.asarray(theta).size)
     grad[:6] = sign * np.outer(normal, d)[np.triu_indices(3)]
-    grad[6:9] = -sign * (r.T @ normal)
-    grad[~free[:N_PARAMS]] = 0.0
+    along = r.T @ normal
+    grad[6:9] = -sign * along
+    if eff is not None:
+        row = N_PARAMS
+        for j in range(problem.k):
+            grad[row : row + 3] = -sign * along * float(problem.u[j].mean())
+            row += 3
+        if problem.delta_t is not None and problem.temperature_order:
+            powers = [problem.delta_t**p for p in range(1, problem.temperature_order + 1)]
+            _, dmat = remove_terms(
+                problem._bt,
+                theta[6:9],
+                problem.blocks(theta)["c"],
+                problem.u,
+                problem.blocks(theta)["h_t"],
+                problem.blocks(theta)["s_t"],
+                problem.delta_t,
+            )
+            for pw in powers:
+                grad[row : row + 3] = -sign * along * float(pw.mean())
+                row += 3
+            for pw in powers:
+                grad[row : row + 3] = -sign * along * np.mean(eff * pw / dmat, axis=1)
+                row += 3
+    grad[~np.asarray(free, bool)] = 0.0
     res = problem.residual(theta)
     sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
     return grad, axis_field - abs(c), sigma2
