@@ -974,8 +974,8 @@ def test_hdf5_position_from_altitude(tmp_path, sim_gps, capsys):
 
 
 def _vector_reference(sim):
-    # The vector method: the scalar fit with state terms on this short record reaches a crash in the anchor
-    # (estimators/_base.py _anchor: shapes (9,9) and (12,12)), reported to the lead, not this file's to fix.
+    # The vector method with the simulated field: on this short record the scalar fit with state terms is
+    # anchored and flagged (tests/test_state_model.py), which is not what these tests are about.
     return ["--method", "vector", "--field-ned", ",".join(f"{v:.6f}" for v in sim.truth["field_ned_mean"])]
 
 
@@ -1058,3 +1058,51 @@ def test_netcdf_streams_with_absolute_times_share_one_clock(tmp_path, sim_gps, c
     tg = t[late][::GPS_EVERY]
     want = np.column_stack([np.interp(ts, tg, c[k][late][::GPS_EVERY]) for k in ("lat", "lon", "depth")])
     np.testing.assert_allclose(survey.position, want, atol=1e-9)  # before the first fix: that fix (np.interp's ends)
+
+
+def test_report_reads_a_log(tmp_path, sim, capsys):
+    """report CAL LOG: the log read as calibrate and apply read it (state columns included), its own hash."""
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    import json
+
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim)
+    cal = tmp_path / "cal.json"
+    code = main(["calibrate", str(src), *_vector_reference(sim), "--state", "rcou_1,rcou_2", "-o", str(cal)])
+    assert code in (0, 4) and cal.exists(), capsys.readouterr().err
+    capsys.readouterr()
+    html = tmp_path / "r.html"
+    assert main(["report", str(cal), str(src), "-o", str(html)]) == 0, capsys.readouterr().err
+    page = html.read_text()
+    provenance = json.loads(cal.read_text())["provenance"]["input"]
+    assert "dive.bin" in page and provenance["sha256"] in page and "seamag-log-" not in page
+    assert "moving-field" in page  # the state columns were found in the log
+    # --streams is for logs; --delimiter is for delimited text
+    out, _ = _convert(tmp_path, src, capsys)
+    assert main(["report", str(cal), str(out), "--streams", "mag=MAG", "-o", str(tmp_path / "x.html")]) == 2
+    assert "--streams is for logs" in capsys.readouterr().err
+    assert main(["report", str(cal), str(src), "--delimiter", ";", "-o", str(tmp_path / "y.html")]) == 2
+    capsys.readouterr()
+
+
+def test_apply_and_report_default_to_the_streams_the_calibration_was_fitted_with(tmp_path, sim, capsys):
+    """calibrate LOG --streams mag=MAG[1] records the streams; apply and report of a log read them by default."""
+    pytest.importorskip("pymavlink", reason="pymavlink (the logs extra) reads DataFlash logs")
+    import json
+
+    src = tmp_path / "dive.bin"
+    _write_dataflash(src, sim, second_compass=True)
+    second, _ = _convert(tmp_path, src, capsys, "--streams", "mag=MAG[1]")
+    n_second = read_table(second).n
+    cal = tmp_path / "cal.json"
+    code = main(["calibrate", str(src), "--streams", "mag=MAG[1]", *_vector_reference(sim), "-o", str(cal)])
+    assert code in (0, 4) and cal.exists(), capsys.readouterr().err
+    capsys.readouterr()
+    assert json.loads(cal.read_text())["provenance"]["input"]["streams"] == "mag=MAG[1]"
+    assert main(["apply", str(cal), str(src), "-o", str(tmp_path / "a.csv")]) == 0, capsys.readouterr().err
+    assert read_table(tmp_path / "a.csv", columns={"x": "x_cal", "y": "y_cal", "z": "z_cal"}).n == n_second
+    # given, --streams wins: the first compass's rows
+    assert main(["apply", str(cal), str(src), "--streams", "mag=MAG[0]", "-o", str(tmp_path / "b.csv")]) == 0
+    assert read_table(tmp_path / "b.csv", columns={"x": "x_cal", "y": "y_cal", "z": "z_cal"}).n != n_second
+    assert main(["report", str(cal), str(src), "-o", str(tmp_path / "r.html")]) == 0, capsys.readouterr().err
+    capsys.readouterr()

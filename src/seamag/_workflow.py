@@ -753,8 +753,20 @@ def check_prior_units(prior: str, survey, path: str) -> None:
     )
 
 
-def provenance_of(path: str, survey, keep: np.ndarray, *, windows: str | None = None, command: str | None = None):
-    """The provenance record of a calibration of ``path`` (file, hash, rows used, command line)."""
+def provenance_of(
+    path: str,
+    survey,
+    keep: np.ndarray,
+    *,
+    windows: str | None = None,
+    command: str | None = None,
+    streams: str | None = None,
+):
+    """The provenance record of a calibration of ``path`` (file, hash, rows used, command line).
+
+    ``streams``: a log's ``--streams``, kept so that ``apply`` and ``report`` of a log read the same
+    streams by default.
+    """
     if command is None:
         command = "seamag " + " ".join(sys.argv[1:]) if sys.argv else "seamag calibrate"
     return {
@@ -767,6 +779,7 @@ def provenance_of(path: str, survey, keep: np.ndarray, *, windows: str | None = 
             "dropped_rows": list(survey.dropped_rows),
             "columns": survey.columns,
             "windows": str(windows) if windows else None,
+            **({"streams": streams} if streams else {}),
         },
         "command": command,
     }
@@ -835,7 +848,7 @@ def fit_file(
         ref_info.update(total=float(np.mean(ref_value)), units=units, converted_from="nT")
     if opts.prior is not None:
         check_prior_units(opts.prior, survey, path)
-    prov = provenance_of(path, survey, keep, windows=opts.windows, command=command)
+    prov = provenance_of(path, survey, keep, windows=opts.windows, command=command, streams=opts.streams)
     if plan.drawn_seed is not None:
         prov["seed_drawn"] = plan.drawn_seed  # no --seed was given: this one reproduces the run
     attitude = None if survey.attitude is None else survey.attitude[keep]
@@ -1083,7 +1096,7 @@ def fit_joint(plan: Plan, paths: Sequence[str]):
     joint = run([(sv.b[k], ref_value) for sv, k in zip(surveys, selections)], names=names, units=units)
     dives = []
     for p, sv, k, cal in zip(paths, surveys, selections, joint.calibrations):
-        prov = {**cal.provenance, **provenance_of(p, sv, k, windows=opts.windows)}
+        prov = {**cal.provenance, **provenance_of(p, sv, k, windows=opts.windows, streams=opts.streams)}
         dives.append(cal.with_updates(reference={**cal.reference, **ref_info}, provenance=prov))
     return replace(joint, calibrations=tuple(dives))
 

@@ -7,7 +7,7 @@ import logging
 import click
 
 from ._app import cli
-from ._options import overwrite_option, quiet_from, verbosity_options
+from ._options import overwrite_option, quiet_from, streams_option, verbosity_options
 
 log = logging.getLogger("seamag")
 
@@ -34,14 +34,7 @@ _LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")  # s
     help="What the input is. Default: from its first bytes (ArduPilot .bin, PX4 .ulg, ROS bag, HDF5, NetCDF, "
     "Parquet), else an MCU frame stream.",
 )
-@click.option(
-    "--streams",
-    default=None,
-    metavar="ROLE=NAME,...",
-    help="Logs: which message/topic/array is which, e.g. mag=MAG[1],battery=1,gps=GPS[1] (DataFlash), "
-    "mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu (HDF5/NetCDF/Parquet); "
-    "gps=none leaves the position out, position=trim keeps only the samples with a GPS fix.",
-)
+@streams_option
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None, help=_CONFIG_HELP)
 @overwrite_option
 @verbosity_options

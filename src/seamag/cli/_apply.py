@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import click
 
 from ._app import cli
-from ._options import columns_option, input_format_options, overwrite_option, units_option, verbosity_options
+from ._options import (
+    columns_option,
+    input_format_options,
+    overwrite_option,
+    streams_option,
+    units_option,
+    verbosity_options,
+)
 
 log = logging.getLogger("seamag")
 
@@ -35,13 +41,7 @@ log = logging.getLogger("seamag")
     "Piecewise-time (segmented): 'representative' applies its best whole-record segment to other data; "
     "default: each row of the segmented record by its time ('by-time' for a copy under another name).",
 )
-@click.option(
-    "--streams",
-    default=None,
-    metavar="ROLE=NAME,...",
-    help="Logs only: the streams to read, as for calibrate and convert (give the ones the calibration was "
-    "fitted with, e.g. mag=MAG[1]).",
-)
+@streams_option
 @units_option
 @input_format_options
 @overwrite_option
@@ -60,35 +60,18 @@ def apply(calibration, input, output, columns, drop_missing, piece, streams, uni
     output holds that table's columns plus the corrected ones.
     """
     from .._workflow import calibration_for
-    from ..errors import InputDataError, UsageError
     from ..io import plan_outputs
-    from ..io.logs import converted_log, detect_log_format, parse_streams
+    from ..io.logs import record_table
 
     plan_outputs(inputs=[calibration, input], outputs=[output], overwrite=overwrite)
     cal = calibration_for(calibration, input, piece=piece)
-    if detect_log_format(input) is None:
-        if streams is not None:
-            raise UsageError(f"--streams is for logs; {input} reads as a delimited table (see --columns)")
-        if Path(input).is_dir():
-            raise UsageError(f"{input} is a folder, not a record file (a ROS 2 bag folder holds a metadata.yaml)")
-        _apply_table(
-            cal, calibration, input, input, output, columns, drop_missing, units, delimiter, decimal, overwrite
-        )
-    else:
-        if delimiter is not None or decimal != ".":
-            raise UsageError("--delimiter and --decimal are for delimited text; a log says its own layout")
-        with converted_log(input, streams=parse_streams(streams)) as (csv, notes):
-            for note in notes:
-                log.info("%s: %s", input, note)
-            try:
-                _apply_table(
-                    cal, calibration, str(csv), input, output, columns, drop_missing, units, None, ".", overwrite
-                )
-            except (InputDataError, UsageError) as exc:  # name the log, not its temporary CSV
-                text = str(exc).replace(str(csv), str(input))
-                if "no column" in text:
-                    text += "; a log's columns are its streams (seamag convert LOG lists them; --streams picks others)"
-                raise type(exc)(text) from None
+    fitted = ((cal.provenance or {}).get("input") or {}).get("streams")
+    with record_table(input, streams=streams, delimiter=delimiter, decimal=decimal, fitted_streams=fitted) as (
+        table,
+        delim,
+        dec,
+    ):
+        _apply_table(cal, calibration, table, input, output, columns, drop_missing, units, delim, dec, overwrite)
     log.info("wrote %s", output)
 
 

@@ -8,7 +8,14 @@ from pathlib import Path
 import click
 
 from ._app import cli
-from ._options import calibrate_options, json_option, overwrite_option, verbosity_options
+from ._options import (
+    calibrate_options,
+    convergence_axis_option,
+    json_option,
+    overwrite_option,
+    streams_option,
+    verbosity_options,
+)
 from ._report import report_meta_options
 
 log = logging.getLogger("seamag")
@@ -17,14 +24,7 @@ log = logging.getLogger("seamag")
 @cli.command()
 @click.argument("inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path())
 @calibrate_options
-@click.option(
-    "--streams",
-    default=None,
-    metavar="ROLE=NAME,...",
-    help="Logs only (as seamag convert): which message/topic/array is which, e.g. mag=MAG[1],gps=GPS[1] "
-    "(DataFlash), mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu "
-    "(HDF5/NetCDF/Parquet); position=trim keeps only the samples with a GPS fix (docs/logs.md).",
-)
+@streams_option
 @click.option(
     "--seeds",
     "n_seeds",
@@ -34,13 +34,7 @@ log = logging.getLogger("seamag")
     help="Run pso, ga, psoga with N seeds (--seed, +1, ...): the report draws Fig. 10/11 as median and IQR "
     "band; the calibration kept is the first seed's.",
 )
-@click.option(
-    "--convergence-axis",
-    type=click.Choice(["iterations", "evaluations"]),
-    default="iterations",
-    show_default=True,
-    help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
-)
+@convergence_axis_option
 @click.option(
     "--holdout",
     type=click.IntRange(min=2),

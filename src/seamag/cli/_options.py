@@ -81,6 +81,34 @@ def columns_option(f):
     )(f)
 
 
+def convergence_axis_option(f):
+    """``--convergence-axis iterations|evaluations``: the x axis of the report's Fig. 10/11.
+
+    The one definition for every command that writes a report (``seamag report``, ``seamag
+    calibrate --report``).
+    """
+    return click.option(
+        "--convergence-axis",
+        type=click.Choice(["iterations", "evaluations"]),
+        default="iterations",
+        show_default=True,
+        help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
+    )(f)
+
+
+def streams_option(f):
+    """``--streams ROLE=NAME,...``: which message/topic/array of a log is which (docs/logs.md)."""
+    return click.option(
+        "--streams",
+        default=None,
+        metavar="ROLE=NAME,...",
+        help="Logs only: which message/topic/array is which, e.g. mag=MAG[1],battery=1,gps=GPS[1] (DataFlash), "
+        "mag=sensor_mag:1 (ULog), mag=/imu/mag,frames=ned (ROS), quaternion=wxyz-enu (HDF5/NetCDF/Parquet); "
+        "gps=none leaves the position out, position=trim keeps only the samples with a GPS fix (docs/logs.md). "
+        "Correcting or reporting a log, give the streams the calibration was fitted with.",
+    )(f)
+
+
 def seed_option(f):
     """``--seed``."""
     return click.option(

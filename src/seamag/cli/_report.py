@@ -9,7 +9,15 @@ from pathlib import Path
 import click
 
 from ._app import cli
-from ._options import columns_option, input_format_options, overwrite_option, units_option, verbosity_options
+from ._options import (
+    columns_option,
+    convergence_axis_option,
+    input_format_options,
+    overwrite_option,
+    streams_option,
+    units_option,
+    verbosity_options,
+)
 from ._progress import status
 
 log = logging.getLogger("seamag")
@@ -26,21 +34,6 @@ def report_meta_options(f):
         "vehicle=..., sensor=..., dive=..., operator=... or any other key.",
     )(f)
     return click.option("--title", default=None, help="Report title (default names the input).")(f)
-
-
-def convergence_axis_option(f):
-    """``--convergence-axis iterations|evaluations``: the x axis of the report's Fig. 10/11.
-
-    The one definition for every command that writes a report (``seamag report``; ``calibrate
-    --report`` has the same choices and help).
-    """
-    return click.option(
-        "--convergence-axis",
-        type=click.Choice(["iterations", "evaluations"]),
-        default="iterations",
-        show_default=True,
-        help="x axis of the report's Fig. 10/11 (evaluations: fair between methods whose iterations cost differently).",
-    )(f)
 
 
 def report_progress(ctx):
@@ -92,7 +85,7 @@ def _reference_of(cals, override: float | None) -> float:
 
 @cli.command()
 @click.argument("calibrations", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="CAL.json...")
-@click.argument("input", type=click.Path(dir_okay=False))
+@click.argument("input", type=click.Path())
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="HTML file to write.")
 @click.option(
     "--png",
@@ -141,6 +134,7 @@ def _reference_of(cals, override: float | None) -> float:
 )
 @convergence_axis_option
 @click.option("--drop-missing", is_flag=True, help="Drop rows with empty/NaN values instead of stopping.")
+@streams_option
 @units_option
 @input_format_options
 @overwrite_option
@@ -162,6 +156,7 @@ def report(
     table_interval,
     convergence_axis,
     drop_missing,
+    streams,
     units,
     delimiter,
     decimal,
@@ -175,7 +170,9 @@ def report(
     block), the paper's figures and table, the heading deviation and compass swing table,
     the residual histogram and map, coverage, identifiability, parameters and provenance.
     It loads nothing from the network. INPUT's unit (--units, else its column names, else
-    nT) must be the calibrations' unit: another unit is refused (exit 3).
+    nT) must be the calibrations' unit: another unit is refused (exit 3). INPUT may be a log
+    (ArduPilot .bin, PX4 .ulg, ROS bag or its folder, HDF5, NetCDF, Parquet; docs/logs.md), read as
+    calibrate reads it.
 
     Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --meta vehicle=AUV-3 --meta dive=3
     """
@@ -183,6 +180,8 @@ def report(
     from .._workflow import calibration_for
     from ..errors import UsageError
     from ..io import plan_outputs, read_table
+    from ..io._named import terms_for_survey
+    from ..io.logs import log_sha256, record_table
     from ..report import parse_meta, write_report
 
     fields = parse_meta(meta)
@@ -192,18 +191,23 @@ def report(
     if len(cal_units) > 1:
         raise UsageError(f"the calibrations use different units ({', '.join(sorted(cal_units))}); report them apart")
     ref = _reference_of(cals, reference)
-    with status(ctx, f"reading {input}"):
-        survey = read_table(
-            input, columns=columns, units=units, delimiter=delimiter, decimal=decimal, allow_missing=drop_missing
-        )
-    check_data_units(cals[0].units, survey, reference_total=ref, calibration=calibrations[0], data=input)
-    from ..io._named import terms_for_survey
-
-    terms = terms_for_survey(input, survey, cals, delimiter=delimiter, decimal=decimal)  # --state/--temperature
+    fitted = ((cals[0].provenance or {}).get("input") or {}).get("streams")
+    with record_table(input, streams=streams, delimiter=delimiter, decimal=decimal, fitted_streams=fitted) as (
+        table,
+        delim,
+        dec,
+    ):
+        with status(ctx, f"reading {input}"):
+            survey = read_table(
+                table, columns=columns, units=units, delimiter=delim, decimal=dec, allow_missing=drop_missing
+            )
+        check_data_units(cals[0].units, survey, reference_total=ref, calibration=calibrations[0], data=input)
+        terms = terms_for_survey(table, survey, cals, delimiter=delim, decimal=dec)  # --state/--temperature
+    sha256 = survey.sha256 if table == str(input) else log_sha256(input)  # a log: its own bytes, as calibrate
     info = {
         "name": Path(input).name,
         "path": str(input),
-        "sha256": survey.sha256,
+        "sha256": sha256,
         "rows": survey.n_rows_read,
         "dropped_rows": list(survey.dropped_rows),
     }

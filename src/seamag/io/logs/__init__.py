@@ -41,7 +41,9 @@ __all__ = [
     "log_table",
     "parse_streams",
     "read_log",
+    "log_sha256",
     "read_log_survey",
+    "record_table",
 ]
 
 LOG_FORMATS = ("dataflash", "ulog", "rosbag", "hdf5", "netcdf", "parquet")
@@ -291,7 +293,6 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
     seamag.io.Survey
     """
     import dataclasses
-    import hashlib
     import logging
 
     from .._reading import read_table
@@ -302,6 +303,13 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
         for note in notes:
             logging.getLogger("seamag").info("%s: %s", path, note)
         survey = read_table(csv, **read)
+    return dataclasses.replace(survey, path=Path(path), sha256=log_sha256(path))
+
+
+def log_sha256(path: str | Path) -> str | None:
+    """SHA-256 of a log's bytes (a ROS 2 bag folder: its files' names and bytes, in name order); None if absent."""
+    import hashlib
+
     p = Path(path)
     files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else []
     h = hashlib.sha256()
@@ -311,4 +319,64 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
         with open(f, "rb") as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
                 h.update(block)
-    return dataclasses.replace(survey, path=p, sha256=h.hexdigest() if files else None)
+    return h.hexdigest() if files else None
+
+
+@contextlib.contextmanager
+def record_table(
+    path: str | Path,
+    *,
+    streams: str | None = None,
+    delimiter: str | None = None,
+    decimal: str = ".",
+    fitted_streams: str | None = None,
+) -> Iterator[tuple[str, str | None, str]]:
+    """The delimited table a command reads for ``path``: the file itself, or a log converted to CSV.
+
+    What ``seamag apply`` and ``seamag report`` read (``calibrate`` reads logs by
+    :func:`read_log_survey`, the same conversion). Errors raised inside name ``path``, not the
+    temporary CSV.
+
+    Parameters
+    ----------
+    path : str or Path
+        A delimited table, a log, or a ROS 2 bag folder.
+    streams : str, optional
+        ``--streams ROLE=NAME,...`` (logs only: a usage error otherwise).
+    delimiter, decimal : str
+        ``--delimiter``, ``--decimal`` (delimited tables only: a usage error for a log).
+    fitted_streams : str, optional
+        The ``--streams`` the calibration was fitted with (its provenance): a log's default.
+
+    Yields
+    ------
+    table : str
+        The path to read.
+    delimiter, decimal : str
+        The layout to read it with.
+    """
+    if detect_log_format(path) is None:
+        if streams is not None:
+            raise UsageError(f"--streams is for logs; {path} reads as a delimited table (see --columns)")
+        if Path(path).is_dir():
+            raise UsageError(f"{path} is a folder, not a record file (a ROS 2 bag folder holds a metadata.yaml)")
+        yield str(path), delimiter, decimal
+        return
+    if delimiter is not None or decimal != ".":
+        raise UsageError("--delimiter and --decimal are for delimited text; a log says its own layout")
+    import logging
+
+    if streams is None and fitted_streams:
+        logging.getLogger("seamag").info("%s: the streams the calibration was fitted with: %s", path, fitted_streams)
+        streams = fitted_streams
+
+    with converted_log(path, streams=parse_streams(streams)) as (csv, notes):
+        for note in notes:
+            logging.getLogger("seamag").info("%s: %s", path, note)
+        try:
+            yield str(csv), None, "."
+        except (InputDataError, UsageError) as exc:  # name the log, not its temporary CSV
+            text = str(exc).replace(str(csv), str(path))
+            if "no column" in text:
+                text += "; a log's columns are its streams (seamag convert LOG lists them; --streams picks others)"
+            raise type(exc)(text) from None
