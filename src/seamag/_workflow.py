@@ -442,8 +442,16 @@ def term_inputs(path: str, survey, keep: np.ndarray, opts: CalibrateOptions) -> 
     pad = [survey.columns[r] for r in ("x", "y", "z")]
     if any(c in pad for c in wanted):
         raise UsageError(f"--state/--temperature: {', '.join(c for c in wanted if c in pad)} is a magnetometer column")
+    from .io.logs import parse_streams
+
     rows, values = read_named_columns(
-        path, wanted, pad=pad, delimiter=opts.delimiter, decimal=opts.decimal, allow_missing=opts.drop_missing
+        path,
+        wanted,
+        pad=pad,
+        delimiter=opts.delimiter,
+        decimal=opts.decimal,
+        allow_missing=opts.drop_missing,
+        streams=parse_streams(opts.streams),
     )
     at = named_for_rows(path, rows, values, survey.row_numbers[keep])
     out: dict[str, Any] = {}

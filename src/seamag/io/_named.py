@@ -29,6 +29,7 @@ def read_named_columns(
     delimiter: str | None = None,
     decimal: str = ".",
     allow_missing: bool = False,
+    streams: dict[str, str] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, NDArray[np.float64]]]:
     """The values of the columns ``names`` of a table, with their 1-based data row numbers.
 
@@ -44,6 +45,9 @@ def read_named_columns(
     delimiter, decimal, allow_missing :
         As for :func:`seamag.io.read_table`; with ``allow_missing`` a row with a missing cell in
         any named column is left out (its row number is absent).
+    streams : dict, optional
+        A log's ``--streams`` (:func:`seamag.io.logs.parse_streams`): the same as the pass that
+        read its magnetometer, so that the rows match.
 
     Returns
     -------
@@ -69,7 +73,7 @@ def read_named_columns(
         raise UsageError("--state/--temperature: the columns are read in a second pass; give a file, not stdin ('-')")
     if detect_log_format(path) is not None:
         # A log (docs/logs.md) is read as the CSV it converts to: its columns, row by row.
-        cols, _ = log_table(path)
+        cols, _ = log_table(path, streams=streams)
         missing = [nm for nm in names if nm not in cols]
         if missing:
             raise UsageError(

@@ -179,29 +179,13 @@ def read_log(path: str | Path, *, format: str | None = None, streams: dict[str, 
     return record
 
 
-#: The ``--streams`` a log was last read with by :func:`read_log_survey`, by file: the second pass
-#: that reads its ``--state``/``--temperature`` columns (``seamag.io._named``) asks for the table
-#: without streams and must get the same rows.
-_STREAMS_IN_FORCE: dict[tuple, dict[str, str]] = {}
-
-
-def _file_key(path: str | Path) -> tuple:
-    p = Path(path)
-    try:
-        st = p.stat()
-    except OSError:
-        return (str(p),)
-    return (str(p.resolve()), st.st_mtime_ns, st.st_size)
-
-
 def log_table(path: str | Path, *, format: str | None = None, streams: dict[str, str] | None = None):
     """A log as one table on the magnetometer's timestamps.
 
     Parameters
     ----------
     path, format, streams :
-        As for :func:`read_log`. ``streams=None``: the streams :func:`read_log_survey` last
-        read this file with (none: the defaults).
+        As for :func:`read_log`.
 
     Returns
     -------
@@ -213,8 +197,6 @@ def log_table(path: str | Path, *, format: str | None = None, streams: dict[str,
     notes : list of str
         What was read, converted, undone and dropped.
     """
-    if streams is None:
-        streams = _STREAMS_IN_FORCE.get(_file_key(path))
     record = read_log(path, format=format, streams=streams)
     cols, notes = synchronise(record)
     if next(iter(cols.values())).size == 0:
@@ -284,9 +266,8 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
     reads with ``read`` (``columns=``, ``units=``, ``allow_missing=``), so a log and
     its converted CSV give the same :class:`~seamag.io.Survey`; its ``path`` is the
     log and ``sha256`` the log file's bytes (a ROS 2 bag folder: its files' names and
-    bytes, in name order). The
-    ``streams`` are remembered for this file, so that reading its state columns
-    later (``log_table(path)``) gives the same rows.
+    bytes, in name order). Read its state columns with the same ``streams``
+    (:func:`seamag.io._named.read_named_columns`) to get the same rows.
 
     Returns
     -------
@@ -298,7 +279,6 @@ def read_log_survey(path: str | Path, *, format: str | None = None, streams: dic
     from .._reading import read_table
 
     streams = dict(streams or {})
-    _STREAMS_IN_FORCE[_file_key(path)] = streams
     with converted_log(path, format=format, streams=streams) as (csv, notes):
         for note in notes:
             logging.getLogger("seamag").info("%s: %s", path, note)
