@@ -383,3 +383,31 @@ def test_state_terms_on_a_level_spin_with_the_axis_observation():
     coef, std = np.array(cal.state["coefficients"][0]), np.array(cal.state["std"][0])
     assert np.all(np.abs(coef - c) < 3 * std) and np.all(std < 0.2)
     assert np.all(np.abs(cal.offset - np.array(sim.truth["h"])) < 3 * np.asarray(cal.offset_std))
+
+
+def test_temperature_terms_on_a_level_spin_leave_the_axis_observation_out():
+    """With temperature terms a level spin's down-component observation is left out (said in a note).
+
+    Pinning the mean axis component biased the z offset drift and the scale drifts by about 3σ on
+    every seed of 12; without it their σ cover the truth.
+    """
+    z = []
+    for seed in range(4):
+        sim = seamag.simulate("level-spin", seed=seed, duration_s=600)
+        n = sim.b_raw.shape[0]
+        temp = np.linspace(20.0, 2.0, n)
+        drift = np.array([4.0, -1.5, 6.5])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = seamag.calibrate(
+                sim.b_raw + np.outer(temp - 20.0, drift),
+                sim.reference,
+                temperature=temp,
+                temperature_reference=20.0,
+                field_ned=sim.field_ned[0],
+            )
+        assert any("not used as an observation" in w for w in cal.warnings)
+        c, s = cal.temperature["coefficients"], cal.temperature["std"]
+        z.append((np.array(c["offset_drift"]) - drift) / np.array(s["offset_drift"]))
+        z.append(np.array(c["scale_drift"]) / np.array(s["scale_drift"]))
+    assert np.sqrt(np.mean(np.square(z))) < 2.0  # was 3.3 with the observation

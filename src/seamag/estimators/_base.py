@@ -27,7 +27,7 @@ from .._identifiability import InformationAnalysis, analyse_gram, describe_param
 from .._model import scalar_reduction
 from .._region import region_problems
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, InputDataError, UsageError
-from ._objective import COSTS, N_PARAMS, ScalarProblem, in_data_units, pack, remove_terms, unpack
+from ._objective import COSTS, N_PARAMS, ScalarProblem, in_data_units, pack, unpack
 from ._quadric import closed_form_start, fit_sphere
 from ._roots import Plane, choose_root, circle_offset, mirror_roots, null_spread, planar_start, plane_of
 
@@ -382,7 +382,17 @@ class ScalarEstimator:
         # On a spin about the vertical the field's component along the rotation axis is the reference's
         # down component: an observation that splits the in-plane scale from that component.
         axis_field = None
-        if anchor_wanted and geometry.planar and field_ned is not None:
+        drifting = self.terms_ is not None and self.terms_.temperature is not None
+        if anchor_wanted and geometry.planar and field_ned is not None and drifting:
+            # The observation pins the mean axis component; with temperature terms that component drifts
+            # with the scale and offset drifts, and pinning the mean biased h_T,z and s_T by 3σ (12 level
+            # spins at 20 → 2 °C): left out, the drift terms' σ are honest (RMS z 0.9–1.3).
+            notes.append(
+                "single-axis record with temperature terms: the reference's down component is not used as an "
+                "observation of the field along the rotation axis (it cannot follow the drift); the scales are "
+                "the anchor's alone"
+            )
+        elif anchor_wanted and geometry.planar and field_ned is not None:
             expected = _expected_component(geometry.normal, field_ned, attitude, n)
             axis_field = None if expected is None else abs(expected) / problem.scale
 
@@ -1056,10 +1066,10 @@ def _axis_observation(problem, theta, free, axis_field):
     """Gradient, residual and robust σ̂² of the observation ``|c(θ)| = axis_field`` (normalised units).
 
     ``c = n̂ᵀR(b̄ − h)``, ``n̂`` the corrected readings' plane normal at ``θ`` (held
-    fixed): the corrected field's mean component along the rotation axis. With state and
-    temperature terms (:class:`~._objective.StateProblem`) ``b̄ − h`` is the mean effective reading
-    ``d̄`` and the gradient has their blocks too: ``−(Rᵀn̂)·ū_j`` for ``c_j``, ``−(Rᵀn̂)·mean(ΔT^p)``
-    for ``h_T``, ``−(Rᵀn̂)_k·mean(d_k·ΔT^p/D_k)`` for ``s_T,k``.
+    fixed): the corrected field's mean component along the rotation axis. With state terms
+    (:class:`~._objective.StateProblem`) ``b̄ − h`` is the mean effective reading ``d̄`` and the
+    gradient has their blocks too, ``−(Rᵀn̂)·ū_j`` for ``c_j`` (temperature terms do not take the
+    observation: see the comment in :meth:`ScalarEstimator.fit`).
     """
     r, h = unpack(theta[:N_PARAMS])
     eff = problem.effective(theta) if hasattr(problem, "effective") else None  # (3, n), normalised
@@ -1080,23 +1090,6 @@ def _axis_observation(problem, theta, free, axis_field):
         for j in range(problem.k):
             grad[row : row + 3] = -sign * along * float(problem.u[j].mean())
             row += 3
-        if problem.delta_t is not None and problem.temperature_order:
-            powers = [problem.delta_t**p for p in range(1, problem.temperature_order + 1)]
-            _, dmat = remove_terms(
-                problem._bt,
-                theta[6:9],
-                problem.blocks(theta)["c"],
-                problem.u,
-                problem.blocks(theta)["h_t"],
-                problem.blocks(theta)["s_t"],
-                problem.delta_t,
-            )
-            for pw in powers:
-                grad[row : row + 3] = -sign * along * float(pw.mean())
-                row += 3
-            for pw in powers:
-                grad[row : row + 3] = -sign * along * np.mean(eff * pw / dmat, axis=1)
-                row += 3
     grad[~np.asarray(free, bool)] = 0.0
     res = problem.residual(theta)
     sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
