@@ -286,3 +286,27 @@ def test_cli_simulate_frames_then_convert(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no valid frame" in err and not (tmp_path / "n.csv").exists()
     assert main(["simulate", "tumble", "-o", str(tmp_path / "x.csv"), "--corrupt", "0.1"]) == 2
+
+
+def test_convert_reads_frames_from_stdin(tmp_path, capsys, monkeypatch):
+    """`... | seamag convert - -o dive.csv`: the same rows as from the file; no frame is exit 3 naming stdin."""
+    import io
+    import sys
+
+    bin_path = tmp_path / "s.bin"
+    assert (
+        main(["simulate", "tumble", "-o", str(tmp_path / "s.csv"), "--duration", "30", "--frames", str(bin_path)]) == 0
+    )
+    assert main(["convert", str(bin_path), "-o", str(tmp_path / "file.csv")]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(bin_path.read_bytes())))
+    assert main(["convert", "-", "-o", str(tmp_path / "pipe.csv")]) == 0
+    assert "seamag: stdin: " in capsys.readouterr().err
+    assert (tmp_path / "pipe.csv").read_bytes() == (tmp_path / "file.csv").read_bytes()
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"garbage")))
+    assert main(["convert", "-", "-o", str(tmp_path / "none.csv")]) == 3
+    err = capsys.readouterr().err
+    assert "stdin: no valid frame in 7 bytes" in err and not (tmp_path / "none.csv").exists()
+    # a log is read from a file
+    assert main(["convert", "-", "--format", "dataflash", "-o", str(tmp_path / "log.csv")]) == 2
+    assert "read from a file" in capsys.readouterr().err

@@ -411,6 +411,7 @@ def read_frames(
     Parameters
     ----------
     path : path-like
+        The file, or ``"-"`` for standard input (a pipe from a serial or network reader).
     config : SensorConfig, optional
         Default: the nominal sensor (:class:`SensorConfig`).
     chunk_bytes : int
@@ -428,10 +429,14 @@ def read_frames(
     InputDataError
         No valid frame at all.
     """
+    import contextlib
+    import sys
+
     dec = FrameDecoder()
     parts = []
+    stdin = str(path) == "-"  # a pipe: `nc host port | seamag convert - -o dive.csv`
     try:
-        with open(path, "rb") as fh:
+        with contextlib.nullcontext(sys.stdin.buffer) if stdin else open(path, "rb") as fh:
             while chunk := fh.read(chunk_bytes):
                 parts.append(dec.feed(chunk))
     except FileNotFoundError:
@@ -441,7 +446,7 @@ def read_frames(
     frames = Frames.concatenate(parts)
     if not len(frames):
         raise InputDataError(
-            f"{path}: no valid frame in {dec.stats.bytes_in} bytes (no sync word "
+            f"{'stdin' if stdin else path}: no valid frame in {dec.stats.bytes_in} bytes (no sync word "
             f"{SYNC.hex().upper()} followed by a frame with a good CRC); is this a seamag "
             "frame stream?"
         )

@@ -51,6 +51,8 @@ def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
     from the GPS fixes, and state columns (bat_current_A, rcou_N, actuator_output_N, temperature), all on
     the magnetometer's timestamps (attitude by SLERP, position and states linearly).
 
+    FRAMES may be - (standard input: a pipe from a serial or network reader); a log must be a file.
+
     Example: seamag convert dive3.bin -o dive3.csv --config sensor.json
     """
     from ..io import plan_outputs, write_table
@@ -66,6 +68,10 @@ def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
 
         if config_path is not None:
             raise UsageError("--config is for frame files; a log says its own units")
+        if frames == "-":
+            raise UsageError(
+                f"a {log_format} log is read from a file (its reader seeks in it): save it, then convert it"
+            )
         plan_outputs(inputs=[frames], outputs=[output], overwrite=overwrite)
         cols, notes = convert_log(
             frames, output, format=log_format, streams=parse_streams(streams), overwrite=overwrite
@@ -85,11 +91,12 @@ def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
     cfg = load_sensor_config(config_path)
     cols, stats = read_frames(frames, cfg)
     write_table(output, cols, overwrite=overwrite)
+    name = "stdin" if frames == "-" else frames
     if not quiet_from(ctx):
-        click.echo(f"seamag: {frames}: {stats.summary()}", err=True)
+        click.echo(f"seamag: {name}: {stats.summary()}", err=True)
         if stats.extra.get("clipped"):
             click.echo(
-                f"seamag: warning: {frames}: {stats.extra['clipped']} samples have a channel at an "
+                f"seamag: warning: {name}: {stats.extra['clipped']} samples have a channel at an "
                 "ADC rail (clipped: the value is a bound, not a measurement)",
                 err=True,
             )
