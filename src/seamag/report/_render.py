@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import math
 import os
 from collections.abc import Callable
@@ -104,6 +103,7 @@ def _field_vector(calibrations: list[Calibration], given) -> np.ndarray | None:
 
 def _run_holdout(view: RecordView, index: int, blocks: int, attitude, field_ned) -> Calibration:
     """The selected calibration with held-out time-block scores (``metrics["holdout"]``)."""
+    from .._calibrate import accepted_settings
     from .._holdout import holdout_check
     from ..estimators import METHODS
 
@@ -112,7 +112,7 @@ def _run_holdout(view: RecordView, index: int, blocks: int, attitude, field_ned)
     settings = dict((cal.provenance or {}).get("settings") or {})
     cls = METHODS.get(cal.method)
     if cls is not None:
-        accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "callback"}
+        accepted = accepted_settings(cls) - {"callback"}
         settings = {k: v for k, v in settings.items() if k in accepted and v is not None}
     else:
         settings = {}
