@@ -190,3 +190,22 @@ def test_lag_fit_takes_a_per_sample_reference():
         )
     assert abs(cal.lag_s - 0.25) < 1e-3
     assert cal.fit["lag"]["n_rows_dropped"] > 0
+
+
+def test_a_lag_fits_time_includes_the_lag_search(monkeypatch):
+    """fit.elapsed_s of a lag fit is the whole fit, the search included (it was the last vector solve's alone)."""
+    import time
+
+    import seamag._lag as lag_module
+
+    search = lag_module.estimate_lag
+
+    def slow_search(*args, **kwargs):  # a search that takes at least 0.2 s
+        time.sleep(0.2)
+        return search(*args, **kwargs)
+
+    monkeypatch.setattr(lag_module, "estimate_lag", slow_search)
+    sim = seamag.simulate("tumble", seed=1, duration_s=300, lag_s=0.25)
+    t0 = time.perf_counter()
+    cal = _vector(sim, lag="auto")
+    assert 0.2 <= cal.fit["elapsed_s"] <= time.perf_counter() - t0

@@ -491,6 +491,9 @@ def calibrate_with_lag(
         With ``lag_s``, ``lag_std_s`` and ``fit["lag"]`` (start, curve, rows dropped); fitted on
         the rows whose attitude at ``t − τ`` lies inside the record.
     """
+    import time
+
+    start = time.perf_counter()
     arr = np.asarray(b, dtype=float)
     att = np.asarray(attitude, dtype=float)
     w = None if weights is None else np.asarray(weights, dtype=float)
@@ -503,7 +506,8 @@ def calibrate_with_lag(
     shifted = res.spline.matrices(np.asarray(times, dtype=float)[keep] - res.lag_s)
     rows = np.flatnonzero(keep)
     cal = fit_vector(arr[keep], shifted, None if w is None else w[keep], m if m.ndim == 1 else m[keep], rows)
-    fit = {**cal.fit, "lag": res.to_dict()}
+    # the fit's time is the whole of it, the lag search included (the last vector solve alone was shown)
+    fit = {**cal.fit, "lag": res.to_dict(), "elapsed_s": time.perf_counter() - start}
     if res.lag_std_s is not None:
         fit["lag"]["rmse_at_zero_lag"] = (
             float(np.interp(0.0, res.curve_lag_s, res.curve_rmse))
@@ -619,6 +623,7 @@ def calibrate_with_state_lags(
     around ``τ̂`` of the final calibration (total-field RMS, data units), or the refitted scan without
     ``held_rmse``.
     """
+    import time
     import warnings
 
     from scipy.optimize import minimize_scalar
@@ -675,6 +680,7 @@ def calibrate_with_state_lags(
         edge = min(abs(res.x - lo), abs(res.x - hi)) < 1e-3 * step and lo > grid[0] and hi < grid[-1]
         return float(res.x), int(res.nfev), edge
 
+    started = time.perf_counter()
     searches: dict[str, dict] = {}
     cal = refit(lags)
     for _ in range(2 if len(auto) > 1 else 1):
@@ -731,6 +737,7 @@ def calibrate_with_state_lags(
     fit_info = {
         **(cal.fit or {}),
         "state_lag": {"columns": searches, "given": {k: lags[k] for k in spec if k not in auto}, "fits": fits[0]},
+        "elapsed_s": time.perf_counter() - started,  # every fit of the search, not the last one alone
     }
     for text in warn:
         warnings.warn(text, IdentifiabilityWarning, stacklevel=3)

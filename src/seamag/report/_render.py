@@ -16,7 +16,7 @@ from .._calibration import Calibration
 from ..io import atomic_write, check_writable
 from ._analysis import RecordView, prepare
 from ._downloads import Download, residuals_csv, table1_csv
-from ._figures import FigureContext, RenderedFigure, render_figures
+from ._figures import FIGURE_KEYS, FigureContext, RenderedFigure, render_figures
 from ._format import Numbers
 from ._html import build_html
 from ._swing import SwingTable, swing_table
@@ -160,17 +160,7 @@ def render_report(
     -------
     RenderedReport
     """
-    steps = [
-        "verdicts",
-        "total-field",
-        "convergence",
-        "residual-heading",
-        "heading-deviation",
-        "residual-histogram",
-        "sphere",
-        "coverage",
-        "page",
-    ]
+    steps = ["verdicts", *FIGURE_KEYS, "page"]
     done = [0]
 
     def step(name: str) -> None:
