@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 
 from ._calibrate import estimate
 from ._calibration import Calibration
+from ._distributions import chi2_sf
 from ._frozen import jsonable
 from ._identifiability import analyse_information
 from ._piecewise import PiecewiseCalibration
@@ -215,9 +216,7 @@ def calibrate_dives(
     sigma2 = s_sep / max(n_total - 9 * len(dives), 1)
     lr = max(s_joint - s_sep, 0.0) / sigma2
     dof = 6 * (len(dives) - 1)
-    from scipy.special import chdtrc  # the χ² tail without scipy.stats (about 1 s to import)
-
-    p = float(chdtrc(dof, lr))
+    p = chi2_sf(lr, dof)
     spread = np.std([c.matrix for c in separate], axis=0, ddof=1)
     verdict = (
         f"the dives agree with one shared sensor (likelihood-ratio p = {p:.2g})"

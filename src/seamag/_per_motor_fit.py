@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize_scalar
 
 from ._calibrate import calibrate
 from ._per_motor import (
@@ -132,6 +131,8 @@ def _profile(fit: Callable[[float], Any], n: int, n_params: int) -> tuple[Any, f
         raise InputDataError("per-motor: no exponent of 0.1-2.0 gives a fit; check the motor and voltage columns")
     i = int(np.nanargmin(scan))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    from scipy.optimize import minimize_scalar  # lazy: 0.4 s, only when an exponent is fitted
+
     best = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
     e = float(best.x)
     s0 = cost(e)

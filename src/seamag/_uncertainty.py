@@ -249,10 +249,11 @@ def coverage_gap_profile(cal: Calibration, b_raw: ArrayLike, *, n_directions: in
     magnitude = float(np.mean(norms))
     seen /= norms
     dirs = fibonacci_sphere(n_directions)
-    # Angle to the nearest covered direction from the chord length to the nearest neighbour.
-    from scipy.spatial import cKDTree
-
-    chord, _ = cKDTree(seen).query(dirs)
+    # Angle to the nearest covered direction: the largest cosine against ≤ 1500 unit vectors, by
+    # a (1000, ≤ 1500) product (2 ms; a k-d tree's scipy.spatial import costs 0.3 s), read as a
+    # chord (√(2 − 2 cos)) so that small angles keep their digits.
+    cosine = np.max(dirs @ seen.T, axis=1)
+    chord = np.sqrt(np.clip(2.0 - 2.0 * cosine, 0.0, 4.0))
     gap = np.degrees(2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
     df, _ = _gradients(cal, dirs * magnitude, names)
     s_f = _std(df, cov)

@@ -29,6 +29,7 @@ from typing import Any
 #: or ``"alias=name"`` where two modules have the same name; ``"alias=*"`` is the module itself.
 SEAM: dict[str, tuple[str, ...]] = {
     # seamag, the foundations: units, axis conventions, stream resampling, results, the one RMS
+    "seamag._distributions": ("chi2_sf", "f_sf", "normal_cdf"),
     "seamag._units": (
         "FIELD_UNITS",
         "canonical_unit",

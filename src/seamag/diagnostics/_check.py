@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import special
 
+from .._distributions import chi2_sf, f_sf
 from ..errors import InputDataError
 from ._findings import CODES, Finding, format_number, from_json_float, json_float
 from ._noise import NoiseLevel, noise_shares, shares_dof
@@ -146,9 +146,9 @@ def _misfit(
         nu1 = max(n_eff * (n - p) / n, 1.0)
         f = (rmse**2 * n / (n - p)) / predicted**2
         if math.isfinite(nu_noise):
-            p_value = float(special.fdtrc(nu1, nu_noise, f))
+            p_value = float(f_sf(f, nu1, nu_noise))
         else:
-            p_value = float(special.chdtrc(nu1, f * nu1))
+            p_value = float(chi2_sf(f * nu1, nu1))
     source = "the sensor's stated noise" if noise.source == "given" else "the readings' own noise"
     bound = " at most" if noise.upper_bound else ""
     return Finding(

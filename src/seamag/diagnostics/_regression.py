@@ -13,7 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
+
+from .._distributions import f_sf
 
 __all__ = ["Design", "Explained", "explain", "f_test", "partial"]
 
@@ -151,4 +152,4 @@ def f_test(e: Explained, n_parameters: int = 0) -> tuple[float, float]:
     if rss <= 0:
         return math.inf, 0.0
     f = (e.ss / q) / (rss / dfd)
-    return float(f), float(special.fdtrc(q, dfd, f))
+    return float(f), float(f_sf(f, q, dfd))

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import special
 
+from .._distributions import f_sf
 from ._findings import Finding, format_number
 
 __all__ = ["hard_iron_step"]
@@ -113,7 +113,7 @@ def hard_iron_step(
     if dfd <= 0:
         return None
     f = (ss_best / 3) / (rss1 / dfd) if rss1 > 0 else math.inf
-    p = min(1.0, float(special.fdtrc(3, dfd, f)) * len(grid)) if math.isfinite(f) else 0.0
+    p = min(1.0, float(f_sf(f, 3, dfd)) * len(grid)) if math.isfinite(f) else 0.0
     step = np.linalg.solve(np.asarray(matrix, dtype=float), beta)
     rms = math.sqrt(max(ss_best, 0.0) / n)
     where = f"t = {format_number(x[best])} s (row {best})" if t is not None else f"sample {best}"

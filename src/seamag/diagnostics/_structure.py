@@ -13,9 +13,8 @@ import math
 import re
 
 import numpy as np
-from scipy import fft as sfft
-from scipy import special
 
+from .._distributions import normal_cdf
 from ._findings import Finding, format_number
 from ._regression import Design, f_test, partial
 
@@ -509,6 +508,20 @@ def field_magnitude(
     )
 
 
+def _smooth_length(n: int) -> int:
+    """The smallest 2·3·5-smooth length ≥ ``n``: numpy's FFT is fastest there (no scipy.fft import)."""
+    best = 1 << max(n - 1, 0).bit_length()
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p235 = p35 * (1 << max(math.ceil(math.log2(n / p35)), 0)) if p35 < n else p35
+            best = min(best, p235)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def autocorrelation(r: np.ndarray) -> tuple[float, float, float]:
     """Lag-1 autocorrelation, effective sample size and the lag-1 test's p-value.
 
@@ -531,9 +544,9 @@ def autocorrelation(r: np.ndarray) -> tuple[float, float, float]:
     if n < 4:
         return math.nan, float(n), math.nan
     c = r - r.mean()
-    size = sfft.next_fast_len(2 * n - 1, real=True)
-    spec = sfft.rfft(c, size)
-    acov = sfft.irfft(spec.real**2 + spec.imag**2, size)[: n // 2 + 1]
+    size = _smooth_length(2 * n - 1)
+    spec = np.fft.rfft(c, size)
+    acov = np.fft.irfft(spec.real**2 + spec.imag**2, size)[: n // 2 + 1]
     if not acov[0] > 0:
         return 0.0, float(n), 1.0
     rho = acov / acov[0]
@@ -543,4 +556,4 @@ def autocorrelation(r: np.ndarray) -> tuple[float, float, float]:
     tau = 2 * float(np.sum(pairs[:m])) - 1  # 1 + 2 Σ_{l≥1} ρ_l
     n_eff = float(min(max(n / max(tau, 1e-12), 1.0), n))
     rho1 = float(rho[1])
-    return rho1, n_eff, float(special.ndtr(-rho1 * math.sqrt(n)))
+    return rho1, n_eff, float(normal_cdf(-rho1 * math.sqrt(n)))

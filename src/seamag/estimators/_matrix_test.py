@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import special  # the F distribution without scipy.stats (about 1 s to import)
+
+from .._distributions import f_sf
 
 __all__ = [
     "MATERIAL_RATIO",
@@ -156,7 +157,7 @@ def matrix_test(
     else:
         f_white = math.inf if gain > 0 else 0.0
     statistic = f_white * n_eff / n
-    p_value = float(special.fdtrc(dp, dof2, statistic)) if math.isfinite(statistic) else 0.0
+    p_value = float(f_sf(statistic, dp, dof2)) if math.isfinite(statistic) else 0.0
     rmse_fixed = math.sqrt(rss_fixed / n_samples)
     rmse_full = math.sqrt(rss_full / n_samples)
     ratio = rss_fixed / rss_full if rss_full > 0 else (math.inf if rss_fixed > 0 else 1.0)

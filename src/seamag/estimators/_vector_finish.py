@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from .._calibration import Calibration
 from .._identifiability import analyse_gram
@@ -213,6 +212,8 @@ class VectorFinish:
             **run["extra"],
         }
         if rotate:
+            from scipy.spatial.transform import Rotation  # lazy: 0.3 s, only for a vector fit
+
             fit["attitude_offset_deg"] = np.rad2deg(Rotation.from_matrix(q).as_rotvec()).tolist()
             fit["attitude_offset_matrix"] = q.tolist()
         if m_out.ndim == 1:

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from .._attitude import fit_rotation
 from ._anchor import ANCHOR_SCALE, NOISE_CURVATURE
@@ -251,6 +250,8 @@ def solve_fixed(
 
 def _gauss_newton_rotation(problem, w, q, h, m, free_offset, weights, max_iterations, tol):
     """Gauss–Newton for ``min Σ w_i |Q·W·(B_i − h) − C_nb,iᵀ·m|²`` over ``Q`` (``h``) and ``m``."""
+    from scipy.spatial.transform import Rotation  # lazy: 0.3 s, only for a vector fit
+
     blocks = ("rotation",) + (("offset",) if free_offset else ()) + ("field",)
     wp = problem.with_weights(weights)
     sw = None if weights is None else np.repeat(np.sqrt(weights), 3)
