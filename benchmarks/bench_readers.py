@@ -30,12 +30,13 @@ DATA = HERE / "_data"
 COLUMNS = ["t", "x", "y", "z", "roll", "pitch", "heading"]
 
 
-def make_file(n_rows: int, seed: int = 0) -> Path:
-    """Write (once) a realistic survey log: 100 Hz, |B| ~ 48 000 nT, 3 decimals."""
+def make_file(n_rows: int, seed: int = 0, folder: Path | None = None) -> Path:
+    """Write (once) a realistic survey log: 100 Hz, |B| ~ 48 000 nT, 3 decimals (in ``folder``, default ``_data``)."""
     import numpy as np
 
-    DATA.mkdir(parents=True, exist_ok=True)
-    path = DATA / f"readers_{n_rows}.csv"
+    folder = DATA if folder is None else Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"readers_{n_rows}.csv"
     if path.exists():
         return path
     rng = np.random.default_rng(seed)

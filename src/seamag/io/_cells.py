@@ -145,9 +145,10 @@ class _LineIndex:
         return int(self.ends.size)
 
 
-def _line_index(block: bytes) -> _LineIndex:
+def _line_index(block: bytes, feeds: np.ndarray | None = None) -> _LineIndex:
+    """The lines of ``block``; ``feeds``: the offsets of its line feeds, when the reader found them already."""
     a = np.frombuffer(block, np.uint8)
-    ends = np.flatnonzero(a == 10)
+    ends = np.flatnonzero(a == 10) if feeds is None else feeds
     if not block.endswith(b"\n"):
         ends = np.append(ends, a.size)
     starts = np.empty(ends.size, np.int64)
@@ -156,12 +157,18 @@ def _line_index(block: bytes) -> _LineIndex:
     return _LineIndex(a, starts, ends)
 
 
-def _parse_block(block: bytes, line0: int, row0: int, lay: _Layout, engine: str) -> _Parsed:
+def _parse_block(
+    block: bytes, line0: int, row0: int, lay: _Layout, engine: str, ahead: np.ndarray | None = None
+) -> _Parsed:
     """Parse a block of complete lines.
 
     ``line0`` is the file line of the block's first line, ``row0`` the number of data rows
-    before it.
+    before it. ``ahead``: the block's numbers as :func:`_arrow_ahead` read them (on the reader's
+    thread), every line a row.
     """
+    if ahead is not None:
+        n = ahead.shape[0]
+        return _Parsed(ahead, None, np.arange(row0 + 1, row0 + n + 1), np.arange(line0, line0 + n), n)
     if lay.decimal == "," and b"," in block:
         block = block.replace(b",", b".")  # the delimiter is not a comma (checked when opening)
     if engine != "python":
@@ -309,9 +316,12 @@ def _arrow_numbers(block: bytes, n: int, lay: _Layout, usecols: list[int]) -> np
     return np.column_stack([table.column(c).to_numpy() for c in used]) if used else np.empty((n, 0))
 
 
-def _fast_numpy(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[np.ndarray, np.ndarray | None] | None:
-    """numpy.loadtxt on a regular block, or None when the block needs the reference parser."""
-    n = idx.n
+def _columns_to_read(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[list[int], bool] | None:
+    """The columns a regular block is read by (and whether all of them), or None when it needs the reference parser.
+
+    The cheap vectorised checks (module docstring): no blank, comment or quoted lines, no bare
+    carriage returns, the header's field count on every line.
+    """
     if not _regular_lines(block, idx):
         return None
     usecols: list[int] = list(lay.num_idx)
@@ -326,13 +336,54 @@ def _fast_numpy(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[np.ndarray
     else:
         if b'"' in block:
             return None
-        if lay.last_numeric and block.count(lay.delim_bytes) == n * (lay.k - 1):
+        if lay.last_numeric and block.count(lay.delim_bytes) == idx.n * (lay.k - 1):
             # Reading the last column proves each line has >= k fields; with the total count
             # that means exactly k on every line.
             if lay.k - 1 not in usecols:
                 usecols.append(lay.k - 1)
         elif not _field_counts_ok(idx, lay):
             return None
+    return usecols, read_all
+
+
+def _used(data: np.ndarray, usecols: list[int], lay: _Layout) -> np.ndarray:
+    values = data[:, [usecols.index(i) for i in lay.num_idx]] if usecols != list(lay.num_idx) else data
+    return np.ascontiguousarray(values)
+
+
+def _arrow_ahead(block: bytes, lay: _Layout, engine: str, feeds: np.ndarray | None = None) -> np.ndarray | None:
+    """The used numbers of a block that pyarrow alone reads, (n, q); None where any other parser would be needed.
+
+    What :func:`_fast_numpy` reads with pyarrow (``feeds``: as for :func:`_line_index`), run by
+    the reader's thread one block ahead of
+    the main thread (issue 22): it touches no warnings filter (``warnings.catch_warnings`` is
+    process-wide, not per thread), calls no ``loadtxt`` and writes no message. A block it leaves
+    (None) is parsed by :func:`_parse_block` on the main thread as before, so every result and
+    every error are the same.
+    """
+    if engine == "python" or lay.delim is None or lay.time_kind == "datetime":
+        return None
+    if lay.decimal == "," and b"," in block:
+        block = block.replace(b",", b".")  # byte for byte: the line feeds stay where they were
+    idx = _line_index(block, feeds)
+    if idx.n < _ARROW_LINES:
+        return None
+    cols = _columns_to_read(block, idx, lay)
+    if cols is None:
+        return None
+    data = _arrow_numbers(block, idx.n, lay, cols[0])
+    if data is None or data.shape != (idx.n, len(cols[0])):
+        return None
+    return _used(data, cols[0], lay)
+
+
+def _fast_numpy(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """numpy.loadtxt on a regular block, or None when the block needs the reference parser."""
+    n = idx.n
+    cols = _columns_to_read(block, idx, lay)
+    if cols is None:
+        return None
+    usecols, read_all = cols
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -361,8 +412,7 @@ def _fast_numpy(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[np.ndarray
         return None
     if data.shape != (n, len(usecols)) or (times is not None and times.shape[0] != n):
         return None
-    values = data[:, [usecols.index(i) for i in lay.num_idx]] if usecols != list(lay.num_idx) else data
-    return np.ascontiguousarray(values), times
+    return _used(data, usecols, lay), times
 
 
 def _bad_number(lay: _Layout, line_no: int, row: int, idx: int, role: str, cell: str) -> InputDataError:

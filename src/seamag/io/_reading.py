@@ -7,6 +7,7 @@ yields chunks of lines in constant memory. Both give the same values, row number
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -16,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputDataError, UsageError
-from ._cells import _missing, _MissingLog, _parse_block, _Parsed
+from ._ahead import ReadAhead
+from ._cells import _arrow_ahead, _missing, _MissingLog, _parse_block, _Parsed
 from ._columns import _GROUPS, _check_units, _describe, _Layout, _resolve_units
 from ._source import _Source
 
@@ -358,16 +360,36 @@ def read_table(
 
 
 def _iter_parsed(
-    src: _Source, chunk_rows: int, allow_missing: bool, declared: str | None
+    src: _Source, chunk_rows: int, allow_missing: bool, declared: str | None, *, ahead: bool = False
 ) -> Iterator[tuple[Survey, list[bytes], _Parsed, np.ndarray]]:
+    """The chunks of ``src`` with their lines, parsed blocks and kept rows.
+
+    ``ahead``: the blocks are read, hashed and (where pyarrow alone reads them) parsed by a thread
+    of their own one block ahead (:class:`._ahead.ReadAhead`); close the generator to stop it.
+    """
     lay = src.layout
     units = _resolve_units(lay, declared)
     _log.info("%s", _describe(lay, units))
+    with contextlib.ExitStack() as stack:
+        blocks: Iterator[tuple[bytes, list[bytes], np.ndarray | None]]
+        if ahead:
+            engine = src.engine
+            read = ((b, ls, _arrow_ahead(b, lay, engine, ls.ends)) for b, ls in src.line_blocks(chunk_rows))
+            blocks = stack.enter_context(ReadAhead(read))
+        else:
+            blocks = ((b, lines, None) for b, lines in src.line_blocks(chunk_rows))
+        yield from _chunks(src, blocks, allow_missing, units)
+
+
+def _chunks(
+    src: _Source, blocks: Iterator[tuple[bytes, list[bytes], np.ndarray | None]], allow_missing: bool, units: str
+) -> Iterator[tuple[Survey, list[bytes], _Parsed, np.ndarray]]:
+    lay = src.layout
     line0, row0 = src.data_line0, 0
     log = _MissingLog(lay)
     t_ref = None
-    for block, lines in src.line_blocks(chunk_rows):
-        p = _parse_block(block, line0, row0, lay, src.engine)
+    for block, lines, numbers in blocks:
+        p = _parse_block(block, line0, row0, lay, src.engine, numbers)
         line0 += len(lines)
         row0 += len(p.rows)
         mask, per_col = _missing(p, lay)

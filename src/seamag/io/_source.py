@@ -66,13 +66,15 @@ _READ_ERRORS = (EOFError, zlib.error, lzma.LZMAError, OSError)
 class Lines(Sequence):
     """The lines of a block (each with its line end), split only when first indexed or iterated.
 
-    ``len`` is known without splitting; :attr:`block` is the lines joined, as read.
+    ``len`` is known without splitting; :attr:`block` is the lines joined, as read, and
+    :attr:`ends` the offsets of its line feeds in it (found once, by the reader).
     """
 
-    __slots__ = ("block", "_n", "_lines")
+    __slots__ = ("block", "ends", "_n", "_lines")
 
-    def __init__(self, block: bytes, n: int) -> None:
+    def __init__(self, block: bytes, n: int, ends: np.ndarray | None = None) -> None:
         self.block, self._n, self._lines = block, n, None
+        self.ends = ends
 
     def __len__(self) -> int:
         return self._n
@@ -453,28 +455,33 @@ class _Source:
         read in pieces of a MiB and cut at line ends found by numpy (issue 22: no Python step
         per line; the lines themselves are made only where a block needs them one by one).
         """
-        carry = b""
+        carry, carry_ends = b"", np.empty(0, np.intp)
         line = self.data_line0  # the file line of the next block's first line
         before = b""  # the block yielded last (its lines precede the file's last line)
         eof = False
         while True:
-            pieces, count, tail = [carry], carry.count(b"\n"), len(carry) - carry.rfind(b"\n") - 1
+            pieces, found, size = [carry], [carry_ends], len(carry)
+            count = carry_ends.size
+            tail = len(carry) - (int(carry_ends[-1]) + 1 if count else 0)
             while not eof and count < n_lines and tail <= _MAX_LINE_BYTES:
                 data = self.fh.read(_READ_BYTES)
                 if not data:
                     eof = True
                     break
+                at = np.flatnonzero(np.frombuffer(data, np.uint8) == 10)  # each piece's line feeds, once
                 pieces.append(data)
-                k = data.count(b"\n")
-                count += k
-                tail = len(data) - data.rfind(b"\n") - 1 if k else tail + len(data)
+                found.append(at + size)
+                size += len(data)
+                count += at.size
+                tail = len(data) - int(at[-1]) - 1 if at.size else tail + len(data)
             buf = b"".join(pieces)
-            ends = np.flatnonzero(np.frombuffer(buf, np.uint8) == 10)
+            ends = np.concatenate(found) if len(found) > 1 else carry_ends
             if ends.size >= n_lines:
                 cut = int(ends[n_lines - 1]) + 1
-                ends = ends[:n_lines]
+                ends, carry_ends = ends[:n_lines], ends[n_lines:] - cut
             else:
                 cut = len(buf) if eof else (int(ends[-1]) + 1 if ends.size else 0)
+                carry_ends = np.empty(0, np.intp)
             block, carry = buf[:cut], buf[cut:]
             if not block:
                 if carry:  # a line longer than the limit, not ended yet
@@ -489,7 +496,7 @@ class _Source:
                 self._check_last_line(block[last:], before + block[:last], line + n - 1)
             before = block
             line += n
-            yield block, Lines(block, n)
+            yield block, Lines(block, n, ends)
 
     def _check_block(self, block: bytes, ends: np.ndarray, line: int, n: int) -> None:
         """Refuse the block's first line that holds a NUL byte or is longer than ``_MAX_LINE_BYTES``."""

@@ -6,6 +6,7 @@ with new cells appended, streamed chunk by chunk. Outputs are atomic (:mod:`._at
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputDataError, UsageError
+from ._ahead import WriteBehind
 from ._atomic import atomic_write
 from ._cells import _Parsed
 from ._columns import _check_units, _normalise_delimiter, _quote
@@ -119,31 +121,34 @@ class _RowTails:
 
         return pc.binary_join_element_wise("", *self.columns, self.sep, memory_pool=self.pool).to_pylist()
 
-    def splice(self, block: bytes) -> bytes | None:
+    def splice(self, block: bytes, feeds: np.ndarray | None = None) -> list[memoryview | bytes] | None:
         """``block`` (one data row per line, each ended by a line feed) with each row's tail; None if it is not.
 
         One join in C: the block is a binary array whose element ``i`` is line ``i`` without its
         line feed, led by the line feed of the line before (the elements tile the block's bytes,
         so the array is the block itself); joined with the new cells by the delimiter, its data
-        is the output but for the last line feed.
+        is the output but for the last line feed. Returned as pieces to write (no copy).
+        ``feeds``: the offsets of the block's line feeds, when the reader found them already.
         """
         import pyarrow as pa
         import pyarrow.compute as pc
 
         n = len(self)
-        ends = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)
-        if ends.size != n or not block.endswith(b"\n") or len(block) >= 2**31 or b"\r" in block:
+        if len(block) >= 2**31 or not block.endswith(b"\n") or b"\r" in block:
+            return None
+        ends = np.flatnonzero(np.frombuffer(block, np.uint8) == 10) if feeds is None else feeds
+        if ends.size != n:
             return None
         offsets = np.empty(n + 1, np.int32)
         offsets[0] = 0
         offsets[1:] = ends
         lines = pa.Array.from_buffers(pa.binary(), n, [None, pa.py_buffer(offsets), pa.py_buffer(block)])
-        cells = [pc.cast(c, pa.binary(), memory_pool=self.pool) for c in self.columns]
+        cells = [c.view(pa.binary()) for c in self.columns]  # the same buffers, typed as bytes
         sep = pa.scalar(self.sep.encode(), pa.binary())
         out = pc.binary_join_element_wise(lines, *cells, sep, memory_pool=self.pool)
         _, offs, data = out.buffers()
         where = np.frombuffer(offs, np.int32)[out.offset : out.offset + n + 1]
-        return memoryview(data)[int(where[0]) : int(where[-1])].tobytes() + b"\n"
+        return [memoryview(data)[int(where[0]) : int(where[-1])], b"\n"]
 
 
 #: Chunks of at least this many rows format their float cells with pyarrow when it is installed.
@@ -156,22 +161,33 @@ _ARROW_ROWS = 2048
 _SAME_LOW, _SAME_HIGH = 1e-4, 1e10
 
 
+def _arrow_formats(columns: Sequence[object], n: int, float_format: str | None) -> bool:
+    """Whether :func:`_row_tails` formats ``columns`` (what it would refuse: see there)."""
+    if float_format is not None or n < _ARROW_ROWS:
+        return False
+    arrays = [np.asarray(c) for c in columns]
+    if any(a.ndim != 1 or a.shape[0] != n or a.dtype.kind != "f" for a in arrays):
+        return False
+    try:
+        import pyarrow.compute  # noqa: F401 - only whether it is there
+    except ImportError:
+        return False
+    return True
+
+
 def _row_tails(columns: Sequence[object], n: int, float_format: str | None, sep: str, decimal: str) -> _RowTails | None:
     """The new cells of ``n`` rows, formatted as :func:`_format_column` does, by pyarrow in C (issue 22).
 
     None (the caller formats them in Python) for a small chunk, a ``float_format``, a column that
-    is not 1-D float of length ``n``, or without pyarrow.
+    is not 1-D float of length ``n``, or without pyarrow. Thread-safe (:func:`append_columns`
+    runs it on its writer's thread): it raises nothing for the columns :func:`_arrow_formats` accepts.
     """
-    if float_format is not None or n < _ARROW_ROWS:
+    if not _arrow_formats(columns, n, float_format):
         return None
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     arrays = [np.asarray(c) for c in columns]
-    if any(a.ndim != 1 or a.shape[0] != n or a.dtype.kind != "f" for a in arrays):
-        return None
-    try:
-        import pyarrow as pa
-        import pyarrow.compute as pc
-    except ImportError:
-        return None
     pool = pa.system_memory_pool()  # malloc's: pyarrow's default reserves a GiB of address space
     strings = []
     for a in arrays:
@@ -361,7 +377,11 @@ def append_columns(
     with (
         _Source(src, columns, delimiter, _engine, decimal) as source,
         atomic_write(dst, overwrite=overwrite, mode="wb", compress=True) as out,
+        contextlib.closing(_iter_parsed(source, chunk_rows, allow_missing, declared, ahead=True)) as parsed,
+        WriteBehind() as writer,
     ):
+        # Three stages per block (issue 22): read and parse on the reader's thread, one block ahead;
+        # compute and check here; format and write on the writer's thread, in order, behind.
         lay = source.layout
         sep = ("\t" if b"\t" in source.header_raw else " ") if lay.delim is None else lay.delim
         out.write(b"".join(source.preamble))
@@ -372,52 +392,67 @@ def append_columns(
         empty_cell = "nan" if lay.delim is None else ""
 
         def write_lines(
-            lines: list[bytes], p: _Parsed, keep: np.ndarray, base: int, cells: list[list[str]] | None
+            lines: list[bytes], p: _Parsed, keep: np.ndarray, base: int, cells: list[list[str]] | _RowTails | None
         ) -> None:
             blank = sep + sep.join([empty_cell] * len(names))
             local = None if len(p.rows) == len(lines) else (p.lines - base).tolist()
-            out.write(_with_tails(lines, local, keep, cells, sep, blank))
+            for piece in _with_tails(lines, local, keep, cells, sep, blank):
+                out.write(piece)
 
-        line_base = source.data_line0
-        for chunk, lines, p, keep in _iter_parsed(source, chunk_rows, allow_missing, declared):
-            n_rows += chunk.n_rows_read
-            dropped.extend(chunk.dropped_rows)
-            cells = None
-            if len(chunk):
-                result = compute(chunk)
-                if not isinstance(result, Mapping) or not result:
-                    raise UsageError("compute must return a non-empty dict of column name to 1-D array")
-                got = tuple(result)
+        def format_and_write(lines: list[bytes], p: _Parsed, keep: np.ndarray, base: int, values: list) -> None:
+            write_lines(lines, p, keep, base, _row_tails(values, len(values[0]), None, sep, lay.decimal))
+
+        try:
+            line_base = source.data_line0
+            for chunk, lines, p, keep in parsed:
+                n_rows += chunk.n_rows_read
+                dropped.extend(chunk.dropped_rows)
+                cells = values = None
+                if len(chunk):
+                    result = compute(chunk)
+                    if not isinstance(result, Mapping) or not result:
+                        raise UsageError("compute must return a non-empty dict of column name to 1-D array")
+                    got = tuple(result)
+                    if names is None:
+                        _check_names(got, sep if lay.delim is not None else " ")
+                        clash = [c for c in got if c in lay.header]
+                        if clash:
+                            raise InputDataError(
+                                f"{lay.name}: already has a column {clash[0]!r}; rename or remove it before "
+                                f"adding one of that name"
+                            )
+                        names = got
+                        body, eol = _split_eol(source.header_raw)
+                        writer.submit(out.write, body + (sep + sep.join(names)).encode() + eol)
+                        for args in pending:
+                            writer.submit(write_lines, *args, None)
+                        pending.clear()
+                    elif got != names:
+                        raise UsageError(f"compute returned columns {list(got)}, expected {list(names)} as before")
+                    if _arrow_formats([result[k] for k in names], len(chunk), float_format):
+                        values = [np.array(result[k], dtype=np.float64) for k in names]  # a copy: compute may reuse
+                    else:
+                        cells = [_format_column(k, result[k], len(chunk), float_format, sep) for k in names]
+                        if lay.decimal == ",":
+                            cells = [[c.replace(".", ",") for c in col] for col in cells]
                 if names is None:
-                    _check_names(got, sep if lay.delim is not None else " ")
-                    clash = [c for c in got if c in lay.header]
-                    if clash:
-                        raise InputDataError(
-                            f"{lay.name}: already has a column {clash[0]!r}; rename or remove it before "
-                            f"adding one of that name"
-                        )
-                    names = got
-                    body, eol = _split_eol(source.header_raw)
-                    out.write(body + (sep + sep.join(names)).encode() + eol)
-                    for args in pending:
-                        write_lines(*args, None)
-                    pending.clear()
-                elif got != names:
-                    raise UsageError(f"compute returned columns {list(got)}, expected {list(names)} as before")
-                cells = _row_tails([result[k] for k in names], len(chunk), float_format, sep, lay.decimal)
-                if cells is None:
-                    cells = [_format_column(k, result[k], len(chunk), float_format, sep) for k in names]
-                    if lay.decimal == ",":
-                        cells = [[c.replace(".", ",") for c in col] for col in cells]
+                    pending.append((lines, p, keep, line_base))
+                elif values is not None:
+                    writer.submit(format_and_write, lines, p, keep, line_base, values)
+                else:
+                    writer.submit(write_lines, lines, p, keep, line_base, cells)
+                line_base += len(lines)
             if names is None:
-                pending.append((lines, p, keep, line_base))
-            else:
-                write_lines(lines, p, keep, line_base, cells)
-            line_base += len(lines)
-        if names is None:
-            raise InputDataError(
-                f"{lay.name}: all {n_rows} rows have empty or non-finite values in a used column; nothing to compute"
-            )
+                raise InputDataError(
+                    f"{lay.name}: all {n_rows} rows have empty or non-finite values in a used column; "
+                    "nothing to compute"
+                )
+            writer.finish()
+        except BaseException as exc:
+            error = writer.first_error(exc)
+            if error is exc:
+                raise
+            raise error from None
         sha = source.hasher.hexdigest()
     return AppendResult(
         path=Path(dst),
@@ -436,14 +471,14 @@ def _with_tails(
     cells: list[list[str]] | None,
     sep: str,
     blank: str,
-) -> bytes:
-    """The lines with ``sep + cells`` added to each data row (``blank`` for dropped rows).
+) -> list[bytes | memoryview]:
+    """The lines with ``sep + cells`` added to each data row (``blank`` for dropped rows), in pieces to write.
 
     ``local`` holds the index in ``lines`` of each data row, or None when every line is one.
     """
     n = len(keep)
     if isinstance(cells, _RowTails) and local is None and len(cells) == n:
-        spliced = cells.splice(getattr(lines, "block", None) or b"".join(lines))
+        spliced = cells.splice(getattr(lines, "block", None) or b"".join(lines), getattr(lines, "ends", None))
         if spliced is not None:
             return spliced
     if cells is None:
@@ -466,7 +501,7 @@ def _with_tails(
             if last:
                 bodies.append(last)
             encoded = "\n".join(tails).encode().split(b"\n")
-            return b"\n".join(map(bytes.__add__, bodies, encoded)) + (b"" if last else b"\n")
+            return [b"\n".join(map(bytes.__add__, bodies, encoded)) + (b"" if last else b"\n")]
         local = range(len(lines))
     by_line = dict(zip(local, tails))
     buf = []
@@ -477,7 +512,7 @@ def _with_tails(
         else:
             body, eol = _split_eol(raw)
             buf.append(body + tail.encode() + eol)
-    return b"".join(buf)
+    return [b"".join(buf)]
 
 
 def _split_eol(raw: bytes) -> tuple[bytes, bytes]:
