@@ -109,7 +109,7 @@ class _Tables(HTMLParser):
         self.links += [v for k, v in attrs if k in ("src", "href") and v]
         if tag == "a" and "download" in a:
             self.downloads[a["download"]] = a["href"]
-        if tag == "img":
+        if tag == "img" or (tag == "svg" and a.get("id", "").startswith("img-")):  # a PNG or an inline SVG
             self.images.append(a.get("id", ""))
         if tag == "table":
             self._table.append(a.get("id", ""))
@@ -133,8 +133,8 @@ def _decode(uri: str) -> str:
 
 
 def _visible_text(page: str) -> str:
-    """The page's text without markup, styles, literal code (settings, times, versions) and the copy block."""
-    t = re.sub(r"<style>.*?</style>|<code>.*?</code>|<pre[^>]*>.*?</pre>", " ", page, flags=re.S)
+    """The page's text without markup, styles, literal code (settings, times, versions), the copy block and figures."""
+    t = re.sub(r"<style>.*?</style>|<code>.*?</code>|<pre[^>]*>.*?</pre>|<svg[^>]*>.*?</svg>", " ", page, flags=re.S)
     return html.unescape(re.sub(r"<[^>]+>", " ", t))
 
 
@@ -143,7 +143,7 @@ def _assert_self_contained(text: str) -> None:
     outside = [v for v in p.links if not (v.startswith("data:") or v.startswith("#"))]
     assert not outside, f"references outside the page: {outside[:3]}"
     assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:|//)""", text, re.I)
-    assert "@import" not in text and "url(" not in text  # no CSS fetches
+    assert "@import" not in text and not re.search(r"url\((?!#)", text)  # no CSS fetches (url(#…): in the page)
     assert "<script" not in text.lower()  # the content needs no JavaScript
     assert "default-src 'none'" in text  # and the browser would refuse any fetch
 
@@ -462,9 +462,17 @@ def state_lag_fit():
 
 
 def _moving_axes(rep, terms):
+    """The moving-field figure's panels, as the page draws them (scene axes: labels, title, items)."""
     from support.internals import fig_moving_field
 
-    return fig_moving_field(rep.view, terms).axes
+    scene = fig_moving_field(rep.view, terms)
+    assert scene.width == rep.figures["moving-field"].width_px  # the page's figure is this scene
+    return scene.axes
+
+
+def _items(ax, kind: str) -> list:
+    """A scene axes' primitives of one kind (``Line``, ``Rule``, ``Span``, ``Points`` …), in drawing order."""
+    return [it for it in ax.items if type(it).__name__ == kind]
 
 
 def test_state_lag_report_draws_each_estimated_columns_residual_against_its_lag(state_lag_fit):
@@ -479,19 +487,20 @@ def test_state_lag_report_draws_each_estimated_columns_residual_against_its_lag(
     axes = _moving_axes(rep, terms)
     assert len(axes) == 4 + 1  # residual against each current, one lag panel (current_3's lag is given: no curve)
     ax = axes[-1]
-    assert ax.get_xlabel() == "lag τ of current_2 behind the magnetometer (ms)"  # the scan spans ±1 s: in ms
+    assert ax.xlabel == "lag τ of current_2 behind the magnetometer (ms)"  # the scan spans ±1 s: in ms
     assert search["curve"]["kind"].startswith("total field")  # the calibration held at the estimates
-    assert "RMS |B| − F, calibration held (nT)" == ax.get_ylabel()
-    curve = ax.lines[0].get_xydata()
+    assert "RMS |B| − F, calibration held (nT)" == ax.ylabel
+    (line,) = _items(ax, "Line")
+    curve = np.column_stack([line.x, line.y])
     np.testing.assert_allclose(curve[:, 0], 1e3 * np.asarray(search["curve"]["lag_s"]))
     np.testing.assert_allclose(curve[:, 1], search["curve"]["rmse"])
     assert curve[np.argmin(curve[:, 1]), 0] == pytest.approx(1e3 * tau, abs=100.0)  # the minimum at the estimate
-    assert ax.lines[1].get_xdata()[0] == pytest.approx(1e3 * tau)  # the estimate, dashed
-    assert ax.lines[1].get_linestyle() == "--"
-    band = ax.patches[0].get_extents().transformed(ax.transData.inverted())  # ±2σ shaded
-    assert band.x0 == pytest.approx(1e3 * (tau - 2 * std), rel=1e-6) and band.x1 == pytest.approx(1e3 * (tau + 2 * std))
+    (rule,) = _items(ax, "Rule")
+    assert rule.axis == "x" and rule.value == pytest.approx(1e3 * tau) and rule.dash  # the estimate, dashed
+    (band,) = _items(ax, "Span")  # ±2σ shaded
+    assert band.lo == pytest.approx(1e3 * (tau - 2 * std), rel=1e-6) and band.hi == pytest.approx(1e3 * (tau + 2 * std))
     span = max(abs(x) for x in search["curve"]["lag_s"])
-    assert ax.get_title(loc="left") == f"τ = {lag_text(tau, std, span_s=span)} (1σ)"
+    assert ax.title == f"τ = {lag_text(tau, std, span_s=span)} (1σ)"
     cap = moving_caption(rep.view)
     assert f"lag of current_2 τ = {lag_text(tau, std, span_s=span)} (1σ)" in cap
     assert "lag of current_3 τ = 100 ms (given)" in cap and "current_1 τ" not in cap
@@ -547,7 +556,7 @@ def test_state_lag_panel_without_a_curve_or_unresolvable(state_lag_fit):
     unresolved = cal.with_updates(fit={**cal.fit, "state_lag": {**info, "columns": {"current_2": flat}}})
     rep = render_report(b_raw=sim.b_raw, calibrations=[unresolved], reference=sim.reference, terms=terms)
     ax = _moving_axes(rep, terms)[-1]
-    assert ax.get_title(loc="left").endswith("— not resolvable by this record")
+    assert ax.title.endswith("— not resolvable by this record") and ax.title_color != "black"
     assert "not resolvable by this record" in moving_caption(rep.view)
     assert _parameter_rows(rep.html)["lag τ of current_2 behind the magnetometer"][1].endswith(" (not resolvable)")
 
@@ -569,9 +578,9 @@ def test_magnetometer_lag_panel_and_row():
     lag = cal.fit["lag"]
     rep = render_report(b_raw=sim.b_raw, calibrations=[cal], reference=sim.reference, attitude=sim.attitude)
     (ax,) = _moving_axes(rep, None)
-    assert ax.get_xlabel() == "lag τ of the magnetometer behind the attitude (ms)"
-    np.testing.assert_allclose(ax.lines[0].get_xdata(), 1e3 * np.asarray(lag["curve"]["lag_s"]))
-    assert ax.lines[1].get_xdata()[0] == pytest.approx(250.0, abs=10.0)
+    assert ax.xlabel == "lag τ of the magnetometer behind the attitude (ms)"
+    np.testing.assert_allclose(_items(ax, "Line")[0].x, 1e3 * np.asarray(lag["curve"]["lag_s"]))
+    assert _items(ax, "Rule")[0].value == pytest.approx(250.0, abs=10.0)
     assert f"lag τ of the magnetometer = {lag_text(lag['lag_s'], lag['lag_std_s'])} (1σ)" in moving_caption(rep.view)
     row = _parameter_rows(rep.html)["lag τ of the magnetometer behind the attitude"]
     assert row == ["ms", rep_pm(1e3 * lag["lag_s"], 1e3 * lag["lag_std_s"])]  # as its panel

@@ -136,12 +136,12 @@ def test_deviation_fit_is_drawn_and_maximised_only_over_visited_headings():
     ctx = FigureContext(rep.view, rep.view.methods[0], {}, Numbers("nT", 37000.0), sw)
     ax = fig_heading_deviation(ctx).axes[0]
     unvisited = ~sw.fit_before.visited
-    for line in ax.lines:
-        x, y = line.get_xdata(), line.get_ydata()
-        if len(x) > 100:  # the fitted curves (not the zero line)
-            k = np.mod(np.round(x).astype(int), 360)
-            assert np.isnan(y[unvisited[k]]).all() and np.isfinite(y[~unvisited[k]]).any()
-    assert ax.patches, "the unvisited headings are shaded"
+    curves = [it for it in ax.items if type(it).__name__ == "Line"]
+    assert curves, "the A–E fits are drawn"
+    for line in curves:  # the fitted curves (the zero line is a rule)
+        k = np.mod(np.round(line.x).astype(int), 360)
+        assert np.isnan(line.y[unvisited[k]]).all() and np.isfinite(line.y[~unvisited[k]]).any()
+    assert any(type(it).__name__ == "Span" for it in ax.items), "the unvisited headings are shaded"
     line = rep.verdict.heading["text"]
     assert f"over the {sw.fit_before.visited_deg:.0f}° of headings visited" in line
     assert "does not determine the sensor's rotation" in line and "--method vector" in line

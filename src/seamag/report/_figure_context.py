@@ -1,9 +1,13 @@
-"""The report figures' context, page style and the helpers the figure modules share.
+"""The report figures' context, sizes and the helpers the figure modules share.
 
 :class:`FigureContext` (what a ``fig_*`` function draws from), :class:`RenderedFigure`
-(one figure of the page, as PNG), the sizes and matplotlib style of the figures, PNG/SVG
-encoding, and the small helpers (time axis, shared scales, legends outside the data) used
-by :mod:`seamag.report._time_figures` and :mod:`seamag.report._residual_figures`.
+(one figure of the page: its SVG, or a PNG for the pages still drawn with matplotlib), the
+sizes of the figures, and the small helpers (time axis, shared scales, legend entries) used by
+:mod:`seamag.report._time_figures`, :mod:`seamag.report._residual_figures` and
+:mod:`seamag.report._moving`, which record their figures as scenes (:mod:`seamag.report._plot`).
+
+The anomaly page, its map and the batch overview are still drawn with matplotlib
+(:func:`fixed_figure`, :data:`STYLE`, :func:`png_bytes`; matplotlib imported on first use).
 """
 
 from __future__ import annotations
@@ -17,19 +21,26 @@ import numpy as np
 from ._analysis import MethodView, RecordView
 from ._format import Numbers
 from ._mpl import mpl
+from ._plot import TEXT, Entry, line_dash
+from ._plot import Figure as Scene
+from ._png import scene_to_matplotlib
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 from ._swing import SwingTable
 
-__all__ = ["RenderedFigure", "FigureContext", "png_bytes", "svg_bytes", "fixed_figure", "DPI", "FIG_WIDTH_IN"]
+__all__ = ["RenderedFigure", "FigureContext", "png_bytes", "fixed_figure", "DPI", "FIG_WIDTH_IN", "FIG_WIDTH"]
 
-#: Resolution of the PNGs, dots per inch.
+#: Resolution of the PNGs, dots per inch (a scene's pixel is a PNG's pixel).
 DPI = 100
 #: Width of a full-width figure, inches (1000 px: the page's content width on a laptop).
 FIG_WIDTH_IN = 10.0
-#: Width of a half-width figure, inches.
-HALF_WIDTH_IN = 6.6
+#: Width of a full-width figure, px.
+FIG_WIDTH = 1000.0
+#: Width of a half-width figure, px.
+HALF_WIDTH = 660.0
+#: matplotlib's points to the figures' pixels (at :data:`DPI`).
+PT = DPI / 72.0
 #: Envelope buckets of a full-width time series (about one per pixel column of the axes).
 TIME_BUCKETS = 900
 #: Most points drawn per data set in a scatter plot.
@@ -59,13 +70,19 @@ class RenderedFigure:
     Attributes
     ----------
     key : str
-        Identifier (HTML id, PNG file name without ``.png``).
+        Identifier (HTML id, file name of ``--png`` without its extension).
     png : bytes
-        The PNG image.
+        The PNG image of a figure drawn with matplotlib (the anomaly and batch pages); empty for
+        a scene (the calibration report's figures: :attr:`svg`, and :meth:`png_image` on demand).
     width_px, height_px : int
         Image size, pixels.
     notes : dict
-        Figure-specific facts for the caption (heading source, coverage ...).
+        Figure-specific facts for the caption (heading source, coverage ...) and ``min_font_px``,
+        the smallest text drawn, px.
+    svg : str or None
+        The figure as an inline ``<svg>`` element (the page embeds it as it is).
+    scene : seamag.report._plot.Figure or None
+        The recorded figure the SVG was written from.
     """
 
     key: str
@@ -73,6 +90,14 @@ class RenderedFigure:
     width_px: int
     height_px: int
     notes: dict = field(default_factory=dict)
+    svg: str | None = None
+    scene: Scene | None = None
+
+    def png_image(self) -> bytes:
+        """The figure as PNG: its own, or its scene drawn through matplotlib (``report --png``)."""
+        if self.png or self.scene is None:
+            return self.png
+        return png_bytes(scene_to_matplotlib(self.scene))
 
 
 @dataclass(frozen=True)
@@ -144,22 +169,10 @@ def fixed_figure(
     return fig
 
 
-def _line(*args, **kwargs):
-    """A legend handle: ``matplotlib.lines.Line2D(*args, **kwargs)``."""
-    return mpl().Line2D(*args, **kwargs)
-
-
 def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:
     """The figure as PNG (no timestamp metadata, so the same figure gives the same bytes)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    return buf.getvalue()
-
-
-def svg_bytes(fig: Figure) -> bytes:
-    """The figure as SVG (used only to compare sizes; the page embeds PNG)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="svg", metadata={"Date": None})
     return buf.getvalue()
 
 
@@ -187,11 +200,22 @@ def _shared_methods(ctx: FigureContext) -> list[MethodView]:
     return usable or list(ctx.view.methods)
 
 
-def _legend_above(ax, handles=None, ncols: int = 3) -> None:
-    kw = {"handles": handles} if handles is not None else {}
-    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncols=ncols, frameon=False, borderaxespad=0.0, **kw)
+def line_entry(label: str, color: str, *, width: float = 1.8 * PT, dash=None, marker: str | None = None,
+               alpha: float = 1.0) -> Entry:  # fmt: skip
+    """A legend entry drawn as a line sample (``dash`` as :meth:`~seamag.report._plot.Axes.plot`'s)."""
+    d = dash if isinstance(dash, tuple) and dash and not isinstance(dash[-1], tuple) else line_dash(dash)
+    return Entry(label, color, "line", width, d, marker, 5 * PT, alpha)
 
 
-def _legend_right(ax, handles=None) -> None:
-    kw = {"handles": handles} if handles is not None else {}
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, borderaxespad=0.0, **kw)
+def dot_entry(label: str, color: str, size: float = 3 * PT) -> Entry:
+    """A legend entry drawn as one marker (a scatter plot's samples)."""
+    return Entry(label, color, "marker", marker="o", marker_size=size)
+
+
+def patch_entry(label: str, color: str, alpha: float = 1.0) -> Entry:
+    """A legend entry drawn as a filled patch (a shaded strip)."""
+    return Entry(label, color, "patch", alpha=alpha)
+
+
+#: Text sizes of the figures, px (:data:`seamag.report._plot.TEXT`).
+SIZES = TEXT

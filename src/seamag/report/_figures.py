@@ -1,12 +1,15 @@
-"""The report's figures (matplotlib, Agg, no pyplot state), rendered to PNG bytes.
+"""The report's figures, recorded as scenes (:mod:`seamag.report._plot`) and written as SVG.
 
 :func:`render_figures` draws every figure of the page in page order; the figures
-live in :mod:`seamag.report._time_figures` and :mod:`seamag.report._residual_figures`,
-their context, style and shared helpers in :mod:`seamag.report._figure_context`.
+live in :mod:`seamag.report._time_figures`, :mod:`seamag.report._residual_figures` and
+:mod:`seamag.report._moving`, their context, sizes and shared helpers in
+:mod:`seamag.report._figure_context`.
 
 Each ``fig_*`` function takes a :class:`~seamag.report._figure_context.FigureContext` (the record, the
 selected calibration, the method verdicts, the number format) and returns a
-:class:`matplotlib.figure.Figure` (or None when there is nothing to draw).
+:class:`seamag.report._plot.Figure` (or None when there is nothing to draw). The page embeds it as
+inline SVG (:mod:`seamag.report._svg`: no matplotlib, text left to the browser); ``report --png``
+draws the same scene through matplotlib (:mod:`seamag.report._png`).
 
 * Every method has one look by name (:func:`~seamag.report._palette.method_style`):
   colour (Okabe–Ito), marker and dash, the same in every figure and report.
@@ -26,9 +29,11 @@ from __future__ import annotations
 import re
 from typing import TYPE_CHECKING
 
-from ._figure_context import DPI, STYLE, FigureContext, RenderedFigure, png_bytes
+from ._figure_context import DPI, FigureContext, RenderedFigure
 from ._format import Numbers, unit_label, unit_words
+from ._moving import fig_moving_field
 from ._mpl import mpl
+from ._plot import Figure
 from ._residual_figures import (
     fig_coverage,
     fig_heading_deviation,
@@ -37,29 +42,36 @@ from ._residual_figures import (
     fig_residual_heading,
     fig_sphere,
 )
+from ._svg import svg_document
 from ._time_figures import fig_convergence, fig_total_field
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+    import matplotlib.figure
 
-__all__ = ["FIGURE_KEYS", "render_figures", "in_display_unit"]
+__all__ = ["FIGURE_KEYS", "render_figures", "in_display_unit", "min_font_px", "rendered"]
 
 
-def _render(key: str, fig: Figure, notes: dict | None = None, nums: Numbers | None = None) -> RenderedFigure:
+def rendered(key: str, fig: Figure, notes: dict | None = None, nums: Numbers | None = None) -> RenderedFigure:
+    """A scene as the page's figure: its SVG, size and notes (``min_font_px``: its smallest text, px).
+
+    With ``nums`` the field axes and texts are first written in the page's unit (:func:`in_display_unit`).
+    """
     if nums is not None:
         in_display_unit(fig, nums)
-    png = png_bytes(fig)
-    w, h = fig.get_size_inches() * DPI
-    return RenderedFigure(key, png, int(round(w)), int(round(h)), {**(notes or {}), "min_font_px": min_font_px(fig)})
+    svg = svg_document(fig, key)
+    notes = {**(notes or {}), "min_font_px": fig.min_text_px}
+    return RenderedFigure(key, b"", int(round(fig.width)), int(round(fig.height)), notes, svg=svg, scene=fig)
 
 
-def min_font_px(fig: Figure) -> float:
-    """The smallest text drawn in ``fig``, in image pixels (points × DPI / 72).
+def min_font_px(fig: Figure | matplotlib.figure.Figure) -> float:
+    """The smallest text drawn in ``fig``, in image pixels (a matplotlib figure's: points × DPI / 72).
 
     The page keeps a figure at least as wide on a phone as makes this text 9 CSS px
     (:func:`seamag.report._markup.img`: the figure scrolls inside its own box rather than shrink
     to 4–5 px text at 390 px).
     """
+    if isinstance(fig, Figure):
+        return fig.min_text_px
     sizes = [
         t.get_fontsize()
         for t in fig.findobj(mpl().matplotlib.text.Text)
@@ -68,30 +80,56 @@ def min_font_px(fig: Figure) -> float:
     return float(min(sizes)) * DPI / 72.0 if sizes else 12.0 * DPI / 72.0
 
 
-def in_display_unit(fig: Figure, nums: Numbers) -> None:
+def _unit_patterns(nums: Numbers) -> tuple[re.Pattern, re.Pattern, str]:
+    shown, data = re.escape(nums.unit), re.escape(unit_label(nums.units))
+    per = re.compile(rf"\(1/(?:{shown}|{data})\)")
+    plain = re.compile(rf"\((?:10³ )?(?:{shown}|{data})(?=[) ])")
+    return per, plain, data
+
+
+def in_display_unit(fig: Figure | matplotlib.figure.Figure, nums: Numbers) -> None:
     """Write ``fig``'s field axes and texts in the page's unit (:attr:`Numbers.unit`: mG for gauss data).
 
     The figures plot the data in their own unit. An axis whose label names the page's unit
     (``|B| − F (mG)``), the data's (``(gauss)``) or its inverse (``density (1/mG)``) gets tick labels
-    scaled by :attr:`Numbers.scale` and the page's unit; every other text (titles, legends) has its
-    numbers in gauss rewritten in mG (:func:`~seamag.report._format.unit_words`). Nothing changes
-    when the factor is 1 (nT, µT data).
+    scaled by :attr:`Numbers.scale` (round in the scaled values) and the page's unit; every other
+    text (titles, legends) has its numbers in gauss rewritten in mG
+    (:func:`~seamag.report._format.unit_words`). Nothing changes when the factor is 1 (nT, µT data).
+    A matplotlib figure (the batch overview) is rewritten the same way.
     """
     factor = nums.scale
     if factor == 1.0:
         return
-    shown, data = re.escape(nums.unit), re.escape(unit_label(nums.units))
-    per = re.compile(rf"\(1/(?:{shown}|{data})\)")
-    plain = re.compile(rf"\((?:10³ )?(?:{shown}|{data})(?=[) ])")
+    per, plain, data = _unit_patterns(nums)
+
+    def scale_of(label: str) -> float | None:
+        if per.search(label):
+            return 1.0 / factor
+        if plain.search(label):
+            return factor
+        return None
+
+    if isinstance(fig, Figure):
+        for ax in fig.axes:
+            for axis in ("x", "y"):
+                label = ax.xlabel if axis == "x" else ax.ylabel
+                k = scale_of(label)
+                if k is None:
+                    continue
+                ax.tick_scale[axis] = k
+                new = re.sub(rf"\b{data}\b", nums.unit, label)
+                if axis == "x":
+                    ax.xlabel = new
+                else:
+                    ax.ylabel = new
+        fig.rewrite_texts(lambda t: unit_words(t) if "gauss" in t else t)
+        return
     ticker = mpl().matplotlib.ticker
     for ax in fig.axes:
         for axis in (ax.xaxis, ax.yaxis):
             label = axis.get_label().get_text()
-            if per.search(label):
-                k = 1.0 / factor
-            elif plain.search(label):
-                k = factor
-            else:
+            k = scale_of(label)
+            if k is None:
                 continue
             axis.set_label_text(re.sub(rf"\b{data}\b", nums.unit, label))
             axis.set_major_formatter(ticker.FuncFormatter(lambda v, _pos, k=k: f"{v * k:.6g}"))
@@ -124,36 +162,34 @@ def render_figures(ctx: FigureContext, step=None) -> dict[str, RenderedFigure]:
     """
     out: dict[str, RenderedFigure] = {}
     step = step or (lambda name: None)
-    with mpl().matplotlib.rc_context(STYLE):
-        step("methods")
-        fig = fig_methods(ctx)
-        if fig is not None:
-            out["methods"] = _render("methods", fig, nums=ctx.nums)
-        step("total-field")
-        out["total-field"] = _render("total-field", fig_total_field(ctx), nums=ctx.nums)
-        step("convergence")
-        fig = fig_convergence(ctx)
-        if fig is not None:
-            out["convergence"] = _render("convergence", fig, {"axis": ctx.convergence_axis}, ctx.nums)
-        step("residual-heading")
-        fig, source, clipped = fig_residual_heading(ctx)
-        out["residual-heading"] = _render("residual-heading", fig, {"source": source, "clipped": clipped}, ctx.nums)
-        step("heading-deviation")
-        fig = fig_heading_deviation(ctx)
-        if fig is not None:
-            out["heading-deviation"] = _render("heading-deviation", fig, nums=ctx.nums)
-        step("residual")
-        fig = fig_residual(ctx)
-        if fig is not None:
-            out["residual"] = _render("residual", fig, {"noise": ctx.noise, "noise_source": ctx.noise_source}, ctx.nums)
-        step("sphere")
-        out["sphere"] = _render("sphere", fig_sphere(ctx), nums=ctx.nums)
-        step("coverage")
-        fig, notes = fig_coverage(ctx)
-        out["coverage"] = _render("coverage", fig, notes, ctx.nums)
-        from ._moving import fig_moving_field
-
-        fig = fig_moving_field(ctx.view, ctx.terms)
-        if fig is not None:
-            out["moving-field"] = _render("moving-field", fig, nums=ctx.nums)
+    nums = ctx.nums
+    step("methods")
+    fig = fig_methods(ctx)
+    if fig is not None:
+        out["methods"] = rendered("methods", fig, nums=nums)
+    step("total-field")
+    out["total-field"] = rendered("total-field", fig_total_field(ctx), nums=nums)
+    step("convergence")
+    fig = fig_convergence(ctx)
+    if fig is not None:
+        out["convergence"] = rendered("convergence", fig, {"axis": ctx.convergence_axis}, nums)
+    step("residual-heading")
+    fig, source, clipped = fig_residual_heading(ctx)
+    out["residual-heading"] = rendered("residual-heading", fig, {"source": source, "clipped": clipped}, nums)
+    step("heading-deviation")
+    fig = fig_heading_deviation(ctx)
+    if fig is not None:
+        out["heading-deviation"] = rendered("heading-deviation", fig, nums=nums)
+    step("residual")
+    fig = fig_residual(ctx)
+    if fig is not None:
+        out["residual"] = rendered("residual", fig, {"noise": ctx.noise, "noise_source": ctx.noise_source}, nums)
+    step("sphere")
+    out["sphere"] = rendered("sphere", fig_sphere(ctx), nums=nums)
+    step("coverage")
+    fig, notes = fig_coverage(ctx)
+    out["coverage"] = rendered("coverage", fig, notes, nums)
+    fig = fig_moving_field(ctx.view, ctx.terms)
+    if fig is not None:
+        out["moving-field"] = rendered("moving-field", fig, nums=nums)
     return out

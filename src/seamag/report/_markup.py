@@ -118,16 +118,21 @@ PHONE_TEXT_PX = 9.0
 
 
 def img(fig: RenderedFigure, alt: str) -> str:
-    """The figure's PNG as an ``<img>`` with a ``data:`` URI, its pixel size and ``alt`` text.
+    """The figure as inline ``<svg>`` (a scene), or its PNG as an ``<img>`` with a ``data:`` URI.
 
-    ``--phone-min`` (CSS px) is the narrowest the figure may be drawn on a phone so that its
-    smallest text (``notes["min_font_px"]``) stays at :data:`PHONE_TEXT_PX`; the page's phone
-    style gives the image that minimum width inside a box that scrolls sideways on its own.
+    Either carries ``id="img-<key>"``, its pixel size (the SVG's ``viewBox``) and ``alt`` text (the
+    SVG's ``aria-label``). ``--phone-min`` (CSS px) is the narrowest the figure may be drawn on a
+    phone so that its smallest text (``notes["min_font_px"]``) stays at :data:`PHONE_TEXT_PX`; the
+    page's phone style gives the figure that minimum width inside a box that scrolls sideways on
+    its own.
     """
-    data = base64.b64encode(fig.png).decode("ascii")
     smallest = float(fig.notes.get("min_font_px") or 0.0)
     phone = math.ceil(fig.width_px * PHONE_TEXT_PX / smallest) if smallest > 0 else 0
     style = f' style="--phone-min: {min(phone, fig.width_px)}px"' if phone else ""
+    if fig.svg is not None:
+        attrs = f' id="img-{fig.key}" class="fig" role="img" aria-label="{esc(alt)}"{style}'
+        return "<svg" + attrs + fig.svg[len("<svg") :]
+    data = base64.b64encode(fig.png).decode("ascii")
     return (
         f'<img id="img-{fig.key}" src="data:image/png;base64,{data}" width="{fig.width_px}" '
         f'height="{fig.height_px}" alt="{esc(alt)}"{style}>'

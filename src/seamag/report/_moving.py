@@ -21,20 +21,18 @@ calibration file.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from ._figure_context import fixed_figure
+from ._figure_context import PT, SIZES, line_entry
 from ._format import pm
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+from ._plot import Axes, Figure, Legend
 
 __all__ = ["fig_moving_field", "moving_caption", "term_calibration", "state_lags", "lag_text"]
 
 #: Bins of a state column or the temperature.
 BINS = 24
+#: The residual of the static part alone, and with the terms (Okabe–Ito blue).
+STATIC_COLOR, TERMS_COLOR = "#8c8c8c", "#0072B2"
 
 
 def term_calibration(methods):
@@ -105,7 +103,7 @@ def lag_text(lag_s: float, std_s: float | None, *, span_s: float | None = None) 
 
 
 def _lag_panel(
-    ax,
+    ax: Axes,
     curve: dict,
     tau_s: float,
     std_s: float | None,
@@ -120,13 +118,15 @@ def _lag_panel(
     y = np.asarray(curve.get("rmse") or [], dtype=float)
     span = float(np.max(np.abs(x))) if x.size else abs(tau_s)
     k, unit = _lag_unit(span)
-    ax.plot(k * x, y, "-", color=colour, lw=1.4, marker="o" if x.size <= 40 else None, ms=3)
-    ax.axvline(k * tau_s, color=colour, lw=0.8, ls="--")
+    ax.plot(k * x, y, colour, width=1.4 * PT, marker="o" if x.size <= 40 else None, marker_size=3 * PT)
+    ax.vline(k * tau_s, colour, width=0.8 * PT, dash="--")
     if std_s is not None and np.isfinite(std_s):
-        ax.axvspan(k * (tau_s - 2 * std_s), k * (tau_s + 2 * std_s), color=colour, alpha=0.15, lw=0)
-    ax.set_xlabel(f"{what} ({unit})")
-    ax.set_ylabel(ylabel)
-    ax.set_title(f"τ = {lag_text(tau_s, std_s, span_s=span)}{note}", loc="left", fontsize=10, color=note_colour)
+        ax.vspan(k * (tau_s - 2 * std_s), k * (tau_s + 2 * std_s), colour, alpha=0.15)
+    ax.xlabel = f"{what} ({unit})"
+    ax.ylabel = ylabel
+    ax.title = f"τ = {lag_text(tau_s, std_s, span_s=span)}{note}"
+    ax.title_size = SIZES["small"]
+    ax.title_color = note_colour
 
 
 def _binned(x: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,23 +179,30 @@ def fig_moving_field(view, terms: dict | None) -> Figure | None:
         return None
     ncols = min(panels, 3)
     nrows = -(-panels // ncols)
-    fig = fixed_figure(
-        4.2 * ncols, 3.0 * nrows + 0.3, left=0.9, right=0.2, bottom=0.7, top=0.45, wspace=0.45, hspace=0.7
-    )
-    axes = [fig.add_subplot(nrows, ncols, k + 1) for k in range(panels)]
+    fig = Figure(420.0 * ncols, 300.0 * nrows + 30.0)
+    boxes = fig.grid(nrows, ncols, left=90.0, right=20.0, bottom=70.0, top=45.0, wspace=0.45, hspace=0.7)
+    axes = [fig.add_axes(*boxes[k // ncols][k % ncols]) for k in range(panels)]
     static = (view.b_raw - np.asarray(cal.offset)) @ np.asarray(cal.matrix).T
     before = np.linalg.norm(static, axis=1) - view.reference
     after = mv.error
     u = view.unit_label
+    legend_size = 9 * PT
     for ax, (name, x) in zip(axes, columns):
         xb, eb = _binned(x, before)
         xa, ea = _binned(x, after)
-        ax.plot(xb, eb, "o-", color="0.55", ms=3, lw=1, label="static part only")
-        ax.plot(xa, ea, "o-", color="#0072B2", ms=3, lw=1.4, label=f"{mv.label}, with the terms")
-        ax.axhline(0.0, color="0.3", lw=0.6, ls="--")
-        ax.set_xlabel(name)
-        ax.set_ylabel(f"mean |B| − F ({u})")
-        ax.legend(fontsize=9, loc="best")
+        ax.plot(xb, eb, STATIC_COLOR, width=1.0 * PT, marker="o", marker_size=3 * PT, label="static part only")
+        label = f"{mv.label}, with the terms"
+        ax.plot(xa, ea, TERMS_COLOR, width=1.4 * PT, marker="o", marker_size=3 * PT, label=label)
+        ax.hline(0.0, "#4d4d4d", width=0.6 * PT, dash="--")
+        ax.xlabel = name
+        ax.ylabel = f"mean |B| − F ({u})"
+        entries = [
+            line_entry("static part only", STATIC_COLOR, width=1.0 * PT, marker="o"),
+            line_entry(label, TERMS_COLOR, width=1.4 * PT, marker="o"),
+        ]
+        legend = Legend(entries, ax.left, 0.0, ncols=1, size=legend_size)
+        legend.top = ax.top - 4.0 - 2 * legend.row_height  # above the data, in the room of a title
+        ax.legend = legend
     rest = axes[len(columns) :]
     if lag:
         _lag_panel(

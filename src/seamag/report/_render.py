@@ -43,7 +43,7 @@ class RenderedReport:
     html : str
         The page.
     figures : dict of str to RenderedFigure
-        Figure id → PNG (``.png`` bytes) and size, in page order.
+        Figure id → the figure (its SVG, the scene it came from, size and notes), in page order.
     view : RecordView
         The record and each calibration applied to it (errors, RMSE, ...).
     verdicts : list of MethodVerdict
@@ -366,7 +366,8 @@ def write_report(
     overwrite : bool
         Replace existing files.
     png_dir : path-like, optional
-        Also write every figure as ``<id>.png`` into this folder (created if missing).
+        Also write every figure as ``<id>.png`` into this folder (created if missing): the page's
+        figures drawn through matplotlib (imported only then).
     table_interval_s : float
         Spacing of the Table-1 samples, seconds of record time.
     input_info : dict, optional
@@ -447,7 +448,7 @@ def write_report(
             check_writable(target, overwrite=overwrite)
         for key, target in targets.items():
             with atomic_write(target, overwrite=overwrite, mode="wb") as fh:
-                fh.write(report.figures[key].png)
+                fh.write(report.figures[key].png_image())
     with atomic_write(out, overwrite=overwrite) as fh:
         fh.write(report.html)
     return out

@@ -3,15 +3,15 @@
 Residual against heading, heading deviation (swing), residual histogram, readings on the
 field sphere, and the coverage map.
 
-Each takes a :class:`~seamag.report._figure_context.FigureContext` and returns a
-matplotlib figure (or None when there is nothing to draw); see :mod:`seamag.report._figures`.
+Each takes a :class:`~seamag.report._figure_context.FigureContext` and returns a recorded
+figure (:class:`seamag.report._plot.Figure`, or None when there is nothing to draw); see
+:mod:`seamag.report._figures`.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,22 +24,26 @@ from ._analysis import (
     stride,
 )
 from ._figure_context import (
-    FIG_WIDTH_IN,
-    HALF_WIDTH_IN,
+    FIG_WIDTH,
+    HALF_WIDTH,
+    PT,
     SCATTER_POINTS,
+    SIZES,
     FigureContext,
-    _legend_right,
-    _line,
     _robust_limit,
     _shared_methods,
     _time_axis,
-    fixed_figure,
+    dot_entry,
+    line_entry,
+    patch_entry,
 )
-from ._mpl import mpl
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
 from ._palette import RAW_COLOR, REF_COLOR, method_style
+from ._plot import Axes, Figure, Legend, colormap, log_ticks
+
+#: Greys of the unranked methods (matplotlib's "0.6", "0.45" and "0.4").
+GREY_60, GREY_45, GREY_40 = "#999999", "#737373", "#666666"
+#: Diameter of a scatter plot's points, px (matplotlib's s=3 and s=2, pt²).
+DOT, SMALL_DOT = math.sqrt(3.0) * PT, math.sqrt(2.0) * PT
 
 
 def _binned_mean(h: np.ndarray, e: np.ndarray, width: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
@@ -62,6 +66,7 @@ def fig_residual_heading(ctx: FigureContext) -> tuple[Figure, str, list[str]]:
     Returns
     -------
     fig : Figure
+        The recorded figure.
     source : str
         Where the heading came from (see :func:`~seamag.report._analysis.heading_deg`).
     clipped : list of str
@@ -69,61 +74,47 @@ def fig_residual_heading(ctx: FigureContext) -> tuple[Figure, str, list[str]]:
     """
     view = ctx.view
     heading, source = heading_deg(view, ctx.selected)
-    fig = fixed_figure(FIG_WIDTH_IN, 8.4, right=2.6, top=0.4, hspace=0.2)
-    ax_b, ax_a = fig.subplots(2, 1, sharex=True)
+    fig = Figure(FIG_WIDTH, 840.0)
+    (box_b,), (box_a,) = fig.grid(2, 1, left=100.0, right=260.0, top=40.0, bottom=65.0, hspace=0.2)
+    ax_b, ax_a = fig.add_axes(*box_b), fig.add_axes(*box_a)
     idx = stride(view.n, SCATTER_POINTS)
     u = ctx.nums.unit
-    ax_b.scatter(heading[idx], view.error_raw[idx], s=3, color=RAW_COLOR, alpha=0.35, lw=0, rasterized=True)
+    ax_b.scatter(heading[idx], view.error_raw[idx], RAW_COLOR, size=DOT, alpha=0.35)
     c, mean = _binned_mean(heading, view.error_raw)
-    ax_b.plot(c, mean, color="black", lw=1.8)
-    ax_b.set_title("before calibration", loc="left")
-    _legend_right(
-        ax_b,
-        [
-            _line([], [], color=RAW_COLOR, marker="o", ls="none", ms=3, label="samples"),
-            _line([], [], color="black", lw=1.8, label="mean per 10° of heading"),
-        ],
-    )
+    ax_b.plot(c, mean, "black", width=1.8 * PT)
+    ax_b.title = "before calibration"
+    ax_b.legend_right([dot_entry("samples", RAW_COLOR), line_entry("mean per 10° of heading", "black")])
     shared = _shared_methods(ctx)
     means = {mv.label: _binned_mean(heading, mv.error)[1] for mv in view.methods}
     if ctx.selected is not None:
         lim = _robust_limit([ctx.selected.error])
     else:
         lim = 1.15 * max((np.nanmax(np.abs(means[m.label])) for m in shared), default=1.0)
-    handles, clipped = [], []
+    entries, clipped = [], []
     if ctx.selected is not None:
         st = method_style(ctx.selected.label)
-        ax_a.scatter(heading[idx], ctx.selected.error[idx], s=3, color=st.color, alpha=0.25, lw=0, rasterized=True)
-        handles.append(
-            _line([], [], color=st.color, marker="o", ls="none", ms=3, label=f"{ctx.selected.label} samples")
-        )
+        ax_a.scatter(heading[idx], ctx.selected.error[idx], st.color, size=DOT, alpha=0.25)
+        entries.append(dot_entry(f"{ctx.selected.label} samples", st.color))
     for mv in view.methods:
         st = method_style(mv.label)
         mean = means[mv.label]
         if np.nanmax(np.abs(mean), initial=0.0) > lim:
             clipped.append(mv.label)
-        ax_a.plot(c, np.clip(mean, -lim, lim), color=st.color, linestyle=st.dash, marker=st.marker, markevery=3, lw=1.8)
-        handles.append(
-            _line(
-                [],
-                [],
-                color=st.color,
-                linestyle=st.dash,
-                marker=st.marker,
-                lw=1.8,
-                label=f"{mv.label}, 10° mean" + (" (clipped)" if mv.label in clipped else ""),
-            )
-        )
-    ax_a.axhline(0.0, color=REF_COLOR, lw=0.8)
-    ax_a.set_ylim(-lim, lim)
-    ax_a.set_title("after calibration (one scale for every method)", loc="left")
-    _legend_right(ax_a, handles)
+        ax_a.plot(c, np.clip(mean, -lim, lim), st.color, dash=st.dash, marker=st.marker, markevery=3,
+                  width=1.8 * PT, marker_size=5 * PT)  # fmt: skip
+        label = f"{mv.label}, 10° mean" + (" (clipped)" if mv.label in clipped else "")
+        entries.append(line_entry(label, st.color, dash=st.dash, marker=st.marker))
+    ax_a.hline(0.0, REF_COLOR, width=0.8 * PT)
+    ax_a.ylim = (-lim, lim)
+    ax_a.title = "after calibration (one scale for every method)"
+    ax_a.legend_right(entries)
     hlabel = "heading (deg, attitude data)" if view.attitude is not None else "magnetic heading (deg, from x, y)"
     for ax in (ax_b, ax_a):
-        ax.set_xlim(0, 360)
-        ax.set_xticks(np.arange(0, 361, 45))
-        ax.set_ylabel(f"|B| − F ({u})")
-    ax_a.set_xlabel(hlabel)
+        ax.xlim = (0.0, 360.0)
+        ax.xticks = np.arange(0, 361, 45)
+        ax.ylabel = f"|B| − F ({u})"
+    ax_b.show_xticklabels = False
+    ax_a.xlabel = hlabel
     return fig, source, clipped
 
 
@@ -132,39 +123,35 @@ def fig_heading_deviation(ctx: FigureContext) -> Figure | None:
     sw = ctx.swing
     if sw is None:
         return None
-    fig = fixed_figure(FIG_WIDTH_IN, 4.8, left=0.9, right=3.0, top=0.2)
-    ax = fig.subplots()
+    fig = Figure(FIG_WIDTH, 480.0)
+    ax = fig.add_axes(90.0, 20.0, FIG_WIDTH - 90.0 - 300.0, 480.0 - 20.0 - 65.0)
     idx = stride(sw.heading.size, SCATTER_POINTS)
     grid = np.arange(0.0, 360.5, 1.0)
-    ax.scatter(sw.heading[idx], sw.deviation_before[idx], s=3, color=RAW_COLOR, alpha=0.3, lw=0, rasterized=True)
-    handles = [_line([], [], color=RAW_COLOR, marker="o", ls="none", ms=3, label="before (samples)")]
+    ax.scatter(sw.heading[idx], sw.deviation_before[idx], RAW_COLOR, size=DOT, alpha=0.3)
+    entries = [dot_entry("before (samples)", RAW_COLOR)]
     # The A–E curve only where the record has samples: elsewhere it is an extrapolation of five
     # sinusoids (BROAD trial 02: −69° at 225°, 90° from the nearest sample); unvisited headings shaded.
     visited = sw.fit_before.visited if sw.fit_before is not None else None
     if visited is not None and not visited.all():
         for lo, hi in _runs(~visited):
-            ax.axvspan(lo - 0.5, hi + 0.5, color=REF_COLOR, alpha=0.12, lw=0)
-        handles.append(mpl().Patch(color=REF_COLOR, alpha=0.12, label="no samples (not fitted)"))
+            ax.vspan(lo - 0.5, hi + 0.5, REF_COLOR, alpha=0.12)
+        entries.append(patch_entry("no samples (not fitted)", REF_COLOR, alpha=0.12))
     if sw.fit_before is not None:
-        ax.plot(grid, sw.fit_before.on_visited(grid), color="black", lw=1.8)
-        handles.append(_line([], [], color="black", lw=1.8, label="before, A–E fit"))
+        ax.plot(grid, sw.fit_before.on_visited(grid), "black", width=1.8 * PT)
+        entries.append(line_entry("before, A–E fit", "black"))
     if sw.has_after and ctx.selected is not None:
         st = method_style(ctx.selected.label)
-        ax.scatter(sw.heading[idx], sw.deviation_after[idx], s=3, color=st.color, alpha=0.3, lw=0, rasterized=True)
-        handles.append(
-            _line([], [], color=st.color, marker="o", ls="none", ms=3, label=f"after {ctx.selected.label} (samples)")
-        )
+        ax.scatter(sw.heading[idx], sw.deviation_after[idx], st.color, size=DOT, alpha=0.3)
+        entries.append(dot_entry(f"after {ctx.selected.label} (samples)", st.color))
         if sw.fit_after is not None:
-            ax.plot(grid, sw.fit_after.on_visited(grid), color=st.color, linestyle=st.dash, lw=1.8)
-            handles.append(
-                _line([], [], color=st.color, linestyle=st.dash, lw=1.8, label=f"after {ctx.selected.label}, A–E fit")
-            )
-    ax.axhline(0.0, color=REF_COLOR, lw=0.8)
-    ax.set_xlim(0, 360)
-    ax.set_xticks(np.arange(0, 361, 45))
-    ax.set_xlabel("magnetic heading (deg)")
-    ax.set_ylabel("deviation, magnetic − compass (deg)")
-    _legend_right(ax, handles)
+            ax.plot(grid, sw.fit_after.on_visited(grid), st.color, dash=st.dash, width=1.8 * PT)
+            entries.append(line_entry(f"after {ctx.selected.label}, A–E fit", st.color, dash=st.dash))
+    ax.hline(0.0, REF_COLOR, width=0.8 * PT)
+    ax.xlim = (0.0, 360.0)
+    ax.xticks = np.arange(0, 361, 45)
+    ax.xlabel = "magnetic heading (deg)"
+    ax.ylabel = "deviation, magnetic − compass (deg)"
+    ax.legend_right(entries)
     return fig
 
 
@@ -231,49 +218,52 @@ def fig_residual(ctx: FigureContext) -> Figure | None:
     u = ctx.nums.unit
     x, xlabel = _time_axis(view)
     st = method_style(mv.label)
-    fig = fixed_figure(FIG_WIDTH_IN, 5.6, left=1.0, right=0.3, bottom=0.65, top=0.75, hspace=0.45, wspace=0.06)
-    grid = fig.add_gridspec(2, 2, width_ratios=[3.0, 1.0])
-    ax_b = fig.add_subplot(grid[0, 0])
-    ax_a = fig.add_subplot(grid[1, 0], sharex=ax_b)
-    ax_h = fig.add_subplot(grid[1, 1], sharey=ax_a)
+    fig = Figure(FIG_WIDTH, 560.0)
+    (box_b, _), (box_a, box_h) = fig.grid(2, 2, left=100.0, right=30.0, bottom=65.0, top=75.0, hspace=0.45,
+                                         wspace=0.06, width_ratios=[3.0, 1.0])  # fmt: skip
+    ax_b, ax_a, ax_h = fig.add_axes(*box_b), fig.add_axes(*box_a), fig.add_axes(*box_h)
     for ax, err, colour, title in (
         (ax_b, view.error_raw, RAW_COLOR, f"before calibration: RMSE {nums.error(view.rmse_raw)} {u}"),
         (ax_a, mv.error, st.color, f"after {mv.label}: RMSE {nums.error(mv.rmse)} {u}, max |error| "
                                    f"{nums.error(mv.max_abs)} {u}"),
     ):  # fmt: skip
         xc, med, lo, hi = running_band(x, err)
-        ax.fill_between(xc, lo, hi, color=colour, alpha=0.35, lw=0)
-        ax.plot(xc, med, color=colour, lw=1.4)
-        ax.axhline(0.0, color=REF_COLOR, lw=0.8)
-        ax.set_title(title, loc="left")
-        ax.set_ylabel(f"|B| − F ({u})")
+        ax.band(xc, lo, hi, colour, alpha=0.35)
+        ax.plot(xc, med, colour, width=1.4 * PT)
+        ax.hline(0.0, REF_COLOR, width=0.8 * PT)
+        ax.title = title
+        ax.ylabel = f"|B| − F ({u})"
+        ax.xlim = (float(x[0]), float(x[-1])) if x[-1] > x[0] else None
     lim = float(np.percentile(np.abs(e), 99.5)) * 1.15 or 1.0
     if ctx.noise:
         lim = max(lim, 3.5 * ctx.noise)
-        for ax in (ax_a,):
-            for sign in (-1, 1):  # the noise's own 5–95 % (±1.645σ): like with like with the band
-                ax.axhline(sign * NOISE_90 * ctx.noise, color="black", ls="--", lw=1.0)
-    ax_a.set_ylim(-lim, lim)
-    ax_a.set_xlabel(xlabel)
-    ax_a.set_xlim(x[0], x[-1])
-    ax_b.tick_params(labelbottom=False)
-    ax_h.hist(np.clip(e, -lim, lim), bins=50, range=(-lim, lim), density=True, orientation="horizontal",
-              color=st.color, alpha=0.55)  # fmt: skip
+        for sign in (-1, 1):  # the noise's own 5–95 % (±1.645σ): like with like with the band
+            ax_a.hline(sign * NOISE_90 * ctx.noise, "black", dash="--", width=1.0 * PT)
+    ax_a.ylim = (-lim, lim)
+    ax_a.xlabel = xlabel
+    ax_b.show_xticklabels = False
+    density, edges = np.histogram(np.clip(e, -lim, lim), bins=50, range=(-lim, lim), density=True)
+    ax_h.rects(np.zeros(density.size), density, edges[:-1], edges[1:], [st.color] * density.size, alpha=0.55)
+    ax_h.ylim = (-lim, lim)
+    top = float(density.max(initial=0.0))
     if ctx.noise:
         g = np.linspace(-lim, lim, 300)
-        ax_h.plot(np.exp(-0.5 * (g / ctx.noise) ** 2) / (ctx.noise * math.sqrt(2 * math.pi)), g, color="black", lw=1.4)
-    ax_h.tick_params(labelleft=False)
-    ax_h.set_xlabel(f"density (1/{u})")
-    handles = [
-        _line([], [], color=st.color, lw=6, alpha=0.35, label="5–95 % of the samples, per bucket"),
-        _line([], [], color=st.color, lw=1.4, label="median"),
+        gauss = np.exp(-0.5 * (g / ctx.noise) ** 2) / (ctx.noise * math.sqrt(2 * math.pi))
+        ax_h.plot(gauss, g, "black", width=1.4 * PT)
+        top = max(top, float(gauss.max()))
+    ax_h.xlim = (0.0, 1.05 * top or 1.0)
+    ax_h.show_yticklabels = False
+    ax_h.xlabel = f"density (1/{u})"
+    entries = [
+        patch_entry("5–95 % of the samples, per bucket", st.color, alpha=0.35),
+        line_entry("median", st.color, width=1.4 * PT),
     ]
     if ctx.noise:
-        handles.append(
-            _line([], [], color="black", ls="--", lw=1.0, label=f"the noise's 5–95 % (σ = {nums.error(ctx.noise)} {u})")
-        )
-    ax_b.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.12), ncols=3, frameon=False,
-                borderaxespad=0.0, fontsize=10)  # fmt: skip
+        entries.append(line_entry(f"the noise's 5–95 % (σ = {nums.error(ctx.noise)} {u})", "black", dash="--",
+                                  width=1.0 * PT))  # fmt: skip
+    legend = Legend(entries, ax_b.left, 0.0, ncols=3, size=SIZES["small"])
+    legend.top = ax_b.top - 0.12 * ax_b.height - legend.row_height - 8.0  # above the title
+    ax_b.legend = legend
     return fig
 
 
@@ -292,32 +282,27 @@ def fig_methods(ctx: FigureContext) -> Figure | None:
     good.sort(key=lambda m: m.rmse)
     rest = [m for m in view.methods if m not in good]
     rows = good + rest
-    fig = fixed_figure(FIG_WIDTH_IN, 0.9 + 0.42 * len(rows), left=3.0, right=0.3, bottom=0.65, top=0.25)
-    ax = fig.subplots()
+    height = 90.0 + 42.0 * len(rows)
+    fig = Figure(FIG_WIDTH, height)
+    ax = fig.add_axes(300.0, 25.0, FIG_WIDTH - 300.0 - 30.0, height - 25.0 - 65.0)
     for k, mv in enumerate(rows):
         y = len(rows) - 1 - k
         err = np.abs(mv.error[np.isfinite(mv.error)])
         lo, hi = np.percentile(err, [5.0, 95.0]) if err.size else (math.nan, math.nan)
         ranked = mv in good
-        colour = method_style(mv.label).color if ranked else "0.6"
-        ax.plot(
-            [max(lo, 1e-300), hi], [y, y], color=colour, lw=3.0, alpha=0.6 if ranked else 0.5, solid_capstyle="butt"
-        )
-        ax.plot([mv.rmse], [y], "o", color=colour, ms=8, mec="black" if mv is ctx.selected else colour)
-    ax.set_yticks(range(len(rows)))
-    ax.set_yticklabels(
-        [f"{i + 1}. {m.label}" if m in good else f"{m.label} (unranked)" for i, m in enumerate(rows)][::-1]
-    )
-    for label, mv in zip(ax.get_yticklabels()[::-1], rows):
-        if mv not in good:
-            label.set_color("0.45")
+        colour = method_style(mv.label).color if ranked else GREY_60
+        ax.plot([max(lo, 1e-300), hi], [y, y], colour, width=3.0 * PT, alpha=0.6 if ranked else 0.5)
+        ax.plot([mv.rmse], [y], colour, width=0.0, marker="o", marker_size=8 * PT,
+                marker_edge="black" if mv is ctx.selected else colour)  # fmt: skip
+    ax.yticks = list(range(len(rows)))
+    ax.yticklabels = [f"{i + 1}. {m.label}" if m in good else f"{m.label} (unranked)" for i, m in enumerate(rows)][::-1]
+    ax.ytick_colors = ["black" if m in good else GREY_45 for m in rows][::-1]
     if rest:
-        ax.axhline(len(rest) - 0.5, color="0.4", lw=0.8, ls=":")
-    ax.set_xscale("log")
-    ax.set_xlabel(f"|B| − F after calibration ({u}): dot RMSE, bar 5–95 % of |B| − F")
-    ax.set_ylim(-0.6, len(rows) - 0.4)
-    ax.grid(True, axis="x", which="both", alpha=0.3)
-    ax.grid(False, axis="y")
+        ax.hline(len(rest) - 0.5, GREY_40, width=0.8 * PT, dash=":")
+    ax.xscale = "log"
+    ax.xlabel = f"|B| − F after calibration ({u}): dot RMSE, bar 5–95 % of |B| − F"
+    ax.ylim = (-0.6, len(rows) - 0.4)
+    ax.grid_x, ax.grid_minor, ax.grid_y = True, True, False
     return fig
 
 
@@ -332,54 +317,76 @@ def fig_sphere(ctx: FigureContext) -> Figure:
     lim = 1.08 * max(radius, *finite)
     k = 1000.0 if lim >= 5000 else 1.0
     unit = f"10³ {ctx.nums.unit}" if k > 1 else ctx.nums.unit
-    fig = fixed_figure(FIG_WIDTH_IN, 4.2, left=0.8, right=0.15, top=0.75, wspace=0.35)
-    axes = fig.subplots(1, 3)
+    fig = Figure(FIG_WIDTH, 420.0)
+    (row,) = fig.grid(1, 3, left=80.0, right=15.0, top=75.0, bottom=65.0, wspace=0.35)
     idx = stride(view.n, SCATTER_POINTS)
     names = "xyz"
-    for c, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
-        ax = axes[c]
-        ax.add_patch(mpl().Circle((0, 0), radius / k, fill=False, ls="--", lw=1.1, color=REF_COLOR))
+    ring = np.linspace(0.0, 2 * math.pi, 181)
+    for (left, top, w, h), (i, j) in zip(row, ((0, 1), (0, 2), (1, 2))):
+        side = min(w, h)  # equal aspect: a square box in the middle of its cell
+        ax = fig.add_axes(left + (w - side) / 2, top + (h - side) / 2, side, side)
+        ax.plot(radius / k * np.cos(ring), radius / k * np.sin(ring), REF_COLOR, dash="--", width=1.1 * PT)
         for _, b, col in sets:
-            ax.scatter(b[idx, i] / k, b[idx, j] / k, s=2, color=col, alpha=0.4, lw=0, rasterized=True)
-        ax.set_xlim(-lim / k, lim / k)
-        ax.set_ylim(-lim / k, lim / k)
-        ax.set_aspect("equal")
-        ax.set_xlabel(f"{names[i]} ({unit})")
-        ax.set_ylabel(f"{names[j]} ({unit})")
-        ax.set_title(f"{names[i]}{names[j]} plane", loc="left")
-    handles = [_line([], [], color=col, marker="o", ls="none", ms=4, label=name) for name, _, col in sets]
-    handles.append(
-        _line([], [], color=REF_COLOR, ls="--", label=f"sphere of radius F = {ctx.nums.value(radius)} {ctx.nums.unit}")
+            ax.scatter(b[idx, i] / k, b[idx, j] / k, col, size=SMALL_DOT, alpha=0.4)
+        ax.xlim = ax.ylim = (-lim / k, lim / k)
+        ax.xlabel = f"{names[i]} ({unit})"
+        ax.ylabel = f"{names[j]} ({unit})"
+        ax.title = f"{names[i]}{names[j]} plane"
+    entries = [dot_entry(name, col, size=4 * PT) for name, _, col in sets]
+    entries.append(
+        line_entry(f"sphere of radius F = {ctx.nums.value(radius)} {ctx.nums.unit}", REF_COLOR, dash="--")
     )
-    fig.legend(handles=handles, loc="upper center", ncols=3, frameon=False)
+    legend = Legend(entries, 0.0, 8.0, ncols=3)
+    legend.left = (FIG_WIDTH - legend.width) / 2
+    fig.legends.append(legend)
     return fig
 
 
-def _cell_map(fig, pos, counts_like, norm, cmap, label, title):
+#: Steps of a colour bar's gradient.
+COLORBAR_STEPS = 64
+
+
+def _cell_map(fig: Figure, box, values: np.ndarray, colors: list[str], scale: tuple, label: str, title: str) -> Axes:
     """One map of the 72 cells: azimuth across, sin(elevation) up (Lambert's cylindrical equal-area map).
 
     Every cell has the same area on the map as on the sphere, as on a Mollweide map, but the
-    cells are rectangles: 72 quadrilaterals to draw instead of a projected, finely sub-divided
-    mesh (the Mollweide axes were the report's slowest figure, 1.3 s of 4.6 s on 36 000 samples).
+    cells are rectangles: 72 to draw instead of a projected, finely sub-divided mesh (the Mollweide
+    axes were the report's slowest figure, 1.3 s of 4.6 s on 36 000 samples). ``values`` (6 × 12,
+    NaN: no colour, the grey background shows) are drawn in ``colors`` (one per cell, row-major);
+    ``scale`` is the colour bar's ``(kind, lo, hi, map name)``, kind ``"log"`` or ``"linear"``.
     """
-    ax = fig.add_subplot(pos)
-    ax.set_facecolor("#e9e9e9")
-    mesh = ax.pcolormesh(
-        COVERAGE_AZ_EDGES_DEG, COVERAGE_SIN_EL_EDGES, counts_like, cmap=cmap, norm=norm, shading="flat",
-        edgecolors="0.35", linewidth=0.6,
-    )  # fmt: skip
-    ax.set_xlim(-180, 180)
-    ax.set_ylim(-1, 1)
-    ax.set_xticks(np.arange(-180, 181, 90))
-    ax.set_xticklabels([f"{v:.0f}°" for v in np.arange(-180, 181, 90)])
-    ax.set_yticks(COVERAGE_SIN_EL_EDGES)
-    ax.set_yticklabels([f"{v:.0f}°" for v in np.degrees(np.arcsin(COVERAGE_SIN_EL_EDGES))])
-    ax.grid(False)
-    ax.set_ylabel("elevation")
-    ax.set_title(title, loc="left")
-    cb = fig.colorbar(mesh, ax=ax, pad=0.02, fraction=0.05)
-    cb.minorticks_off()  # a log colour bar's minor ticks were a third of this figure's drawing
-    cb.set_label(label)
+    left, top, w, h = box
+    ax = fig.add_axes(left, top, w * 0.93, h, facecolor="#e9e9e9")
+    az, el = COVERAGE_AZ_EDGES_DEG, COVERAGE_SIN_EL_EDGES
+    ok = np.isfinite(values).ravel()
+    x0 = np.tile(az[:-1], el.size - 1)[ok]
+    x1 = np.tile(az[1:], el.size - 1)[ok]
+    y0 = np.repeat(el[:-1], az.size - 1)[ok]
+    y1 = np.repeat(el[1:], az.size - 1)[ok]
+    ax.rects(x0, x1, y0, y1, [c for c, keep in zip(colors, ok) if keep], edge="#595959", edge_width=0.6 * PT)
+    ax.xlim, ax.ylim = (-180.0, 180.0), (-1.0, 1.0)
+    ax.xticks = np.arange(-180, 181, 90)
+    ax.xticklabels = [f"{v:.0f}°".replace("-", "\u2212") for v in np.arange(-180, 181, 90)]
+    ax.yticks = el
+    ax.yticklabels = [f"{v:.0f}°".replace("-", "\u2212") for v in np.degrees(np.arcsin(el))]
+    ax.grid_x = ax.grid_y = False
+    ax.ylabel = "elevation"
+    ax.title = title
+    kind, lo, hi, cmap = scale
+    bar = fig.add_axes(left + w * 0.95, top, w * 0.05, h, ticks_right=True, grid_x=False, grid_y=False)
+    f = np.linspace(0.0, 1.0, COLORBAR_STEPS + 1)
+    if kind == "log":
+        edges = lo * (hi / lo) ** f
+        bar.yscale = "log"
+    else:
+        edges = lo + (hi - lo) * f
+    bar.rects(np.zeros(COLORBAR_STEPS), np.ones(COLORBAR_STEPS), edges[:-1], edges[1:],
+              colormap(cmap, (f[:-1] + f[1:]) / 2))  # fmt: skip
+    bar.xlim, bar.ylim = (0.0, 1.0), (lo, hi)
+    bar.xticks = []
+    if kind == "log":
+        bar.yticks = log_ticks(lo, hi)[0]
+    bar.ylabel = label
     return ax
 
 
@@ -398,10 +405,15 @@ def fig_coverage(ctx: FigureContext) -> tuple[Figure, dict]:
     b = best.corrected if best is not None else view.b_raw
     counts, _, _ = coverage_counts(b)
     covered = int(np.count_nonzero(counts))
-    fig = fixed_figure(HALF_WIDTH_IN + 0.6, 6.6, left=0.9, right=0.8, bottom=0.95, top=0.4, hspace=0.35)
+    width = HALF_WIDTH + 60.0
+    fig = Figure(width, 660.0)
+    (box_n,), (box_m,) = fig.grid(2, 1, left=90.0, right=80.0, bottom=95.0, top=40.0, hspace=0.35)
     vmax = max(float(counts.max()), 2.0)
-    shown = np.ma.masked_less(counts.astype(float), 1)
-    _cell_map(fig, 211, shown, mpl().LogNorm(vmin=1, vmax=vmax), "viridis", "samples per cell", "samples per cell")
+    shown = np.where(counts >= 1, counts.astype(float), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        level = np.log(shown) / math.log(vmax)
+    _cell_map(fig, box_n, shown, colormap("viridis", np.nan_to_num(level.ravel())), ("log", 1.0, vmax, "viridis"),
+              "samples per cell", "samples per cell")  # fmt: skip
     notes = {"covered": covered, "cells": int(counts.size), "percent": 100.0 * covered / counts.size}
     notes["source"] = f"{best.label} corrected readings" if best is not None else "raw readings"
     if best is not None:
@@ -409,17 +421,12 @@ def fig_coverage(ctx: FigureContext) -> tuple[Figure, dict]:
         finite = np.isfinite(mean)
         span = float(np.max(np.abs(mean[finite]))) if finite.any() else 1.0
         span = span or 1.0
-        _cell_map(
-            fig,
-            212,
-            np.ma.masked_invalid(mean),
-            mpl().TwoSlopeNorm(0.0, -span, span),
-            "RdBu_r",
-            f"mean |B| − F ({ctx.nums.unit})",
-            f"mean |B| − F after {best.label} per cell",
-        )
+        colours = colormap("RdBu_r", np.nan_to_num((mean.ravel() + span) / (2 * span), nan=0.5))
+        _cell_map(fig, box_m, mean, colours, ("linear", -span, span, "RdBu_r"), f"mean |B| − F ({ctx.nums.unit})",
+                  f"mean |B| − F after {best.label} per cell")  # fmt: skip
         notes["worst_cell"] = span
-    fig.supxlabel("azimuth atan2(y, x) in the sensor x–y plane; elevation asin(z/|B|), +z down", fontsize=11, y=0.01)
+    fig.text(width / 2, 660.0 - 10.0, "azimuth atan2(y, x) in the sensor x–y plane; elevation asin(z/|B|), +z down",
+             size=SIZES["tick"])  # fmt: skip
     return fig, notes
 
 

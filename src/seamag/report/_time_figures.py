@@ -1,7 +1,8 @@
 """The report's figures over time: total field before and after, and the fits' convergence.
 
-Each takes a :class:`~seamag.report._figure_context.FigureContext` and returns a
-matplotlib figure (or None when there is nothing to draw); see :mod:`seamag.report._figures`.
+Each takes a :class:`~seamag.report._figure_context.FigureContext` and returns a recorded
+figure (:class:`seamag.report._plot.Figure`, or None when there is nothing to draw); see
+:mod:`seamag.report._figures`.
 """
 
 from __future__ import annotations
@@ -13,23 +14,25 @@ import numpy as np
 
 from ._analysis import RecordView, envelope
 from ._figure_context import (
-    FIG_WIDTH_IN,
-    STYLE,
+    FIG_WIDTH,
+    PT,
     TIME_BUCKETS,
     FigureContext,
-    _legend_above,
-    _line,
     _robust_limit,
     _shared_methods,
     _time_axis,
-    fixed_figure,
+    line_entry,
 )
 from ._format import Numbers
-from ._mpl import mpl
+from ._palette import RAW_COLOR, REF_COLOR, method_style
+from ._plot import Axes, Figure
+from ._png import scene_to_matplotlib
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-from ._palette import RAW_COLOR, REF_COLOR, method_style
+    import matplotlib.figure
+
+#: Colour of a title that says its data left the shared scale.
+CLIPPED_COLOR = "#b3261e"
 
 
 def fig_total_field(ctx: FigureContext) -> Figure:
@@ -43,15 +46,15 @@ def fig_total_field(ctx: FigureContext) -> Figure:
     view, nums = ctx.view, ctx.nums
     u = nums.unit
     m = len(view.methods)
-    fig = fixed_figure(FIG_WIDTH_IN, 1.3 + 1.75 * (m + 1), top=0.8, hspace=0.45 if m else 0.3)
-    axes = np.atleast_1d(fig.subplots(m + 1, 1, sharex=True))
+    fig = Figure(FIG_WIDTH, 100.0 * (1.3 + 1.75 * (m + 1)))
+    boxes = fig.grid(m + 1, 1, left=100.0, right=25.0, top=80.0, bottom=65.0, hspace=0.45 if m else 0.3)
+    axes = [fig.add_axes(*row[0]) for row in boxes]
     x, xlabel = _time_axis(view)
     xs, ys = envelope(x, view.total_raw, TIME_BUCKETS)
-    axes[0].plot(xs, ys, color=RAW_COLOR, lw=1.0)
+    axes[0].plot(xs, ys, RAW_COLOR, width=1.0 * PT)
     _reference(axes[0], view, x)
-    axes[0].set_title(
-        f"before calibration: RMSE {nums.error(view.rmse_raw)} {u}, max |error| {nums.error(view.max_abs_raw)} {u}",
-        loc="left",
+    axes[0].title = (
+        f"before calibration: RMSE {nums.error(view.rmse_raw)} {u}, max |error| {nums.error(view.max_abs_raw)} {u}"
     )
     lim = _robust_limit([ctx.selected.error] if ctx.selected is not None else [m.error for m in _shared_methods(ctx)])
     f0 = float(np.mean(view.reference))
@@ -59,28 +62,28 @@ def fig_total_field(ctx: FigureContext) -> Figure:
         ax = axes[i + 1]
         st = method_style(mv.label)
         xs, ys = envelope(x, mv.total, TIME_BUCKETS)
-        ax.plot(xs, np.clip(ys, f0 - lim, f0 + lim), color=st.color, lw=1.0)
+        ax.plot(xs, np.clip(ys, f0 - lim, f0 + lim), st.color, width=1.0 * PT)
         _reference(ax, view, x)
-        ax.set_ylim(f0 - lim, f0 + lim)
+        ax.ylim = (f0 - lim, f0 + lim)
         extra = " — stitched per-segment output" if mv.stitched else ""
         # The selected calibration sets the scale (99.8 % of its samples): its own tail is not "clipped".
         clipped = mv.max_abs > lim and mv is not ctx.selected
-        ax.set_title(
+        ax.title = (
             f"after {mv.label}{extra}: RMSE {nums.error(mv.rmse)} {u}, max |error| {nums.error(mv.max_abs)} {u}"
-            + (" (clipped: off the shared scale)" if clipped else ""),
-            loc="left",
-            color="#b3261e" if clipped else "black",
+            + (" (clipped: off the shared scale)" if clipped else "")
         )
+        ax.title_color = CLIPPED_COLOR if clipped else "black"
     for ax in axes:
-        ax.set_ylabel(f"|B| ({u})")
-    axes[-1].set_xlabel(xlabel)
-    axes[-1].set_xlim(x[0], x[-1])
-    handles = [
-        _line([], [], color=RAW_COLOR, label="raw |B|"),
-        _line([], [], color=REF_COLOR, ls="--", label=_reference_label(view, nums)),
-    ]
-    _legend_above(axes[0], handles, ncols=2)
-    axes[0].set_title(axes[0].get_title(loc="left"), loc="left", pad=24)
+        ax.ylabel = f"|B| ({u})"
+        ax.xlim = (float(x[0]), float(x[-1])) if x[-1] > x[0] else None
+        ax.show_xticklabels = ax is axes[-1]
+    axes[-1].xlabel = xlabel
+    axes[0].legend_above(
+        [line_entry("raw |B|", RAW_COLOR), line_entry(_reference_label(view, nums), REF_COLOR, dash="--")],
+        ncols=2,
+        gap=2.0,
+    )
+    axes[0].title_pad = 2.0 + axes[0].legend.row_height + 6.0
     return fig
 
 
@@ -90,12 +93,12 @@ def _reference_label(view: RecordView, nums: Numbers) -> str:
     return f"reference F (per sample, mean {nums.value(view.reference.mean())} {nums.unit})"
 
 
-def _reference(ax, view: RecordView, x: np.ndarray) -> None:
+def _reference(ax: Axes, view: RecordView, x: np.ndarray) -> None:
     if view.reference_is_constant:
-        ax.axhline(view.reference[0], color=REF_COLOR, ls="--", lw=1.1)
+        ax.hline(view.reference[0], REF_COLOR, dash="--", width=1.1 * PT)
     else:
         xr, fr = envelope(x, view.reference, TIME_BUCKETS)
-        ax.plot(xr, fr, color=REF_COLOR, ls="--", lw=1.1)
+        ax.plot(xr, fr, REF_COLOR, dash="--", width=1.1 * PT)
 
 
 #: x axes of the convergence figure (``render_figures(convergence_axis=...)``, ``--convergence-axis``).
@@ -148,15 +151,17 @@ def fig_convergence(ctx: FigureContext) -> Figure | None:
     shown = [mv for mv in view.methods if mv.has_history("rmse")]
     if not shown:
         return None
-    fig = fixed_figure(FIG_WIDTH_IN, 5.0, right=3.2, top=0.2)
-    ax = fig.subplots()
+    fig = Figure(FIG_WIDTH, 500.0)
+    ax = fig.add_axes(100.0, 20.0, FIG_WIDTH - 100.0 - 320.0, 500.0 - 20.0 - 65.0)
     lo, hi = math.inf, 0.0
-    handles = []
+    entries = []
     for mv in shown:
         st = method_style(mv.label)
         x, y, band, runs = _history_curves(mv.history, "rmse", x_axis)
         if x is None:
-            handles.append(ax.axhline(y[-1], color=st.color, ls=":", lw=1.8, label=f"{mv.label} (final)"))
+            label = f"{mv.label} (final)"
+            ax.hline(y[-1], st.color, dash=":", width=1.8 * PT, label=label)
+            entries.append(line_entry(label, st.color, dash=":"))
             if y[-1] > 0:
                 lo, hi = min(lo, y[-1]), max(hi, y[-1])
             continue
@@ -167,45 +172,37 @@ def fig_convergence(ctx: FigureContext) -> Figure | None:
         else:
             what = f"{y.size - 1} iterations"
         every = max(1, y.size // 12)
-        (line,) = ax.plot(
-            x,
-            y,
-            color=st.color,
-            linestyle=st.dash,
-            lw=1.8,
-            marker=st.marker,
-            markevery=every,
-            ms=5,
-            label=f"{mv.label} ({what})",
-        )
-        handles.append(line)
+        label = f"{mv.label} ({what})"
+        ax.plot(x, y, st.color, dash=st.dash, width=1.8 * PT, marker=st.marker, markevery=every, marker_size=5 * PT,
+                label=label)  # fmt: skip
+        entries.append(line_entry(label, st.color, dash=st.dash, marker=st.marker))
         values = y
         if band is not None:
-            ax.fill_between(x, band[0], band[1], color=st.color, alpha=0.2, lw=0)
+            ax.band(x, band[0], band[1], st.color, alpha=0.2)
             values = np.concatenate([y, band.ravel()])
         pos = values[np.isfinite(values) & (values > 0)]
         if pos.size:
             lo, hi = min(lo, pos.min()), max(hi, pos.max())
     if hi > 0 and hi / lo > 20:
-        ax.set_yscale("log")
+        ax.yscale = "log"
     on_evals = x_axis == "evaluations"
-    ax.set_xlabel("candidate evaluations" if on_evals else "iteration (0 = starting point)")
-    ax.set_ylabel(f"RMSE of |B| − F ({ctx.nums.unit})")
+    ax.xlabel = "candidate evaluations" if on_evals else "iteration (0 = starting point)"
+    ax.ylabel = f"RMSE of |B| − F ({ctx.nums.unit})"
     mean_f = float(np.mean(view.reference))
-    right = ax.secondary_yaxis("right", functions=(lambda r: 100 * r / mean_f, lambda p: p * mean_f / 100))
-    right.set_ylabel("relative error, % of mean F (Fig. 11)")
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.09, 1.0), frameon=False)
+    ax.twin = (100.0 / mean_f, "relative error, % of mean F (Fig. 11)")
+    ax.legend_right(entries, gap=0.09 * ax.width)
     return fig
 
 
-def fig_history(view: RecordView, key: str = "rmse", x_axis: str = "iterations") -> Figure | None:
-    """The convergence figure of :func:`fig_convergence` for a bare record view (no selection).
+def fig_history(view: RecordView, key: str = "rmse", x_axis: str = "iterations") -> matplotlib.figure.Figure | None:
+    """The convergence figure of :func:`fig_convergence` for a bare record view (no selection), in matplotlib.
 
     ``key`` is ``"rmse"`` or ``"relative_error"``: both are the one figure (the relative error
-    is its right axis).
+    is its right axis). The scene is drawn through :func:`~seamag.report._png.scene_to_matplotlib`
+    (what ``report --png`` writes), for a notebook or a test to inspect.
     """
     if key not in ("rmse", "relative_error"):
         raise ValueError(f"key: {key!r} is not 'rmse' or 'relative_error'")
     ctx = FigureContext(view, None, {}, Numbers(view.units, float(np.mean(view.reference))), convergence_axis=x_axis)
-    with mpl().matplotlib.rc_context(STYLE):
-        return fig_convergence(ctx)
+    scene = fig_convergence(ctx)
+    return None if scene is None else scene_to_matplotlib(scene)
