@@ -130,3 +130,50 @@ def test_commands_mapping_loads_on_demand():
     with pytest.raises(KeyError):
         cli.commands["nope"]
     assert cli.get_command(click.Context(cli), "nope") is None
+
+
+#: Runs every command's ``--help`` and an option error of each kind in one interpreter, then
+#: prints the modules it holds: a command's declaration must not import its body, numpy or the library.
+EVERY_HELP = r"""
+import contextlib, io, sys
+from seamag.cli import COMMANDS, main
+codes = {}
+for name in COMMANDS:
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        codes[name] = main([name, "--help"])
+    assert f"Usage: seamag {name}" in out.getvalue(), (name, out.getvalue()[:200])
+errors = (["calibrate", "--holdout", "1", "x.csv"], ["apply", "cal.json"], ["simulate", "nope", "-o", "x.csv"],
+          ["export", "cal.json", "--to", "nope"], ["batch", "--workers", "zero", "x.csv"])
+with contextlib.redirect_stderr(io.StringIO()) as err:
+    usage = [main(args) for args in errors]
+print("codes:", *sorted(set(codes.values())))
+print("usage:", *usage)
+print("errors:", err.getvalue().count("seamag: error"))
+print("modules:", *sorted(sys.modules))
+"""
+
+
+def test_every_command_help_and_option_error_import_no_library():
+    """``seamag COMMAND --help`` and a usage error are answered by click and the declarations alone (issue 22)."""
+    proc = subprocess.run([sys.executable, "-c", EVERY_HELP], capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = dict(line.split(":", 1) for line in proc.stdout.splitlines() if ":" in line)
+    assert lines["codes"].split() == ["0"]
+    assert lines["usage"].split() == ["2"] * 5 and lines["errors"].strip() == "5", proc.stdout
+    modules = set(lines["modules"].split())
+    assert heavy_in(modules) == set(), sorted(heavy_in(modules))
+    assert {m for m in modules if m.endswith("_body")} == set()
+    assert {f"seamag.cli.{module}" for module, _ in COMMANDS.values()} <= modules
+    library = {m for m in modules if m.startswith("seamag") and not m.startswith("seamag.cli")}
+    assert library <= {"seamag", "seamag._version", "seamag.errors", "seamag._startup", "seamag._declared"}, library
+
+
+def test_declared_names_are_the_libraries():
+    """The declarations' choices and defaults are the library's own objects (one definition, seamag._declared)."""
+    from seamag.compensation import DEFAULT_BAND_HZ
+    from seamag.export import TARGETS
+    from seamag.io.logs import LOG_FORMATS
+    from support.internals import SCENARIOS, declared
+
+    assert SCENARIOS is declared.SCENARIOS and TARGETS is declared.TARGETS
+    assert DEFAULT_BAND_HZ is declared.DEFAULT_BAND_HZ and LOG_FORMATS is declared.LOG_FORMATS

@@ -17,9 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._declared import BANDS, MAX_WEIGHT, N_CELLS, SECTORS, WEIGHTINGS
 from .errors import UsageError
 
 __all__ = [
+    "balanced_rows",
     "BANDS",
     "SECTORS",
     "N_CELLS",
@@ -35,12 +37,6 @@ __all__ = [
     "with_weighting",
 ]
 
-#: Bands of equal height in ``z/|B|`` (equal area on the sphere).
-BANDS = 6
-#: Azimuth sectors of 30°.
-SECTORS = 12
-#: Number of cells (72).
-N_CELLS = BANDS * SECTORS
 #: Azimuth edges of the sectors, degrees, in the sensor x–y plane (the first sector starts at −180°).
 AZ_EDGES_DEG = np.linspace(-180.0, 180.0, SECTORS + 1)
 #: ``sin(elevation)`` edges of the bands: every cell covers 1/72 of the sphere.
@@ -75,6 +71,56 @@ def cell_of(v: ArrayLike) -> NDArray[np.intp]:
     az = np.arctan2(a[:, 1], a[:, 0]) + np.pi
     sector = np.clip(np.floor(az * (SECTORS / (2.0 * np.pi))).astype(np.intp), 0, SECTORS - 1)
     return band * SECTORS + sector
+
+
+def balanced_rows(v: ArrayLike, size: int) -> NDArray[np.intp]:
+    """Rows of ``v`` that cover its field directions evenly: at most an equal share per :func:`cell_of` cell.
+
+    The largest share ``q`` with ``Σ_cells min(count, q) ≤ size`` is taken from every cell, evenly
+    spaced within the cell's rows (all of a cell that holds fewer), so a record that spent most of
+    its time in a few directions gives the subset each direction it visited at least once; the
+    rows are returned in record order.
+
+    Parameters
+    ----------
+    v : array_like, shape (n, 3)
+        Field vectors in the sensor frame (only their directions count).
+    size : int
+        Most rows wanted (all ``n`` when ``n ≤ size``).
+
+    Returns
+    -------
+    ndarray of intp, shape (m,)
+        Ascending row indices, ``m ≤ size``.
+
+    Examples
+    --------
+    >>> v = [[1, 0, 0]] * 8 + [[0, 0, 1], [0, 0, -1]]
+    >>> balanced_rows(v, 4).tolist()
+    [0, 7, 8, 9]
+    """
+    cells = cell_of(v)
+    n = cells.size
+    if n <= size:
+        return np.arange(n, dtype=np.intp)
+    counts = np.bincount(cells, minlength=N_CELLS)
+    # the largest equal share that fits: Σ min(count, q) is non-decreasing in q
+    lo, hi = 0, int(counts.max())
+    while lo < hi:
+        q = (lo + hi + 1) // 2
+        if int(np.minimum(counts, q).sum()) <= size:
+            lo = q
+        else:
+            hi = q - 1
+    share = max(lo, 1)
+    order = np.argsort(cells, kind="stable")  # rows grouped by cell, in record order within each
+    ends = np.cumsum(counts)
+    picked = []
+    for cell in np.flatnonzero(counts):
+        rows = order[ends[cell] - counts[cell] : ends[cell]]
+        take = min(int(counts[cell]), share)
+        picked.append(rows[np.linspace(0, rows.size - 1, take).round().astype(np.intp)])
+    return np.sort(np.concatenate(picked))
 
 
 class DirectionCoverage:
@@ -124,13 +170,6 @@ class DirectionCoverage:
 
 
 # --- coverage weights ------------------------------------------------------------------------
-#: The ``weights`` setting's words: ``"uniform"`` (every sample 1, the default) or ``"coverage"``.
-WEIGHTINGS = ("uniform", "coverage")
-
-#: Largest weight one sample may carry, in units of the mean weight (1): a cell visited by a single
-#: sample gets no more than 10/n of the fit (without it, a 3 600-sample record with 40 cells visited
-#: would give that sample 90× the mean: one noisy sample steering the fit).
-MAX_WEIGHT = 10.0
 
 
 def effective_samples(weights: ArrayLike) -> float:

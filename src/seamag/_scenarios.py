@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from ._attitude import ned_to_body
+from ._declared import FILE_SCENARIOS, SCENARIOS
 from ._igrf import igrf_track
 from ._model import correction_from_error_model
 from ._sensor_model import SensorErrors, Thrusters, state_forward_model
@@ -34,7 +35,6 @@ __all__ = [
     "simulate_anomaly_survey",
 ]
 
-SCENARIOS = ("paper-spin", "tumble", "survey", "level-spin", "tilted-spin", "thrusters", "descent")
 
 #: Default record lengths, seconds.
 DURATIONS_S = {
@@ -349,12 +349,6 @@ def simulate_anomaly_survey(
 
 
 # --------------------------------------------------------------------------- scenarios of several files (issue 25)
-
-#: ``seamag simulate`` scenarios that are not one calibration record (:func:`seamag.simulate`) but the files
-#: other commands take: ``anomaly-survey`` (:func:`simulate_anomaly_survey`: the survey CSV, its observatory in
-#: IAGA-2002 and the calibration manoeuvre, for ``seamag calibrate --variation`` and ``seamag anomaly``) and
-#: ``compensation-box`` (:func:`seamag.compensation.simulate_box`: the box CSV ``seamag compensate`` fits).
-FILE_SCENARIOS = ("anomaly-survey", "compensation-box")
 
 
 def _iso_utc(t: np.datetime64) -> str:

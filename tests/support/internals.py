@@ -30,6 +30,7 @@ from typing import Any
 SEAM: dict[str, tuple[str, ...]] = {
     # seamag, the foundations: units, axis conventions, stream resampling, results, the one RMS
     "seamag._distributions": ("chi2_sf", "f_sf", "normal_cdf"),
+    "seamag._declared": ("declared=*",),
     "seamag._units": (
         "FIELD_UNITS",
         "canonical_unit",
@@ -118,7 +119,7 @@ SEAM: dict[str, tuple[str, ...]] = {
     # the trust rule
     "seamag._trust": ("THRESHOLDS", "finding_severity", "live_stop"),
     # simulation and scenarios
-    "seamag._scenarios": ("PAPER_DATE", "PAPER_SITE", "simulate_anomaly_survey"),
+    "seamag._scenarios": ("PAPER_DATE", "PAPER_SITE", "SCENARIOS", "simulate_anomaly_survey"),
     "seamag._sensor_model": ("rereference_temperature",),
     "seamag._simulate": ("simulate_module=*",),
     # seamag.workflow: the steps' modules (the package's public names are its own)
@@ -168,7 +169,7 @@ SEAM: dict[str, tuple[str, ...]] = {
     # seamag.cli: the commands' modules and helpers
     "seamag.cli._app": ("app_module=*",),
     "seamag.cli._acquisition": ("convert_command=convert",),
-    "seamag.cli._live": ("_recording",),
+    "seamag.cli._live_body": ("_recording",),
     "seamag.cli._progress": ("progress", "progress_enabled", "status", "progress_module=*"),
 }
 

@@ -1,7 +1,9 @@
 """The click group (``seamag``), which loads each command's module only when that command runs.
 
 Commands live one per module (``seamag.cli._<module>``), each a plain ``click.command``
-that imports the library at module level. :data:`COMMANDS` names them with their one-line
+that declares its options with click alone; its work is in ``seamag.cli._<module>_body``
+(:func:`body`), which imports the library, so that ``seamag COMMAND --help`` and an option
+error cost no numpy (issue 22). :data:`COMMANDS` names them with their one-line
 help, so that ``seamag --help`` lists them without importing any (nor numpy), and
 ``seamag COMMAND`` imports that command's module alone (click's documented "LazyGroup"
 pattern). Options shared by several commands are in :mod:`seamag.cli._options`.
@@ -16,6 +18,7 @@ import logging
 import sys
 import warnings
 from collections.abc import Iterator
+from types import ModuleType
 
 import click
 
@@ -149,6 +152,17 @@ class GroupedOption(click.Option):
         #: Whether the flag is a 0.1 flag kept for one release (warned about); a newer setting's flag is not.
         self.legacy = legacy
         super().__init__(*args, **kwargs)
+
+
+def body(declaration: str) -> ModuleType:
+    """The module that does the work of the command declared in module ``declaration``.
+
+    ``seamag.cli._calibrate`` declares ``calibrate``'s options (click and the light option
+    modules only) and its callback calls ``body(__name__).run(...)``: ``seamag.cli._calibrate_body``
+    is imported then, with numpy and the library, so that ``--help`` and a usage error do not pay
+    for them (tests/test_startup.py runs every command's ``--help`` and checks).
+    """
+    return importlib.import_module(f"{declaration}_body")
 
 
 class _Commands(dict):

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from .._demo import run_demo
-from ..report import parse_meta
+from ._app import body
 from ._options import overwrite_option, report_meta_options, seed_option, verbosity_options
-from ._progress import progress_factory, status
 
 
 @click.command()
@@ -28,17 +24,4 @@ from ._progress import progress_factory, status
 @click.pass_context
 def demo(ctx, out_dir, seed, title, meta, overwrite):
     """Simulate the paper's dive, calibrate it, check it on a survey, and write the files to --out."""
-
-    def step(message: str):
-        return status(ctx, message)
-
-    text = run_demo(
-        Path(out_dir),
-        seed=0 if seed is None else seed,
-        overwrite=overwrite,
-        progress=progress_factory(ctx),
-        step=step,
-        title=title,
-        meta=parse_meta(meta),
-    )
-    click.echo(text)
+    body(__name__).run(ctx, out_dir, seed, title, meta, overwrite)

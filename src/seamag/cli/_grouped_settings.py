@@ -20,7 +20,7 @@ from typing import Any
 import click
 from click.core import ParameterSource
 
-from .._coverage import MAX_WEIGHT, N_CELLS, WEIGHTINGS
+from .._declared import MAX_WEIGHT, N_CELLS, WEIGHTINGS
 from ..errors import UsageError
 from ._app import GroupedOption  # defined with the group: seamag --help needs it, not this module
 from ._types import COUNT, POSITIVE

@@ -15,16 +15,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import butter, sosfiltfilt
 
+from .._declared import DEFAULT_BAND_HZ, DEFAULT_ORDER, DEFAULT_TRIM
 from ..errors import InputDataError, UsageError
 
 __all__ = ["DEFAULT_BAND_HZ", "DEFAULT_ORDER", "DEFAULT_TRIM", "band_pass", "sample_rate"]
 
-#: The pass band, Hz (MagNav.jl's ``pass1``, ``pass2``).
-DEFAULT_BAND_HZ = (0.1, 0.9)
-#: Butterworth order (poles; MagNav.jl's ``pole``).
-DEFAULT_ORDER = 4
-#: Samples dropped at each end after filtering (MagNav.jl's ``trim``): the filter's edge transient.
-DEFAULT_TRIM = 20
 #: Largest spread of the sample interval, as a fraction of its median, that counts as one rate.
 RATE_TOLERANCE = 0.05
 

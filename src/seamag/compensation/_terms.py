@@ -37,6 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._declared import DEFAULT_TERMS
 from ..errors import InputDataError, UsageError
 
 __all__ = ["DEFAULT_TERMS", "FIELD_SCALE_NT", "TERM_GROUPS", "design_matrix", "equivalent_coefficients", "term_names"]
@@ -60,9 +61,6 @@ TERM_GROUPS: dict[str, tuple[str, tuple[tuple[int, int], ...]]] = {
     "eddy8": ("eddy", _PAIRS9[:8]),
     "eddy3": ("eddy", ((0, 0), (1, 1), (2, 2))),
 }
-
-#: Leliak's 16 terms: 3 permanent, 5 induced, 8 eddy current.
-DEFAULT_TERMS = ("permanent", "induced5", "eddy8")
 
 
 def _groups(terms: Sequence[str]) -> list[tuple[str, tuple[tuple[int, int], ...]]]:

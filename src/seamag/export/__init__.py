@@ -14,6 +14,7 @@ import os
 from dataclasses import replace
 
 from .._calibration import Calibration
+from .._declared import TARGETS
 from .._per_motor import PROVENANCE_KEY as PMOT_KEY
 from .._results import Decision
 from .._rotations import (
@@ -63,9 +64,6 @@ __all__ = [
     "rotation_name",
     "write_export",
 ]
-
-#: The targets and the file each writes.
-TARGETS = {"ardupilot": ".param", "px4": ".params", "ros": ".yaml"}
 
 
 def export_calibration(

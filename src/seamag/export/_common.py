@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._calibration import Calibration
+from .._declared import DEFAULT_ROTATION_TOLERANCE_DEG
 from .._rotations import RotationMatch, match_rotation, polar, rotation_angle_deg, rotation_matrix, rotation_name
 from .._units import convert, is_field_unit
 from ..errors import InputDataError, NotTrustworthyError, UsageError
@@ -35,9 +36,6 @@ __all__ = [
     "float32_text",
 ]
 
-#: A rotation part of ``W`` (or a residual after the orientation parameter) up to this angle (degrees) is
-#: left to the symmetric matrix without comment; above it the export says the direction stays that far off.
-DEFAULT_ROTATION_TOLERANCE_DEG = 2.0
 
 MOTOR_KINDS = ("current", "throttle")
 #: How the messages name each target.

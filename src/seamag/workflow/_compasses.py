@@ -27,6 +27,7 @@ import numpy as np
 
 from .._calibrate import calibrate
 from .._checks import saturation_mask
+from .._declared import ANGLE_THRESHOLD_DEG
 from .._rotations import frame_from_notes
 from .._trust import assess
 from ..errors import InputDataError
@@ -35,9 +36,6 @@ from ..io.logs import log_compasses, log_table
 __all__ = ["CompassFit", "CompassesResult", "calibrate_compasses", "streams_text", "vector_angles"]
 
 log = logging.getLogger("seamag")
-
-#: Default threshold between two compasses' field directions, degrees (PX4's COM_ARM_MAG_ANG is 45 by default).
-ANGLE_THRESHOLD_DEG = 30.0
 
 
 def vector_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:

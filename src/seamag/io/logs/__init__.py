@@ -28,6 +28,7 @@ import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
+from ..._declared import LOG_FILES, LOG_FORMATS
 from ...errors import InputDataError, UsageError
 from ._dataflash import dataflash_compasses
 from ._record import LogRecord, Stream, synchronise
@@ -50,18 +51,6 @@ __all__ = [
     "record_table",
 ]
 
-#: The log formats seamag reads, each with the files people know it by: the one registry
-#: (``seamag convert --format`` offers these names and says these words).
-LOG_FILES = {
-    "dataflash": "ArduPilot .bin",
-    "ulog": "PX4 .ulg",
-    "rosbag": "ROS bag",
-    "hdf5": "HDF5",
-    "netcdf": "NetCDF",
-    "parquet": "Parquet",
-}
-#: The format names, in the order of :data:`LOG_FILES`.
-LOG_FORMATS = tuple(LOG_FILES)
 
 _EXTENSIONS = {
     ".bin": "dataflash",
