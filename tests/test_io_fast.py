@@ -99,3 +99,140 @@ def test_apply_writes_the_same_bytes_with_and_without_pyarrow(tmp_path, monkeypa
     whole = read_table(path, allow_missing=missing)
     np.testing.assert_array_equal(np.concatenate([c.b for c in chunks]), whole.b)
     assert len(whole.b) == n - 2 * missing
+
+
+# --------------------------------------------------------------------------------------------
+# The reader's and the writer's threads (issue 22): same bytes, same errors, in the same order
+# --------------------------------------------------------------------------------------------
+
+
+def _survey_file(path, n=15_000, bad_line=None, seed=11):
+    rng = np.random.default_rng(seed)
+    data = np.column_stack([np.arange(n) * 0.01, rng.normal(size=(n, 3)) * 30000, rng.normal(size=n)])
+    lines = ["t,x,y,z,w"] + [",".join(f"{v:.3f}" for v in row) for row in data]
+    if bad_line is not None:
+        lines[bad_line] = "1.0,2.0,oops,4.0,5.0"
+    path.write_text("\n".join(lines) + "\n")
+    return data
+
+
+def _compute(chunk):
+    b = chunk.b * [1.01, 0.99, 1.0] - [5.0, -3.0, 2.0]
+    return {"x_cal": b[:, 0], "y_cal": b[:, 1], "z_cal": b[:, 2], "f_cal": np.linalg.norm(b, axis=1)}
+
+
+def _helpers_alive():
+    import threading
+
+    return [t.name for t in threading.enumerate() if t.name.startswith("seamag-")]
+
+
+def test_threads_write_what_one_thread_writes_and_end_with_the_call(tmp_path, monkeypatch):
+    src = tmp_path / "in.csv"
+    _survey_file(src)
+    append_columns(src, tmp_path / "fast.csv", _compute, chunk_rows=2500)
+    assert _helpers_alive() == []
+    monkeypatch.setattr(_writing, "_ARROW_ROWS", 10**9)  # repr, on the main thread
+    monkeypatch.setattr(_cells, "_ARROW_LINES", 10**9)  # loadtxt, on the main thread
+    append_columns(src, tmp_path / "slow.csv", _compute, chunk_rows=2500)
+    assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "slow.csv").read_bytes()
+
+
+def _slow_writes(monkeypatch):
+    """The writer's thread made slow, so that the main thread is always blocks ahead of it."""
+    import contextlib
+    import time
+
+    real = _writing.atomic_write
+
+    class Slow:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def write(self, data):
+            time.sleep(0.02)
+            return self.fh.write(data)
+
+    @contextlib.contextmanager
+    def slow(path, **kw):
+        with real(path, **kw) as fh:
+            yield Slow(fh)
+
+    monkeypatch.setattr(_writing, "atomic_write", slow)
+
+
+def test_a_compute_that_reuses_its_arrays_still_gets_each_chunk_written(tmp_path, monkeypatch):
+    src = tmp_path / "in.csv"
+    data = _survey_file(src, n=9000)
+    out = {k: np.empty(3000) for k in ("a", "b")}
+    _slow_writes(monkeypatch)
+
+    def reuse(chunk):  # fills the same arrays for every chunk, as a careful caller might
+        out["a"][:] = chunk.b[:, 0] + 0.5
+        out["b"][:] = chunk.b[:, 1] * 2.0
+        return out
+
+    append_columns(src, tmp_path / "o.csv", reuse, chunk_rows=3000)
+    got = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(got[:, 5], data[:, 1].round(3) + 0.5)
+    np.testing.assert_array_equal(got[:, 6], data[:, 2].round(3) * 2.0)
+
+
+def test_a_bad_cell_ahead_is_the_same_error_and_leaves_nothing(tmp_path):
+    from seamag.errors import InputDataError
+
+    src = tmp_path / "in.csv"
+    _survey_file(src, bad_line=11_000)
+    with pytest.raises(InputDataError, match=r"line 11001 \(row 11000\), column 'y': cannot read 'oops'"):
+        append_columns(src, tmp_path / "o.csv", _compute, chunk_rows=2500)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv"] and _helpers_alive() == []
+
+
+def test_compute_failing_stops_the_reader(tmp_path):
+    src = tmp_path / "in.csv"
+    _survey_file(src)
+    calls = []
+
+    def failing(chunk):
+        calls.append(len(chunk))
+        if len(calls) == 2:
+            raise ZeroDivisionError("the second chunk")
+        return _compute(chunk)
+
+    with pytest.raises(ZeroDivisionError, match="the second chunk"):
+        append_columns(src, tmp_path / "o.csv", failing, chunk_rows=2500)
+    assert calls == [2500, 2500]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv"] and _helpers_alive() == []
+
+
+def test_a_write_that_fails_is_the_error_even_when_a_later_block_is_bad(tmp_path, monkeypatch):
+    import contextlib
+    import errno
+    import time
+
+    from seamag.errors import SystemEnvironmentError
+
+    src = tmp_path / "in.csv"
+    _survey_file(src, bad_line=6_000)  # the third block of 2 500 lines
+    real = _writing.atomic_write
+
+    class Full:
+        def __init__(self, fh):
+            self.fh, self.written = fh, 0
+
+        def write(self, data):
+            self.written += len(data)
+            if self.written > 300_000:  # within the second block, after the reader met the third
+                time.sleep(0.3)
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.fh.write(data)
+
+    @contextlib.contextmanager
+    def full_disk(path, **kw):
+        with real(path, **kw) as fh:
+            yield Full(fh)
+
+    monkeypatch.setattr(_writing, "atomic_write", full_disk)
+    with pytest.raises(SystemEnvironmentError, match="no space left"):
+        append_columns(src, tmp_path / "o.csv", _compute, chunk_rows=2500)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv"] and _helpers_alive() == []
