@@ -76,7 +76,7 @@ SEAM: dict[str, tuple[str, ...]] = {
         "total_field_metrics",
     ),
     "seamag.estimators._roots": ("PLANE_CHUNK", "plane_of", "plane_of_rows"),
-    "seamag.estimators._validation": ("validate_reference",),
+    "seamag.estimators._validation": ("median_of", "validate_reference"),
     "seamag.estimators._lm_solver": ("lm_module=*",),
     "seamag.estimators._hac": ("HacResult", "residual_score_blocks", "widen_covariance"),
     "seamag.estimators._score_blocks": ("ScoreBlocks",),
@@ -108,7 +108,7 @@ SEAM: dict[str, tuple[str, ...]] = {
     ),
     "seamag.estimators._vector": ("validate_attitude",),
     # seamag, the fit's measurements (DirectionCoverage is seamag.acquisition's)
-    "seamag._coverage": ("MAX_WEIGHT", "N_CELLS", "cell_of", "coverage_weights", "effective_samples"),
+    "seamag._coverage": ("MAX_WEIGHT", "N_CELLS", "balanced_rows", "cell_of", "coverage_weights", "effective_samples"),
     "seamag._uncertainty": ("with_reference_uncertainty",),
     # seamag's calibrate layer: the fit's wrappers (lag, state lags, held-out blocks)
     "seamag._calibrate": ("estimate", "sample_weights"),

@@ -203,6 +203,10 @@ def _axis_observation(problem, theta, free, axis_field):
     return grad, axis_field - abs(c), sigma2
 
 
+#: Residuals a long record's robust σ̂ of :func:`_weak_basis` is taken from (evenly spaced).
+ROBUST_ROWS = 262_144
+
+
 def _anchor_tau() -> NDArray[np.float64]:
     """1σ of the anchor's defaults for the six matrix parameters (normalised θ)."""
     shear = np.deg2rad(ANCHOR_SHEAR_DEG)
@@ -222,10 +226,13 @@ def _weak_basis(problem, theta, free, single_axis=False, obs=None, normal=None):
         return None, None
     if normal is not None:  # the search's own (JᵀJ, rᵀr, r) at theta
         gram, _, res = normal
-        res = res.copy()  # the search's, worked on in place below
     else:
         gram, _ = _gram(problem, theta, free, problem.weights)
         res = problem.residual(theta)
+    # A long record's robust σ̂ from ROBUST_ROWS evenly spaced residuals (its 1σ error 0.2 %, against a
+    # decision by whole factors of the prior's information); a shorter one's from all (a copy: the
+    # search's residual is worked on in place below).
+    res = np.array(res[:: -(-res.size // ROBUST_ROWS)] if res.size > ROBUST_ROWS else res, dtype=float)
     # A robust residual variance: spikes must not make the data look uninformative. The medians
     # reorder ``res`` in place and |res − median| overwrites it: one (n,) vector, not four.
     res -= np.median(res, overwrite_input=True)

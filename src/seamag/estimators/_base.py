@@ -29,15 +29,26 @@ from ._anchor import ANCHOR_SCALE, AXIS_FIELD_CONFLICT, _anchor, _expected_compo
 from ._objective import COSTS, N_PARAMS, ScalarProblem, pack, unpack
 from ._pipeline import Estimator
 from ._quadric import closed_form_start, fit_sphere
-from ._roots import Plane, choose_root, circle_offset, mirror_roots, null_spread, planar_start, plane_of, plane_of_rows
+from ._roots import (
+    PLANE_CHUNK,
+    Plane,
+    choose_root,
+    circle_offset,
+    mirror_roots,
+    null_spread,
+    planar_start,
+    plane_of,
+    plane_of_moments,
+    plane_of_rows,
+)
 from ._scalar_finish import ScalarFinish
 from ._state import build_terms
 from ._validation import (
     FEW_SAMPLES,
     RATIO_USUAL,
     _magnitude_ratio,
+    checked_readings,
     validate_matrix,
-    validate_readings,
     validate_reference,
     validate_weights,
 )
@@ -73,6 +84,10 @@ class EstimateOutcome:
         ``(JᵀWJ, rᵀWr, r)`` of the data at ``theta`` (free parameters, normalised
         units, ``W`` the final weights) when the search has them: the finishing
         steps reuse them instead of evaluating the Jacobian again.
+    scores : ScoreAccumulator, optional
+        The score sums of the data at ``theta`` gathered during the search's last pass over a long
+        record (``_hac.ScoreAccumulator``, its ``at`` the parameters): the finish's covariance reuses
+        them instead of another pass.
     """
 
     theta: NDArray[np.float64]
@@ -85,6 +100,7 @@ class EstimateOutcome:
     penalty: tuple | None = None
     weights: NDArray[np.float64] | None = None
     normal: tuple | None = None
+    scores: Any = None
 
 
 class ScalarEstimator(ScalarFinish, Estimator):
@@ -205,7 +221,8 @@ class ScalarEstimator(ScalarFinish, Estimator):
         """
         start_time = time.perf_counter()
         self.times_, self.variation_std_ = times, variation_std
-        arr, ref, w, notes = self._validate(b, reference, weights)
+        readings, ref, w, notes = self._validate(b, reference, weights)
+        arr = readings.values  # the checks' own moments (readings.mean, .cov) give the readings' plane below
         n = arr.shape[0]
         self.units_ = units  # a search whose rule depends on the unit (GA's fitness) reads it
         ref_info: dict[str, Any]
@@ -226,7 +243,7 @@ class ScalarEstimator(ScalarFinish, Estimator):
                 "fix_matrix: a fixed matrix needs the reference field's magnitude (reference, or site and date)",
                 setting=("fix_matrix", "reference"),
             )
-        geometry = plane_of_rows(lambda rows: arr[rows], n)  # block by block on a long record
+        geometry = plane_of_moments(readings.mean, readings.cov)  # as plane_of(arr), from the checks' one pass
         theta0 = self._start(problem, fixed_w, geometry)
         if getattr(self, "model", "full") == "diagonal" and fixed_w is None:
             theta0[[1, 2, 4]] = 0.0
@@ -295,7 +312,7 @@ class ScalarEstimator(ScalarFinish, Estimator):
         if fixed_w is not None:
             outcome.theta[:6] = theta0[:6]
         ambiguity = None
-        if geometry.planar or plane_of_rows(lambda rows: problem.corrected(outcome.theta, rows), n).planar:
+        if geometry.planar or self._corrected_plane(problem, outcome.theta, readings).planar:
             outcome, ambiguity = self._resolve_mirror(problem, outcome, free, units, field_ned, attitude, n)
         self.result_ = outcome
         self.calibration_ = self._finish(
@@ -316,15 +333,31 @@ class ScalarEstimator(ScalarFinish, Estimator):
         self.offset_ = self.calibration_.offset
         return self
 
+    @staticmethod
+    def _corrected_plane(problem, theta, readings) -> Plane:
+        """The plane of the corrected readings ``R·(b − h)`` (normalised units) at ``theta``.
+
+        A long plain record's from the readings' own mean and scatter mapped through the correction
+        (an affine map: ``R·(b̄ − h)`` and ``R·S·Rᵀ``, no pass over the record); with state or
+        temperature terms, or a record of one block, from the corrected readings themselves.
+        """
+        n = problem.n
+        if n <= PLANE_CHUNK or type(problem) is not ScalarProblem:
+            return plane_of_rows(lambda rows: problem.corrected(theta, rows), n)
+        r, h = unpack(theta[:N_PARAMS])
+        s = problem.scale
+        return plane_of_moments(r @ (readings.mean / s - h), r @ (readings.cov / s**2) @ r.T)
+
     def _validate(self, b, reference, weights):
-        """Readings, reference, weights and the notes the checks leave (one place for input rules)."""
-        arr = validate_readings(b)
-        n = arr.shape[0]
-        ref = validate_reference(reference, n, arr)
+        """Readings (:class:`~._validation.CheckedReadings`), reference, weights and the checks' notes (one place)."""
+        readings = checked_readings(b)
+        n = readings.values.shape[0]
+        ref = validate_reference(reference, n, readings)
         notes: list[str] = []
-        if ref is not None and not RATIO_USUAL[0] < _magnitude_ratio(arr, ref) < RATIO_USUAL[1]:
+        ratio = None if ref is None else _magnitude_ratio(readings, ref)  # its medians once (cached by the readings)
+        if ratio is not None and not RATIO_USUAL[0] < ratio < RATIO_USUAL[1]:
             notes.append(
-                f"the readings' median magnitude is {_magnitude_ratio(arr, ref):.3g} × the reference field: a scale "
+                f"the readings' median magnitude is {ratio:.3g} × the reference field: a scale "
                 "error or hard iron that large is rare; check the units of the data and of the reference"
             )
         if n < FEW_SAMPLES:
@@ -332,7 +365,7 @@ class ScalarEstimator(ScalarFinish, Estimator):
                 f"only {n} samples for up to 9 parameters: the fit is nearly saturated, its residual is "
                 "optimistic and its uncertainties are rough; record more orientations if you can"
             )
-        return arr, ref, validate_weights(weights, n), notes
+        return readings, ref, validate_weights(weights, n), notes
 
     def _terms(self, n, state, temperature, times, attitude):
         """The state and temperature terms of the fit (``_state.build_terms``), or None."""

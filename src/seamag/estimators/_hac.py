@@ -61,6 +61,7 @@ from ._variation_prior import VariationSums
 __all__ = [
     "HAC_METHOD",
     "HacResult",
+    "ScoreAccumulator",
     "residual_score_blocks",
     "widen_covariance",
 ]
@@ -244,6 +245,68 @@ def widen_covariance(
     return HacResult(out, c, factor, int(width * blocks.size), float(n / factor), score_scale=scale, bread=b_full)
 
 
+#: Records longer than this (one chunk of lm) add their scores in the Jacobian's layout (:meth:`ScoreAccumulator.add`).
+LONG_ROWS = 262_144
+
+
+class ScoreAccumulator:
+    """The scores ``g_t = w_t·r_t·J_t`` (and the variation's loadings) of evaluations added chunk by chunk.
+
+    :func:`residual_score_blocks`'s pass, open to an evaluation made for another purpose: lm's last
+    pass over a long record adds its chunks here, so the finish need not evaluate the Jacobian again.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    free : ndarray of bool, shape (q,)
+        The estimated parameters (columns of ``J`` kept).
+    weights : ndarray, shape (n,), optional
+        Sample weights ``w_t``.
+    variation : VariationSums, optional
+        Filled in the same pass with the loadings ``w_t·J_tᵀ·∂r_t/∂v_t`` (needs ``reference_derivative``).
+    reference_derivative : callable, optional
+        ``reference_derivative(rows, r) -> ∂r/∂F (m,)`` on the same rows (``r`` their residual).
+    at : ndarray, optional
+        The parameters the evaluations are at (recorded, so that a user can tell whose scores these are).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        free: NDArray[np.bool_],
+        weights: NDArray[np.float64] | None = None,
+        *,
+        variation: VariationSums | None = None,
+        reference_derivative: Callable[[slice, NDArray[np.float64]], NDArray[np.float64]] | None = None,
+        at: NDArray[np.float64] | None = None,
+    ) -> None:
+        self.at = None if at is None else np.array(at, dtype=float)
+        self.free = np.asarray(free, dtype=bool)
+        self.weights = weights
+        self.blocks = ScoreBlocks(n, int(self.free.sum()))
+        self.variation = variation
+        self.reference_derivative = reference_derivative
+        self.active = variation is not None and variation.active and reference_derivative is not None
+
+    def add(self, rows: slice, r: NDArray[np.float64], jac: NDArray[np.float64]) -> None:
+        """Add the residual ``r`` (m,) and Jacobian ``J`` (m, q) of the next rows (record order)."""
+        wr = r if self.weights is None else r * self.weights[rows]
+        jf = jac if self.free.all() else jac[:, self.free]
+        if self.blocks.n > LONG_ROWS and jac.T.flags.c_contiguous:
+            # A long record's chunk in the Jacobian's own (q, m) layout: the products and the block
+            # sums along contiguous rows (the (m, q) way strides through memory, at 3x the cost).
+            jt = jac.T if self.free.all() else jac.T[self.free]
+            self.blocks.add_transposed(jt * wr)
+        else:
+            self.blocks.add(jf * wr[:, None])
+        if self.active:
+            dr = self.reference_derivative(rows, r)
+            wdr = dr if self.weights is None else dr * self.weights[rows]
+            self.variation.add(jf * wdr[:, None], rows)
+            self.variation.add_residual(wdr * r, wdr * dr, rows)
+
+
 def residual_score_blocks(
     residual_jacobian: Callable[[slice], tuple[NDArray[np.float64], NDArray[np.float64]]],
     n: int,
@@ -274,18 +337,8 @@ def residual_score_blocks(
     reference_derivative : callable, optional
         ``reference_derivative(rows, r) -> ∂r/∂F (m,)`` on the same rows (``r`` their residual).
     """
-    free = np.asarray(free, dtype=bool)
-    blocks = ScoreBlocks(n, int(free.sum()))
-    active = variation is not None and variation.active and reference_derivative is not None
+    acc = ScoreAccumulator(n, free, weights, variation=variation, reference_derivative=reference_derivative)
     for start in range(0, n, chunk):
         rows = slice(start, min(start + chunk, n))
-        r, jac = residual_jacobian(rows)
-        wr = r if weights is None else r * weights[rows]
-        jf = jac[:, free]
-        blocks.add(jf * wr[:, None])
-        if active:
-            dr = reference_derivative(rows, r)
-            wdr = dr if weights is None else dr * weights[rows]
-            variation.add(jf * wdr[:, None], rows)
-            variation.add_residual(wdr * r, wdr * dr, rows)
-    return blocks
+        acc.add(rows, *residual_jacobian(rows))
+    return acc.blocks

@@ -23,9 +23,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._calibration import Calibration
 from .._calibration_load import load_calibration
+from .._coverage import balanced_rows
 from ..errors import UsageError
 from ._base import EstimateOutcome, ScalarEstimator
-from ._lm_solver import levenberg_marquardt
+from ._lm_solver import CHUNK, levenberg_marquardt
 from ._objective import N_PARAMS, ScalarProblem, pack
 from ._pipeline import spike_rows
 from ._quadric import SUBSET_SIZE
@@ -146,6 +147,31 @@ class LMCalibrator(ScalarEstimator):
             return False
         return not plane_of(problem.b[:: max(problem.n // SUBSET_SIZE, 1)]).planar
 
+    @classmethod
+    def _polished(cls, problem) -> bool:
+        """Whether a long record is fitted on a coverage-balanced subset, then polished on all samples.
+
+        Records longer than one chunk (:data:`~._lm_solver.CHUNK`) without state or temperature
+        terms, that :meth:`_subset_first` iterates on a subset: the subset converges, then the full
+        record takes Gauss–Newton steps until the next would move the parameters by less than
+        :data:`POLISH_SIGMA` standard deviations (typically two passes over the record).
+        """
+        return type(problem) is ScalarProblem and problem.n > CHUNK and cls._subset_first(problem)
+
+    def _subset_rows(self, problem, theta0) -> NDArray[np.intp]:
+        """The subset lm iterates on first: evenly strided, or for a long record coverage-balanced.
+
+        A long record's subset (:data:`POLISH_SUBSET` samples) takes at most an equal share of each
+        field-direction cell (:func:`seamag._coverage.balanced_rows`, the directions about the
+        start's offset) from :data:`POLISH_POOL` evenly spaced candidates, so that a record that
+        cruised in a few directions still gives its subset every direction it visited.
+        """
+        if not self._polished(problem):
+            return np.linspace(0, problem.n - 1, SUBSET_SIZE).round().astype(np.intp)
+        pool = np.linspace(0, problem.n - 1, min(POLISH_POOL, problem.n)).round().astype(np.intp)
+        directions = problem.b[pool] - theta0[6:9]
+        return pool[balanced_rows(directions, POLISH_SUBSET)]
+
     def _lm(self, problem, theta0, free, penalty=None, callback=None):
         settings = dict(
             need_jacobian=False,
@@ -157,23 +183,30 @@ class LMCalibrator(ScalarEstimator):
             max_iterations=int(self.max_iterations),
         )
         nfev = nit = 0
+        if self._polished(problem):
+            settings["stop_sigma"] = POLISH_SIGMA
+            if self.loss == "linear":  # the finish's score sums from the last pass (IRLS reweights)
+                settings["collect"] = self._score_collector(problem, free)
         if self._subset_first(problem):
-            # Most iterations on an evenly strided subset (same normalisation, so the
-            # same θ); the full data then need only the final one or two steps.
-            idx = np.linspace(0, problem.n - 1, SUBSET_SIZE).round().astype(np.intp)
-            sub_penalty = None if penalty is None else (penalty[0], penalty[1] * SUBSET_SIZE / problem.n)
+            # Most iterations on a subset (same normalisation, so the same θ); the full data
+            # then need only the final one or two steps.
+            idx = self._subset_rows(problem, theta0)
+            self.subset_samples_ = idx.size
+            sub_penalty = None if penalty is None else (penalty[0], penalty[1] * idx.size / problem.n)
             sub = levenberg_marquardt(problem.subset(idx), theta0, **{**settings, "penalty": sub_penalty})
             nfev, nit = sub.nfev, sub.nit
             if sub.status >= 0:
                 theta0 = sub.x
-        if nfev and sub.status > 0 and problem.n_params != N_PARAMS:
+        if nfev and sub.status > 0 and (problem.n_params != N_PARAMS or "stop_sigma" in settings):
             # State/temperature terms (issue 13): the subset's minimum is a Gauss–Newton start for the full
             # record; the default damping would crawl along their weak directions (8 steps instead of 2).
+            # A long record's polish likewise: μ = 1e-3 leaves 1e-3 of the subset's distance to the full
+            # minimum after the first step (0.05σ at 2·10⁶ samples), and each step costs a pass.
             settings["mu0"] = 1e-6
         res = levenberg_marquardt(problem, theta0, callback=callback, **settings)
         if nfev:
             # The subset iterations' costs, scaled to the full record, come first in the history.
-            scale = problem.n / SUBSET_SIZE
+            scale = problem.n / idx.size
             res.history = {
                 "cost": [c * scale for c in sub.history["cost"]] + res.history["cost"][1:],
                 "phase": ["subset"] * len(sub.history["cost"]) + ["full"] * (len(res.history["cost"]) - 1),
@@ -192,7 +225,8 @@ class LMCalibrator(ScalarEstimator):
             def cb(it, theta, cost):
                 user(it, {"cost": cost})
 
-        extra: dict = {"subset_samples": SUBSET_SIZE if self._subset_first(problem) else 0}
+        extra: dict = {"subset_samples": 0}  # its value once lm has run (below)
+        self.subset_samples_ = 0
         penalty = None
         if self.prior is not None or self.tolerances is not None:
             # σ̂ of the data-only fit converts the prior covariance into the cost's units.
@@ -215,6 +249,7 @@ class LMCalibrator(ScalarEstimator):
             extra["prior"] = "anchor"
         if extra.get("prior") != "anchor":
             res = self._lm(problem, theta0, free, penalty, cb)
+        extra["subset_samples"] = int(self.subset_samples_)
         weights = None
         if self.loss != "linear":
 
@@ -243,6 +278,7 @@ class LMCalibrator(ScalarEstimator):
             penalty=penalty,
             weights=weights,
             normal=None if res.normal is None else (*res.normal, res.residual),
+            scores=res.collected,
         )
 
     def _prior_moments(self, problem):
@@ -276,6 +312,15 @@ class LMCalibrator(ScalarEstimator):
         s_off = float(tol.get("offset", np.inf)) / problem.scale
         var = np.array([s_scale, s_shear, s_shear, s_scale, s_shear, s_scale, s_off, s_off, s_off]) ** 2
         return pack(np.eye(3), np.zeros(3)), np.diag(var)
+
+
+#: A long record's polish stops once the next Gauss–Newton step would move the parameters by less
+#: than this many standard deviations (Mahalanobis length in the white covariance): its answer is
+#: the full record's minimum to that tolerance (tests/test_long_record.py checks 0.01σ and less).
+POLISH_SIGMA = 0.01
+#: Samples of a long record's coverage-balanced subset, and the evenly spaced candidates they are taken from.
+POLISH_SUBSET = 16_384
+POLISH_POOL = 131_072
 
 
 def _pad_prior(

@@ -39,6 +39,8 @@ STATUS_MESSAGES = {
     1: "converged: gradient norm below gtol",
     2: "converged: a full Gauss–Newton step would lower the cost by less than ftol (relative)",
     3: "converged: relative step size below xtol at a Gauss–Newton step",
+    4: "converged: a full Gauss–Newton step would move the parameters by less than stop_sigma standard "
+    "deviations (the long record's polish)",
 }
 
 
@@ -67,6 +69,9 @@ class LMResult:
         stop (status 3) the point one Gauss–Newton step (relative ≤ √xtol) before
         it. The estimator's covariance and identifiability reuse it instead of
         evaluating the Jacobian again.
+    collected : object or None
+        What ``collect(x)`` gathered from the chunks of the pass at ``x`` (a long record polished
+        with ``stop_sigma``), or None.
     """
 
     x: NDArray[np.float64]
@@ -78,6 +83,7 @@ class LMResult:
     residual: NDArray[np.float64]
     history: dict = field(default_factory=dict)
     normal: tuple | None = None
+    collected: object | None = None
 
     @property
     def success(self) -> bool:
@@ -101,6 +107,8 @@ def levenberg_marquardt(
     callback: Callable[[int, NDArray[np.float64], float], None] | None = None,
     need_jacobian: bool = True,
     mu0: float = 1e-3,
+    stop_sigma: float | None = None,
+    collect: Callable[[NDArray[np.float64]], object] | None = None,
 ) -> LMResult:
     """Minimise ``Σ w_i r_i(θ)² [+ (θ − μ)ᵀP(θ − μ)]`` by Levenberg–Marquardt with Marquardt scaling.
 
@@ -141,6 +149,18 @@ def levenberg_marquardt(
         Initial damping (relative to ``diag(JᵀWJ)``). A start already at the
         minimum of a subset takes a smaller one: with weakly determined terms a
         damping of 1e-3 crawls along them, a factor 3 per step.
+    stop_sigma : float, optional
+        A record longer than :data:`CHUNK` samples started at (or near) its minimum, e.g. a
+        subset's: converged (status 4) once the full Gauss–Newton step's predicted decrease is below
+        ``stop_sigma²·σ̂²`` (``σ̂² = cost/(Σw − k)``), i.e. the step is shorter than ``stop_sigma``
+        standard deviations of the white covariance in every direction (its Mahalanobis length).
+        Each trial is then evaluated with its Jacobian in one pass (an accepted step's normal
+        equations are ready, no separate cost pass), and the residual at the solution is written
+        during that pass.
+    collect : callable, optional
+        With ``stop_sigma`` on a long record: ``collect(θ)`` returns an object whose
+        ``add(rows, r, jac)`` receives every chunk of the pass at ``θ`` (the finish's score sums);
+        the one of the solution is :attr:`LMResult.collected`.
 
     Notes
     -----
@@ -166,6 +186,7 @@ def levenberg_marquardt(
     theta = np.asarray(theta0, dtype=float).copy()
 
     all_free = bool(free.all())
+    k_free = int(free.sum())
     pen = pen_mu = None
     if penalty is not None:
         pen_mu = np.asarray(penalty[0], dtype=float)[free]
@@ -177,6 +198,11 @@ def levenberg_marquardt(
     m = CHUNK if chunked else problem.n
     buffers = [(np.empty(m), np.empty((k_params, m)))]
     current = 0
+    # The long record's polish: trials evaluated with their Jacobian, the residual kept per pass
+    # (the current point's and the trial's: two (n,) vectors, swapped when a trial is accepted).
+    fused = chunked and stop_sigma is not None
+    full_r: list = [np.empty(problem.n), None] if fused else []
+    wsum = float(problem.n if problem.weights is None else np.sum(problem.weights))
 
     def normal_equations(r, jac, rows):
         jt = jac.T if all_free else jac.T[free]  # (k, m), C-ordered rows
@@ -186,20 +212,26 @@ def levenberg_marquardt(
             rw, jt = r * sw[rows], jt * sw[rows]
         return float(rw @ rw), jt @ jt.T, jt @ rw
 
-    def evaluate(th: NDArray[np.float64], slot: int):
+    def evaluate(th: NDArray[np.float64], slot: int, into: NDArray[np.float64] | None = None, gather: bool = True):
         if not chunked:
             r, jac = problem.residual_jacobian(th, out=buffers[slot])
             cost, a, g = normal_equations(r, jac, slice(None))
         else:
             r = jac = None
             cost, a, g = 0.0, 0.0, 0.0
+            sink = collect(th) if fused and gather and collect is not None else None
             for start in range(0, problem.n, CHUNK):
                 rows = slice(start, min(start + CHUNK, problem.n))
                 size = rows.stop - rows.start
                 out = buffers[slot] if size == CHUNK else None
                 rc, jc = problem.residual_jacobian(th, rows, out=out)
+                if into is not None:
+                    into[rows] = rc
+                if sink is not None:
+                    sink.add(rows, rc, jc)
                 c, ac, gc = normal_equations(rc, jc, rows)
                 cost, a, g = cost + c, a + ac, g + gc
+            collected[0] = sink
         data[0] = (a, cost)  # the data's own normal matrix and cost at th, before any penalty
         if pen is not None:
             dev = th[free] - pen_mu
@@ -223,7 +255,10 @@ def levenberg_marquardt(
         return total
 
     data: list = [None]
-    r, jac, cost, a, g = evaluate(theta, current)
+    collected: list = [None]  # what collect() gathered at the last evaluated point
+    # The start's pass gathers nothing: a polish ends one or more steps after it (where it does not, the
+    # finish makes its own pass).
+    r, jac, cost, a, g = evaluate(theta, current, full_r[0] if fused else None, gather=False)
     fresh = True  # r and jac belong to theta
     nfev = 1
     history = {"cost": [cost]}
@@ -250,6 +285,9 @@ def levenberg_marquardt(
             if decrement <= ftol * max(cost, 1e-300):
                 status = 2
                 break
+            if stop_sigma is not None and chunked and decrement <= stop_sigma**2 * cost / max(wsum - k_free, 1.0):
+                status = 4
+                break
             # The Gauss–Newton direction is used where it is bounded (every direction determined):
             # in a long curved valley it points along the floor, where the diagonal (Marquardt)
             # damping crawls (100–220 iterations on a ±2° spin, 9–19 this way). μ then only shortens
@@ -269,11 +307,29 @@ def levenberg_marquardt(
             break
         trial = theta.copy()
         trial[free] += step
-        cost_t = cost_only(trial)
+        if fused and not problem.is_physical(trial):
+            # Out of the region: rejected as below, without a pass over the record.
+            outside += 1
+            if outside >= MAX_OUTSIDE:
+                status = -2
+                break
+            mu *= nu
+            nu *= 2.0
+            continue
+        if fused:
+            kept = data[0], collected[0]
+            if full_r[1] is None:
+                full_r[1] = np.empty(problem.n)
+            evaluated = evaluate(trial, current, full_r[1])
+            cost_t = evaluated[2]
+        else:
+            cost_t = cost_only(trial)
         nfev += 1
         predicted = -(2.0 * step @ g + step @ a @ step)
         actual = cost - cost_t
         rho = actual / predicted if predicted > 0 else -1.0
+        if fused and not (rho > 0 and np.isfinite(cost_t)):
+            data[0], collected[0] = kept  # the rejected trial's pass is not the current point's
         if rho > 0 and np.isfinite(cost_t) and not problem.is_physical(trial):
             # A step out of the physical region is rejected like a failed one (more damping, a
             # shorter step); only a valley that keeps pushing out, step after step, ends the search.
@@ -295,6 +351,12 @@ def levenberg_marquardt(
             nu = 2.0
             if callback is not None:
                 callback(nit, theta.copy(), cost)
+            if fused:  # the trial's pass is the new point's: its normal equations and residual
+                r, jac, _, a, g = evaluated
+                full_r.reverse()
+                fresh = True
+                decrement = np.inf
+                continue
             if (
                 rho > 0.75
                 and step_norm <= quad_tol * (theta_norm + quad_tol)
@@ -312,7 +374,9 @@ def levenberg_marquardt(
             if mu > 1e16:
                 status = -1
                 break
-    if not fresh or chunked:  # the residual (and, if asked, the Jacobian) at the final θ
+    if fused and fresh:  # written during the pass at the final θ
+        r, jac = full_r[0], None
+    elif not fresh or chunked:  # the residual (and, if asked, the Jacobian) at the final θ
         if need_jacobian and not chunked:
             r, jac = problem.residual_jacobian(theta)
         elif chunked:  # into one (n,) array, chunk by chunk: the whole record's temporaries never exist at once
@@ -325,7 +389,7 @@ def levenberg_marquardt(
     # After the quadratic-convergence stop the last evaluation is one Gauss–Newton step (relative size
     # ≤ √xtol) before x: its normal matrix serves the covariance to that accuracy.
     normal = data[0] if fresh or status == 3 else None
-    return LMResult(theta, cost, status, nit, nfev, jac, r, history, normal)
+    return LMResult(theta, cost, status, nit, nfev, jac, r, history, normal, collected[0] if fused and fresh else None)
 
 
 def _gauss_newton_step(

@@ -43,6 +43,7 @@ from ..errors import ConvergenceWarning, IdentifiabilityWarning, UsageError
 from ._hac import HAC_METHOD, HacResult
 from ._hac import widen_covariance as _widen
 from ._score_blocks import ScoreBlocks
+from ._validation import median_in_place, median_of
 from ._variation_covariance import add_variation, variation_words
 from ._variation_prior import VariationSums, variation_sums
 
@@ -130,12 +131,14 @@ def total_field_metrics(
     raw: NDArray[np.float64],
     corrected: NDArray[np.float64] | Callable[[slice], NDArray[np.float64]],
     reference: NDArray[np.float64],
+    *,
+    error_after: NDArray[np.float64] | None = None,
 ) -> dict:
     """The total-field metrics every calibration reports (data units).
 
     A record of one block (:data:`METRICS_CHUNK` rows) is computed on whole arrays; a longer one
-    block by block in two passes (sums and extremes, then the deviations about the means), so
-    that nothing of the record's length is held beyond the inputs: the same numbers to rounding.
+    in one pass over blocks (sums about the mean reference, extremes), so that nothing of the
+    record's length is held beyond the inputs: the same numbers to rounding.
 
     Parameters
     ----------
@@ -145,6 +148,9 @@ def total_field_metrics(
         Readings after the correction, or ``corrected(rows)`` giving them for a slice of rows.
     reference : ndarray, shape (n,)
         Reference magnitude per sample.
+    error_after : ndarray, shape (n,), optional
+        ``|B_cal| − F`` per sample where the fit already has it (a long record's spike test): the
+        corrected readings are then not formed again.
     """
     n = int(raw.shape[0])
     reference = np.broadcast_to(reference, (n,))
@@ -168,34 +174,42 @@ def total_field_metrics(
             "relative_std_before": float(np.std(f_raw) / np.mean(f_raw)),
             "relative_std_after": float(np.std(f_cal) / np.mean(f_cal)),
         }
-    blocks = [slice(i, min(i + METRICS_CHUNK, n)) for i in range(0, n, METRICS_CHUNK)]
-    sums = np.zeros(2)  # Σ|B| before, after
-    sq, count, top, err_sum = np.zeros(2), np.zeros(2), np.zeros(2), 0.0  # of the errors before, after
-    for rows in blocks:
-        for k, f in enumerate(magnitudes(rows)):
-            sums[k] += float(np.sum(f))
-            e = f - reference[rows]
+    # One pass: per block the errors e = |B| − F before and after, their sums, squares and extremes,
+    # and the magnitudes' sums about the mean reference F̄ (a shift near their mean, so the variance
+    # from the two sums does not cancel).
+    shift = float(np.mean(reference[:: max(n // 65_536, 1)]))
+    sq, count, top, err_sum = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
+    dev, dev_sq = np.zeros(2), np.zeros(2)  # Σ(|B| − F̄), Σ(|B| − F̄)² before, after
+    for i in range(0, n, METRICS_CHUNK):
+        rows = slice(i, min(i + METRICS_CHUNK, n))
+        ref = reference[rows]
+        block = raw[rows]
+        f_raw = np.sqrt(np.einsum("ij,ij->i", block, block))
+        if error_after is None:
+            c = corrected(rows) if callable(corrected) else corrected[rows]
+            e_after = np.sqrt(np.einsum("ij,ij->i", c, c)) - ref
+        else:
+            e_after = error_after[rows]
+        for k, e in enumerate((f_raw - ref, e_after)):
             top[k] = max(top[k], float(np.max(np.abs(e))))
-            if k == 1:
-                err_sum += float(np.sum(e))
+            err_sum[k] += float(np.sum(e))
+            f = e + ref - shift if k else f_raw - shift
+            dev[k] += float(np.sum(f))
+            dev_sq[k] += float(f @ f)
             e = e[np.isfinite(e)]
-            sq[k] += float(np.dot(e, e))
+            sq[k] += float(e @ e)
             count[k] += e.size
-    means = sums / n
-    dev = np.zeros(2)
-    for rows in blocks:
-        for k, f in enumerate(magnitudes(rows)):
-            f -= means[k]
-            dev[k] += float(np.dot(f, f))
+    means = shift + dev / n
+    var = np.maximum(dev_sq / n - (dev / n) ** 2, 0.0)
     err = np.where(count > 0, np.sqrt(sq / np.maximum(count, 1)), np.nan)
-    rel_std = np.sqrt(dev / n) / means
+    rel_std = np.sqrt(var) / means
     return {
         "n_samples": n,
         "rmse_before": float(err[0]),
         "rmse_after": float(err[1]),
         "max_abs_error_before": float(top[0]),
         "max_abs_error_after": float(top[1]),
-        "mean_error_after": err_sum / n,
+        "mean_error_after": float(err_sum[1]) / n,
         "relative_error_after": float(err[1]) / float(np.mean(reference)),
         "relative_std_before": float(rel_std[0]),
         "relative_std_after": float(rel_std[1]),
@@ -274,11 +288,11 @@ def spike_rows(
     """
     if after.size < 50 and limit:
         return np.array([], dtype=np.intp)
-    centre = np.median(after)
+    centre = median_of(after)  # np.median's number, without its NaN scan (the residual is finite)
     if scale is None:  # one (n,) temporary, its median taken in place
         dev = np.subtract(after, centre)
         np.abs(dev, out=dev)
-        sigma = 1.4826 * np.median(dev, overwrite_input=True)
+        sigma = 1.4826 * median_in_place(dev)
         del dev
     else:
         sigma = float(scale)
@@ -423,6 +437,9 @@ class FitOutcome:
         Metrics beyond :func:`total_field_metrics` (component RMS, the separate fit's RMS, ...).
     fields : dict
         Further fields of the calibration (``state``, ``temperature`` terms).
+    error_after : ndarray, shape (n,), optional
+        ``|B_cal| − F`` per sample where the fit computed it (a long record's spike test), so that
+        the metrics do not form the correction again.
     """
 
     method: str
@@ -445,6 +462,7 @@ class FitOutcome:
     converged: bool | None = None
     metrics: dict = field(default_factory=dict)
     fields: dict = field(default_factory=dict)
+    error_after: NDArray[np.float64] | None = None
 
 
 def finish(
@@ -491,7 +509,7 @@ def finish(
         units=o.units,
         method=o.method,
         reference=o.reference,
-        metrics={**total_field_metrics(o.raw, corrected, o.reference_total), **o.metrics},
+        metrics={**total_field_metrics(o.raw, corrected, o.reference_total, error_after=o.error_after), **o.metrics},
         uncertainty=o.uncertainty,
         identifiability=o.identifiability,
         warnings=tuple(warn_list),

@@ -30,7 +30,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PLANAR_RATIO", "Plane", "plane_of", "circle_offset", "mirror_roots", "choose_root", "null_spread"]
+__all__ = [
+    "PLANAR_RATIO",
+    "Plane",
+    "plane_of",
+    "plane_of_moments",
+    "circle_offset",
+    "mirror_roots",
+    "choose_root",
+    "null_spread",
+]
 
 #: Readings whose spread across their best plane is below this fraction of their in-plane
 #: radius are treated as (nearly) a single-axis rotation: both offset roots are examined.
@@ -112,6 +121,15 @@ def plane_of_rows(rows: Callable[[slice], NDArray[np.float64]], n: int) -> Plane
         d = rows(b) - centre
         scatter += d.T @ d
     return _plane(centre, scatter / n)
+
+
+def plane_of_moments(centre: NDArray[np.float64], cov: NDArray[np.float64]) -> Plane:
+    """:func:`plane_of` of points given by their mean (3,) and scatter about it over ``n`` (3, 3).
+
+    The moments of :func:`~._validation.checked_readings` (the readings' plane without another
+    pass), or those of an affine image of them (``R·(b − h)``: mean ``R·(b̄ − h)``, scatter ``R·S·Rᵀ``).
+    """
+    return _plane(np.asarray(centre, dtype=float), np.asarray(cov, dtype=float))
 
 
 def _plane(centre: NDArray[np.float64], cov: NDArray[np.float64]) -> Plane:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,7 @@ from .._identifiability import InformationAnalysis, analyse_gram, describe_param
 from .._model import UPPER
 from .._uncertainty import coverage_gap_profile
 from ._anchor import ANCHOR_SCALE, ANCHOR_SHEAR_DEG, _design_floor, _gram
-from ._hac import residual_score_blocks
+from ._hac import ScoreAccumulator, residual_score_blocks
 from ._objective import in_data_units
 from ._pipeline import (
     METRICS_CHUNK,
@@ -81,6 +82,7 @@ class ScalarFinish:
         else:
             after_vec = problem.effective_data(theta) @ matrix.T
         field_total = float(np.mean(ref_used))
+        error_after = None
         if getattr(self, "loss", "linear") == "linear":
             after = _magnitude(after_vec, arr.shape[0])
             after -= ref_used
@@ -89,7 +91,11 @@ class ScalarFinish:
                 field_total,
                 "use a robust loss (loss='huber', --loss huber with method lm) or remove them",
             )
-            del after  # not held through the covariance (8 bytes per sample)
+            if arr.shape[0] > METRICS_CHUNK and terms is None:
+                # A long record's covariance makes no pass of its own (lm's last pass gave its
+                # scores): the errors are kept for the metrics instead of forming the correction again.
+                error_after = after
+            del after  # else not held through the covariance (8 bytes per sample)
             if spikes:
                 warn_list.append(spikes)
         names, info, gram, unit, sandwich = self._information(problem, outcome, free)
@@ -196,6 +202,7 @@ class ScalarFinish:
             provenance={"settings": self._settings(), **(provenance or {})},
             budget_only=self.budget_only,
             fields=term_fields,
+            error_after=error_after,
         )
         return finish(supplied, then=lambda cal: _with_coverage(cal, arr, info))
 
@@ -261,16 +268,27 @@ class ScalarFinish:
             units=units,
             field=field_total,
         )
-        shifted = copy.copy(problem)  # r is affine in the reference: ∂r/∂F = r(F + 1) − r(F), any cost
-        shifted.reference = _Shifted(problem.reference)  # F + 1 of the rows asked for, not an (n,) copy
-        blocks = residual_score_blocks(
-            lambda rows: problem.residual_jacobian(theta, rows),
-            problem.n,
-            free,
-            weights,
-            variation=variation,
-            reference_derivative=lambda rows, r: shifted.residual(theta, rows) - r,
-        )
+        found = outcome.scores
+        if (
+            found is not None
+            and found.at is not None
+            and np.array_equal(found.at, theta)
+            and found.weights is weights
+            and (found.variation.model == variation.model if variation.active else True)
+        ):
+            # The search's last pass over a long record was at theta with these weights: its score
+            # sums (and the variation's loadings) are this pass's, already made.
+            blocks = found.blocks
+            variation = found.variation if variation.active else variation
+        else:
+            blocks = residual_score_blocks(
+                lambda rows: problem.residual_jacobian(theta, rows),
+                problem.n,
+                free,
+                weights,
+                variation=variation,
+                reference_derivative=_reference_derivative(problem, theta),
+            )
         return widened_covariance(
             info.covariance,
             info.sigma**2,
@@ -285,6 +303,31 @@ class ScalarFinish:
             meat=None if sandwich is None else sandwich[1],
         )
 
+    def _score_collector(self, problem, free) -> Callable[[NDArray[np.float64]], ScoreAccumulator]:
+        """``collect(θ)`` for lm's passes over a long record: the score sums :meth:`_covariance` needs at θ.
+
+        The same accumulator, weights and variation as :meth:`_covariance`'s own pass (the
+        variation with the problem's mean reference as the field; :meth:`_covariance` uses the
+        sums only where its own variation is the same).
+        """
+        variation_args = (getattr(self, "variation_std_", None), getattr(self, "times_", None), problem.n)
+        units = getattr(self, "units_", "nT")
+        field_total = float(np.mean(problem.reference[:: max(problem.n // 4096, 1)])) * problem.scale
+        k = int(np.sum(free))
+
+        def collect(theta: NDArray[np.float64]) -> ScoreAccumulator:
+            variation = reference_variation(*variation_args, k, units=units, field=field_total)
+            return ScoreAccumulator(
+                problem.n,
+                free,
+                problem.weights,
+                variation=variation,
+                reference_derivative=_reference_derivative(problem, theta),
+                at=theta,
+            )
+
+        return collect
+
     def _anchored_names(self, outcome, names, info) -> list[str]:
         """The matrix parameters the anchor holds (those loading the weak directions), or none."""
         if getattr(self, "anchor_", None) is None or outcome.penalty is None:
@@ -297,6 +340,13 @@ class ScalarFinish:
         if not anchored and info.weak_directions:
             anchored = [nm for nm in names if nm.startswith("R_")]
         return anchored
+
+
+def _reference_derivative(problem, theta) -> Callable[[slice, NDArray[np.float64]], NDArray[np.float64]]:
+    """``∂r/∂F`` on a slice of rows given their residual ``r``: ``r(F + 1) − r(F)`` (r is affine in F, any cost)."""
+    shifted = copy.copy(problem)
+    shifted.reference = _Shifted(problem.reference)  # F + 1 of the rows asked for, not an (n,) copy
+    return lambda rows, r: shifted.residual(theta, rows) - r
 
 
 class _Shifted:
@@ -314,9 +364,13 @@ def _magnitude(corrected, n: int) -> NDArray[np.float64]:
     if not callable(corrected):
         return np.linalg.norm(corrected, axis=1)
     out = np.empty(n)
-    for start in range(0, n, METRICS_CHUNK):
+    if n <= METRICS_CHUNK:
+        out[:] = np.linalg.norm(corrected(slice(0, n)), axis=1)
+        return out
+    for start in range(0, n, METRICS_CHUNK):  # a long record: √(v·v) per row (linalg.norm is 5x slower)
         rows = slice(start, min(start + METRICS_CHUNK, n))
-        out[rows] = np.linalg.norm(corrected(rows), axis=1)
+        v = corrected(rows)
+        np.sqrt(np.einsum("ij,ij->i", v, v), out=out[rows])
     return out
 
 

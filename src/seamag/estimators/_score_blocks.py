@@ -54,6 +54,24 @@ class ScoreBlocks:
             self.sums[block[starts]] += np.add.reduceat(g, starts, axis=0)
         self._row = stop
 
+    def add_transposed(self, scores_t: ArrayLike) -> None:
+        """:meth:`add` of the next rows' scores given as columns, shape (p, m) (a C-ordered Jacobian's layout).
+
+        Each block's run is summed along contiguous rows (numpy's pairwise sum: the same sums to
+        rounding, at a third of the cost of the strided (m, p) reduction).
+        """
+        g = np.asarray(scores_t, dtype=float)
+        start = self._row
+        stop = start + g.shape[1]
+        if stop > self.n:
+            raise ValueError(f"score blocks: {stop} rows added to blocks sized for {self.n}")
+        if g.shape[1]:
+            first = start // self.size
+            cuts = np.arange((first + 1) * self.size, stop, self.size) - start  # block edges inside the run
+            starts = np.concatenate([[0], cuts]).astype(np.intp)
+            self.sums[first : first + starts.size] += np.add.reduceat(g, starts, axis=1).T
+        self._row = stop
+
     @property
     def complete(self) -> bool:
         """Whether every one of the ``n`` rows has been added."""

@@ -7,6 +7,7 @@ One place for the input rules (each a one-line :class:`~seamag.errors.InputDataE
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,8 +35,54 @@ RATIO_LIMITS = (0.1, 10.0)
 RATIO_USUAL = (0.5, 2.0)
 
 
+@dataclass(frozen=True)
+class CheckedReadings:
+    """Readings that passed :func:`validate_readings`, with what the checks measured of them (data units).
+
+    The fit reuses these instead of passing over the record again: the readings' plane
+    (:func:`~._roots.plane_of_moments`) and, once asked for, their median magnitude.
+
+    Attributes
+    ----------
+    values : ndarray, shape (n, 3)
+        The readings, as a float array (the caller's own array when it was one).
+    mean : ndarray, shape (3,)
+        Their mean.
+    cov : ndarray, shape (3, 3)
+        Their scatter about the mean over ``n`` (the population covariance).
+    """
+
+    values: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    _median: list = field(default_factory=list, repr=False, compare=False)
+    _ratio: list = field(default_factory=list, repr=False, compare=False)
+
+    @property
+    def magnitude_median(self) -> float:
+        """Median of ``|B|`` over the readings (data units), computed once on first use."""
+        if not self._median:
+            self._median.append(_median_magnitude(self.values))
+        return self._median[0]
+
+    def ratio_to(self, reference: NDArray[np.float64]) -> float:
+        """Median ``|B|`` over the median of ``reference``; the last reference's ratio is kept (medians once)."""
+        if not (self._ratio and self._ratio[0] is reference):
+            self._ratio[:] = [reference, self.magnitude_median / median_of(reference)]
+        return self._ratio[1]
+
+
 def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.float64]:
     """Check ``b`` is a finite (n, 3) array with enough, non-degenerate samples."""
+    return checked_readings(b, name=name).values
+
+
+def checked_readings(b: ArrayLike, *, name: str = "readings") -> CheckedReadings:
+    """:func:`validate_readings`, keeping what the checks measured (:class:`CheckedReadings`).
+
+    The checks read the record a few times at memory speed and hold no copy of it: finiteness, the
+    per-column extremes (the scale and the spread), and the mean and scatter in one pass over blocks.
+    """
     try:
         arr = np.asarray(b, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -49,7 +96,12 @@ def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.flo
             f"{name}: {int(bad.sum())} rows hold NaN or inf (first rows {', '.join(map(str, rows))}); "
             "remove them before calibrating"
         )
-    scale = float(np.max(np.abs(arr), initial=0.0))
+    n = arr.shape[0]
+    # Per column (a strided 1-D reduction each): an axis-0 reduction of an (n, 3) array, or |arr|
+    # whole, costs 10x as much on a long record.
+    lo = np.array([arr[:, k].min() for k in range(3)]) if n else np.zeros(3)
+    hi = np.array([arr[:, k].max() for k in range(3)]) if n else np.zeros(3)
+    scale = float(max(np.max(-lo), np.max(hi), 0.0))
     if scale > MAX_READING:
         big = np.flatnonzero(np.any(np.abs(arr) > MAX_READING, axis=1))
         raise InputDataError(
@@ -57,46 +109,107 @@ def validate_readings(b: ArrayLike, *, name: str = "readings") -> NDArray[np.flo
             f"{np.max(np.abs(arr[big[0]])):.3g}), larger than any field in any unit — their squares overflow; "
             "check the column's scale and units"
         )
-    if arr.shape[0] < MIN_SAMPLES:
+    if n < MIN_SAMPLES:
         raise InputDataError(
-            f"{name}: {arr.shape[0]} samples are too few to estimate 9 parameters; "
+            f"{name}: {n} samples are too few to estimate 9 parameters; "
             f"record at least {FEW_SAMPLES} (a full turn or more)"
         )
-    spread = np.ptp(arr, axis=0)
+    spread = hi - lo
     if np.all(spread <= 1e-9 * max(scale, 1e-300)):
         raise InputDataError(f"{name}: the readings are constant: the vehicle did not turn; nothing to calibrate")
-    spread = _principal_spread(arr)
+    mean, cov = _moments(arr)
+    spread = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0.0, None))
     if spread[1] <= 1e-6 * spread[2]:
         raise InputDataError(
             f"{name}: all readings lie on one line in field space (only one direction varies), which a sensor "
             "turning in a constant field cannot give; check the x, y, z columns (one axis dead or two copies)"
         )
-    return arr
+    return CheckedReadings(arr, mean, cov)
 
 
-def _principal_spread(arr: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Standard deviations of the readings along their principal axes, ascending (data units).
+#: Rows per block of the long record's checks (:func:`_moments`, :func:`_median_magnitude`).
+BLOCK = 1 << 16
 
-    Accumulated in blocks, so no copy of the (n, 3) readings is made.
+#: Records up to this many rows have their mean and scatter computed on the whole array, as
+#: :func:`~._roots.plane_of` does (the same numbers); longer ones in one pass over blocks.
+WHOLE_ROWS = 262_144
+
+
+def _moments(arr: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean (3,) and scatter about it over ``n`` (3, 3) of the readings (data units).
+
+    Up to :data:`WHOLE_ROWS` rows as :func:`~._roots.plane_of` computes them (its numbers exactly);
+    a longer record in one pass over blocks, about the first block's mean (a shift within the
+    readings' own spread, so the sums do not cancel), without a copy of the record.
     """
-    mean = arr.mean(axis=0)
+    n = arr.shape[0]
+    if n <= WHOLE_ROWS:
+        mean = arr.mean(axis=0)
+        d = arr - mean
+        return mean, d.T @ d / n
+    shift = arr[:BLOCK].mean(axis=0)
+    ones = np.ones(BLOCK)
+    total = np.zeros(3)
     scatter = np.zeros((3, 3))
-    step = 1 << 16
-    for i in range(0, arr.shape[0], step):
-        d = arr[i : i + step] - mean
+    for i in range(0, n, BLOCK):
+        d = arr[i : i + BLOCK] - shift
+        total += ones[: d.shape[0]] @ d
         scatter += d.T @ d
-    return np.sqrt(np.clip(np.linalg.eigvalsh(scatter / arr.shape[0]), 0.0, None))
+    offset = total / n
+    return shift + offset, scatter / n - np.outer(offset, offset)
 
 
-def _magnitude_ratio(b: NDArray[np.float64], ref: NDArray[np.float64]) -> float:
+def _median_magnitude(arr: NDArray[np.float64]) -> float:
+    """Median of ``|B|`` per row: one (n,) vector, filled block by block and partitioned in place."""
+    n = arr.shape[0]
+    mags = np.empty(n)
+    for i in range(0, n, BLOCK):
+        block = arr[i : i + BLOCK]
+        np.einsum("ij,ij->i", block, block, out=mags[i : i + BLOCK])
+    np.sqrt(mags, out=mags)
+    return median_in_place(mags)
+
+
+def median_in_place(x: NDArray[np.float64]) -> float:
+    """``np.median(x)`` of a 1-D float array, reordering ``x`` (its own vector) instead of copying it.
+
+    The same number as ``np.median`` (the middle value, or the mean of the two middle values); a
+    stride-0 view (one value for every sample) is that value.
+    """
+    if x.ndim == 1 and x.size and x.strides == (0,):
+        return float(x[0])
+    m = x.size
+    if m == 0:
+        return float("nan")
+    k = m // 2
+    x.partition(k)  # one order statistic: partitioning on two at once costs 5x as much
+    if m % 2:
+        return float(x[k])
+    return float(np.mean(np.array([x[:k].max(), x[k]])))  # the lower middle is the lower half's largest
+
+
+def median_of(x: ArrayLike) -> float:
+    """``np.median`` of a 1-D array without reordering it (one copy; none for a stride-0 view)."""
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 1 and arr.size and arr.strides == (0,):
+        return float(arr[0])
+    return median_in_place(np.array(arr, dtype=float, copy=True).reshape(-1))
+
+
+def _magnitude_ratio(b: NDArray[np.float64] | CheckedReadings, ref: NDArray[np.float64]) -> float:
     """Median |B| over median reference: 1 when data and reference share a unit and the sensor is sane."""
-    return float(np.median(np.linalg.norm(b, axis=1)) / np.median(ref))
+    if isinstance(b, CheckedReadings):
+        return b.ratio_to(ref)
+    return _median_magnitude(np.asarray(b, dtype=float)) / median_of(ref)
 
 
 def validate_reference(
-    reference: float | ArrayLike | None, n: int, b: NDArray[np.float64]
+    reference: float | ArrayLike | None, n: int, b: NDArray[np.float64] | CheckedReadings
 ) -> NDArray[np.float64] | None:
-    """Reference magnitudes, shape (n,), or None (to be estimated)."""
+    """Reference magnitudes, shape (n,), or None (to be estimated).
+
+    ``b``: the readings, or their :class:`CheckedReadings` (whose median magnitude is then computed once).
+    """
     if reference is None:
         return None
     try:
@@ -107,7 +220,8 @@ def validate_reference(
         ref = np.broadcast_to(float(ref), (n,))
     if ref.shape != (n,):
         raise InputDataError(f"reference: {ref.shape[0]} values for {n} samples; give one value or one per sample")
-    if not np.all(np.isfinite(ref)) or np.any(ref <= 0):
+    head = ref[:1] if ref.strides == (0,) else ref  # a stride-0 view: its one value
+    if not np.all(np.isfinite(head)) or np.any(head <= 0):
         raise InputDataError("reference: field magnitudes must be finite and positive")
     # Unit slips (µT data with an nT reference, gauss with nT...) show as a ratio of powers of ten.
     ratio = _magnitude_ratio(b, ref)

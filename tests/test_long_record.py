@@ -1,0 +1,116 @@
+"""A long record (more than one chunk) is fitted on a coverage-balanced subset, then polished on all samples.
+
+The polish stops once the next Gauss–Newton step would move the parameters by less than 0.01σ; these
+tests hold its answer against the full record's own minimum (lm iterated on every sample to its
+tightest stop), in units of the calibration's own σ, on an even tumble and on a record that cruised
+in a few directions most of the time (issue 22).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import seamag
+from support.internals import ScalarProblem, lm_module
+
+F = 36_000.0
+N = 300_000  # just over one chunk (262 144): the long-record path
+TRUE_W = np.array([[1.05, 0.02, -0.01], [0.0, 0.97, 0.015], [0.0, 0.0, 1.02]])
+TRUE_H = np.array([420.0, -260.0, 610.0])
+
+
+def _record(seed: int, cruise: float = 0.0) -> np.ndarray:
+    """Raw readings of a tumble, or (``cruise`` > 0) that share of them within ±15° of one level heading."""
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(N, 3))
+    k = int(cruise * N)
+    if k:  # level cruising: the field at headings of ±15°, dip 60°
+        heading = np.radians(rng.uniform(-15.0, 15.0, k))
+        dip = np.radians(60.0 + rng.normal(0.0, 2.0, k))
+        u[:k] = np.column_stack([np.cos(dip) * np.cos(heading), -np.cos(dip) * np.sin(heading), np.sin(dip)])
+        u = u[rng.permutation(N)]  # the cruise spread through the record, as legs between turns
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    raw = (u * F) @ np.linalg.inv(TRUE_W).T + TRUE_H
+    return raw + rng.normal(scale=3.0, size=raw.shape)
+
+
+def _full_minimum(b: np.ndarray, cal) -> np.ndarray:
+    """θ (normalised) of lm run on every sample to its own tightest stop, from the polished answer."""
+    problem = ScalarProblem(b, np.full(b.shape[0], F), cost_kind="geometric")
+    r, h = np.asarray(cal.matrix), np.asarray(cal.offset)
+    res = lm_module.levenberg_marquardt(problem, problem.from_data_units(r, h), ftol=1e-15, xtol=1e-14, gtol=1e-15)
+    assert res.status > 0
+    return res.x, problem
+
+
+def _sigmas_off(cal, b) -> float:
+    """Largest |polished − full minimum| over the calibration's own σ, across the 9 parameters."""
+    theta_full, problem = _full_minimum(b, cal)
+    mine = problem.from_data_units(np.asarray(cal.matrix), np.asarray(cal.offset))
+    r_full, h_full = problem.to_data_units(theta_full)
+    _, h_mine = problem.to_data_units(mine)
+    upper = np.triu_indices(3)
+    std = np.concatenate([np.asarray(cal.uncertainty["matrix_std"])[upper], cal.uncertainty["offset_std"]])
+    delta = np.concatenate([(np.asarray(cal.matrix) - r_full)[upper], h_mine - h_full])
+    return float(np.max(np.abs(delta) / std))
+
+
+@pytest.mark.parametrize("cruise", [0.0, 0.95], ids=["tumble", "uneven coverage"])
+def test_polished_long_record_is_the_full_minimum(cruise):
+    b = _record(3, cruise)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = seamag.calibrate(b, reference=F)
+    assert cal.fit["status"] > 0
+    assert cal.fit["subset_samples"] <= 16_384
+    # at most two passes over the whole record after the subset: its start, and one polished step or two
+    phases = cal.fit["history"]["phase"]
+    assert 1 <= phases.count("full") <= 2
+    assert _sigmas_off(cal, b) < 0.01
+    # and the correction is the truth's to its σ
+    std_h = np.asarray(cal.uncertainty["offset_std"])
+    assert np.all(np.abs(np.asarray(cal.offset) - TRUE_H) < 5 * std_h)
+
+
+def test_uneven_coverage_subset_holds_every_visited_direction():
+    from support.internals import balanced_rows, cell_of
+
+    rng = np.random.default_rng(0)
+    v = np.tile([[1.0, 0.0, 0.2]], (10_000, 1)) + rng.normal(scale=0.01, size=(10_000, 3))
+    w = rng.normal(size=(300, 3))  # a short tumble among a long cruise
+    both = np.vstack([v, w])
+    rows = balanced_rows(both, 1_000)
+    assert rows.size <= 1_000 and np.all(np.diff(rows) > 0)
+    visited = set(cell_of(both).tolist())
+    assert set(cell_of(both[rows]).tolist()) == visited  # every visited cell has its share
+    # the cruise's own cell is cut to the equal share; the tumble keeps (nearly) all its samples
+    assert np.count_nonzero(rows >= 10_000) >= 0.9 * 300 - 1
+
+
+def test_score_sums_by_columns_are_the_row_sums():
+    from support.internals import ScoreBlocks
+
+    rng = np.random.default_rng(1)
+    n = 70_001
+    g = rng.normal(size=(n, 9))
+    by_rows, by_columns = ScoreBlocks(n, 9, max_blocks=64), ScoreBlocks(n, 9, max_blocks=64)
+    for i in range(0, n, 8_192):
+        by_rows.add(g[i : i + 8_192])
+        by_columns.add_transposed(np.ascontiguousarray(g[i : i + 8_192].T))
+    assert by_columns.complete
+    np.testing.assert_allclose(by_columns.sums, by_rows.sums, rtol=1e-12, atol=1e-12)
+
+
+def test_median_without_a_copy_is_numpy_s():
+    from support.internals import median_of
+
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 10, 11, 1_000, 1_001):
+        x = np.round(rng.normal(size=n), 1)  # ties too
+        before = x.copy()
+        assert median_of(x) == np.median(x)
+        np.testing.assert_array_equal(x, before)  # the caller's array is left as it was
+    assert median_of(np.broadcast_to(7.5, (1_000,))) == 7.5
