@@ -10,6 +10,7 @@ module alone. The timing against ``python -c pass`` is a benchmark, not a test
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -177,3 +178,21 @@ def test_declared_names_are_the_libraries():
 
     assert SCENARIOS is declared.SCENARIOS and TARGETS is declared.TARGETS
     assert DEFAULT_BAND_HZ is declared.DEFAULT_BAND_HZ and LOG_FORMATS is declared.LOG_FORMATS
+
+
+def test_the_command_line_pins_blas_to_one_thread_unless_told(tmp_path):
+    """``python -m seamag`` sets OPENBLAS_NUM_THREADS=1 before numpy loads, and keeps a number the user set."""
+    script = (
+        "import os, runpy, sys; sys.argv = ['seamag', '--version']; "
+        "import atexit; atexit.register(lambda: print('blas:', os.environ.get('OPENBLAS_NUM_THREADS'), "
+        "os.environ.get('OMP_NUM_THREADS'), file=sys.stderr)); "
+        "runpy.run_module('seamag', run_name='__main__', alter_sys=True)"
+    )
+    blas = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in blas}
+    plain = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60)
+    told = subprocess.run([sys.executable, "-c", script], env={**env, "OMP_NUM_THREADS": "3"}, capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert plain.returncode == 0 and told.returncode == 0, plain.stderr[-500:] + told.stderr[-500:]
+    assert "blas: 1 None" in plain.stderr
+    assert "blas: None 3" in told.stderr

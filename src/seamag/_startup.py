@@ -28,7 +28,14 @@ from collections.abc import Callable, Iterator
 
 from .errors import Interrupted
 
-__all__ = ["FAULT_PAUSE_ENV", "fault_point", "guard_startup", "signals_as_interrupts"]
+__all__ = [
+    "BLAS_THREAD_VARIABLES",
+    "FAULT_PAUSE_ENV",
+    "fault_point",
+    "guard_startup",
+    "one_blas_thread",
+    "signals_as_interrupts",
+]
 
 #: Environment variable of the fault-injection points (:func:`fault_point`); tests only.
 FAULT_PAUSE_ENV = "SEAMAG_TEST_PAUSE"
@@ -68,6 +75,28 @@ def guard_startup() -> None:
         except (OSError, ValueError):
             pass
     fault_point("startup")
+
+
+#: The variables that set the BLAS/LAPACK thread pools numpy and scipy use (OpenBLAS in the PyPI wheels,
+#: MKL in some distributions; both honour OMP_NUM_THREADS when their own is unset).
+BLAS_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> bool:
+    """One BLAS thread for the command line unless the user chose a number (before numpy is imported).
+
+    seamag's linear algebra is on 9–21-parameter matrices and (n, 9) blocks, where a BLAS thread
+    pool costs more than it gives, and much more on a busy machine: measured on the shared 2-core
+    machine (issue 22), a 64×64 ``eigh`` took 3.5 ms with OpenBLAS's two threads against 0.5 ms with
+    one, a 600-sample calibration 0.18 s against 0.036 s and a 360 000-sample one 1.4–2.5 s against
+    0.7–0.8 s. ``batch --workers`` is the way to use several cores. A value the user set in any of
+    :data:`BLAS_THREAD_VARIABLES` is left as it is. Returns whether it set the default.
+    """
+    if any(os.environ.get(name) for name in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
+    return True
 
 
 def fault_point(name: str, stop: Callable[[], bool] | None = None) -> None:
