@@ -358,10 +358,66 @@ def test_write_report_atomic_png_and_overwrite(tmp_path, spin, spin_cals):
     pngs = sorted(p.name for p in (tmp_path / "png").iterdir())
     assert pngs == sorted(f"{k}.png" for k in FIGURES if k != "methods")  # one method: no methods chart
     assert all((tmp_path / "png" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in pngs)
+    # each PNG decodes, at the page figure's size, and is not blank: the same scene drawn through matplotlib
+    from matplotlib.image import imread
+
+    rep = render_report(**kw)
+    for name in pngs:
+        pixels = imread(tmp_path / "png" / name)
+        fig = rep.figures[name[: -len(".png")]]
+        assert pixels.shape[:2] == (fig.height_px, fig.width_px), name
+        assert pixels[..., :3].std() > 0.05 and (pixels[..., :3] < 0.5).mean() > 0.002, name  # drawn: lines, text
     with pytest.raises(OutputExistsError):
         write_report(out, **kw)
     write_report(out, overwrite=True, png_dir=tmp_path / "png", **kw)
     assert not list(tmp_path.glob(".*.part"))
+
+
+def test_figures_are_inline_svg_deterministic_and_well_formed(spin, spin_cals):
+    """Each figure is one inline <svg> (XML, ids unique on the page, text as <text>); the same input, the same bytes."""
+    import xml.etree.ElementTree as ET
+
+    kw = dict(calibrations=spin_cals, **_record(spin), created="2026-01-01T00:00:00+00:00")
+    first, second = render_report(**kw), render_report(**kw)
+    assert first.html == second.html
+    ids = re.findall(r'\bid="([^"]+)"', first.html)
+    assert len(ids) == len(set(ids)), sorted(i for i in ids if ids.count(i) > 1)[:5]
+    ns = "{http://www.w3.org/2000/svg}"
+    for key, fig in first.figures.items():
+        assert fig.png == b"" and fig.svg.startswith("<svg viewBox=") and fig.svg.endswith("</svg>")
+        root = ET.fromstring(fig.svg.replace("<svg", '<svg xmlns="http://www.w3.org/2000/svg"', 1))
+        assert root.get("viewBox") == f"0 0 {fig.width_px} {fig.height_px}"
+        texts = [t.text for t in root.iter(f"{ns}text")]
+        assert texts and all(t.strip() for t in texts), key
+        sizes = [float(t.get("font-size")) for t in root.iter(f"{ns}text")]
+        assert min(sizes) == pytest.approx(fig.notes["min_font_px"]), key  # the phone rule's number is what is drawn
+        clips = [c.get("id") for c in root.iter(f"{ns}clipPath")]
+        assert clips and all(c.startswith(f"{key}-c") for c in clips), key
+        assert 'id="img-' + key + '"' in first.html
+    # a figure's own texts: the methods' legend and titles as the browser's text, not pixels
+    total = first.figures["total-field"].svg
+    assert "after lm: RMSE" in html.unescape(total) and "reference F = " in total
+
+
+def test_calibrate_report_imports_no_matplotlib(tmp_path):
+    """``seamag calibrate --report`` draws its figures without importing matplotlib (issue 22: 0.35–0.5 s)."""
+    import subprocess
+    import sys
+
+    csv = tmp_path / "spin.csv"
+    assert main(["simulate", "paper-spin", "--duration", "120", "-o", str(csv)]) == 0
+    page = tmp_path / "r.html"
+    code = (
+        "import sys\n"
+        "from seamag.cli import main\n"
+        f"rc = main(['-q', 'calibrate', {str(csv)!r}, '--reference', '37023.3', '--report', {str(page)!r}])\n"
+        "print(rc, sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-800:]
+    assert done.stdout.strip().splitlines()[-1] == "0 []", done.stdout[-400:]
+    text = page.read_text(encoding="utf-8")
+    assert text.count('<svg viewBox=') == 0 and text.count('class="fig"') >= 6  # the figures, inline
 
 
 def test_parse_meta():

@@ -3,8 +3,9 @@
 Three reports — a short paper spin with the demo's methods and checks, a tumble, and the real
 gauss recording (tests/data/sunsided_hmc5883l_full_sphere) — are each
 
-* loaded at 1400 px and at 390 px (a phone): every image decodes, nothing is logged to the
-  console, and the page never scrolls sideways (``scrollWidth`` ≤ ``clientWidth``);
+* loaded at 1400 px and at 390 px (a phone): every figure (inline SVG) is drawn, nothing is logged
+  to the console, and the page never scrolls sideways (``scrollWidth`` ≤ ``clientWidth``); every
+  figure's smallest text, measured on its drawn ``<text>``, is at least 9 CSS px on the phone;
 * checked for numbers: every number on the page (outside literal code: settings, times,
   versions, and the copy-paste block) has at least two significant digits;
 * checked against the JSON: the verdict card's decision, selected method, fit state and the
@@ -199,7 +200,7 @@ def _decode(uri: str) -> str:
 #: fixed-decimal tables (their columns are checked apart: one number of decimals per column).
 VISIBLE_TEXT = """() => {
   const c = document.body.cloneNode(true);
-  c.querySelectorAll('code, pre, style, table.fixed').forEach(e => e.remove());
+  c.querySelectorAll('code, pre, style, table.fixed, svg').forEach(e => e.remove());
   document.body.appendChild(c); c.style.position = 'absolute'; c.style.left = '-99999px';
   const t = c.innerText; c.remove(); return t;
 }"""
@@ -211,9 +212,23 @@ FIXED_COLUMNS = """() => Object.fromEntries(Array.from(document.querySelectorAll
   return [t.id, cols];
 }))"""
 
-#: Each figure's drawn width in CSS px, by image id.
-DRAWN_WIDTHS = """() => Object.fromEntries(Array.from(document.images)
+#: Each figure's drawn width in CSS px, by image id (PNG images and inline SVG figures).
+DRAWN_WIDTHS = """() => Object.fromEntries(Array.from(document.querySelectorAll('img, svg.fig'))
   .map(i => [i.id, i.getBoundingClientRect().width]))"""
+
+#: The figures drawn: inline SVG with a size and at least one text, by id.
+DRAWN_FIGURES = """() => Array.from(document.querySelectorAll('svg.fig'))
+  .filter(s => s.getBoundingClientRect().width > 0 && s.querySelectorAll('text').length > 0).map(s => s.id)"""
+
+#: The smallest text of each SVG figure as drawn, CSS px: font size times the figure's scale.
+SMALLEST_TEXT = """() => Object.fromEntries(Array.from(document.querySelectorAll('svg.fig')).map(s => {
+  const scale = s.getBoundingClientRect().width / s.viewBox.baseVal.width;
+  const sizes = Array.from(s.querySelectorAll('text')).filter(t => t.textContent.trim())
+    .map(t => parseFloat(t.getAttribute('font-size')) * scale);
+  const glyph = Math.min(...Array.from(s.querySelectorAll('text')).filter(t => /[0-9]/.test(t.textContent))
+    .map(t => t.getBoundingClientRect().height));
+  return [s.id, {size: Math.min(...sizes), box: glyph}];
+}))"""
 
 #: Every table row the printed page shows: its id-carrying table and its cells' text.
 PRINTED_ROWS = """() => Array.from(document.querySelectorAll('tr'))
@@ -250,8 +265,9 @@ def test_report_in_headless_chromium(name, reports, browser):
     console = []
     page.on("console", lambda m: console.append(m.text))
     page.goto(path.as_uri())
-    decoded = page.evaluate("Array.from(document.images).filter(i => i.complete && i.naturalWidth > 0).length")
-    assert decoded == len(rep.figures) and not console, (decoded, console[:3])
+    drawn = page.evaluate(DRAWN_FIGURES)
+    assert sorted(drawn) == sorted(f"img-{k}" for k in rep.figures) and not console, (drawn, console[:3])
+    assert page.evaluate("document.images.length") == 0  # every figure is inline SVG: nothing to decode
     width = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
     assert width[0] <= width[1], f"scrolls sideways at 1400 px: {width}"
     page.screenshot(path=str(ARTIFACTS / f"report-{name}-1400.jpg"), full_page=True, type="jpeg", quality=55)
@@ -295,16 +311,21 @@ def test_report_in_headless_chromium(name, reports, browser):
                 assert float(shown) == pytest.approx(value, rel=0.05, abs=0.05)
     assert "uT" not in text
 
-    # A phone: no sideways scroll; every figure's smallest text at least 9 CSS px (measured: drawn width
-    # over the PNG's width times the smallest text in image pixels).
+    # A phone: no sideways scroll; every figure's smallest text at least 9 CSS px (measured in the browser:
+    # each <text>'s font size times the SVG's drawn scale; and the page's own rule, drawn width over the
+    # figure's width times its smallest text, agrees).
     page.set_viewport_size({"width": 390, "height": 844})
     width = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
     assert width[0] <= width[1], f"scrolls sideways at 390 px: {width}"
     drawn = page.evaluate(DRAWN_WIDTHS)
     assert set(drawn) == {f"img-{k}" for k in rep.figures}
+    smallest = page.evaluate(SMALLEST_TEXT)
     for key, fig in rep.figures.items():
         px = drawn[f"img-{key}"] / fig.width_px * fig.notes["min_font_px"]
         assert px >= 8.95, f"{key}: smallest text {px:.1f} CSS px at 390 px"
+        measured = smallest[f"img-{key}"]
+        assert measured["size"] >= 8.95 and measured["size"] == pytest.approx(px, rel=0.01), (key, measured, px)
+        assert measured["box"] >= 8.95, f"{key}: a text's drawn box is {measured['box']:.1f} CSS px high"
     page.screenshot(path=str(ARTIFACTS / f"report-{name}-390.jpg"), full_page=True, type="jpeg", quality=55)
 
     # Print: A4 and Letter, no row split across pages, Table 1 summarised.

@@ -68,9 +68,34 @@ def data_uri(text: str, mime: str) -> str:
     return f"data:{mime};charset=utf-8;base64," + base64.b64encode(text.encode("utf-8")).decode("ascii")
 
 
-def _column(values: np.ndarray, decimals: int) -> list[str]:
-    fmt = f"{{:.{int(decimals)}f}}".format  # str.format per value: a third of np.char.mod's time
-    return [fmt(v) if math.isfinite(v) else "" for v in np.asarray(values, dtype=float).tolist()]
+def _column(values: np.ndarray, decimals: int) -> tuple[np.ndarray, str]:
+    """A numeric column and its ``%`` format (``%.3f``): formatted with the others, row by row, in :func:`_rows`."""
+    return np.asarray(values, dtype=float), f"%.{int(decimals)}f"
+
+
+def _rows(cols: list[tuple[str, tuple[np.ndarray, str] | list[str]]]) -> str:
+    """The CSV's rows (each line ends with a newline): one ``%`` format of the whole table when every value is finite.
+
+    A value that is not finite is an empty cell; a column of text (sample numbers) is used as it is.
+    (``str.format`` per value took 0.2 s for the 36 000 rows of a one-hour record; one format of
+    the table a fifth of that.)
+    """
+    numeric = [c for _, c in cols if isinstance(c, tuple)]
+    if numeric and len(numeric) == len(cols) and all(np.isfinite(v).all() for v, _ in numeric):
+        n = numeric[0][0].size
+        if n == 0:
+            return ""
+        row = ",".join(f for _, f in numeric) + "\n"
+        table = np.column_stack([v for v, _ in numeric]).ravel().tolist()
+        return (row * n) % tuple(table)
+    texts = []
+    for _, c in cols:
+        if isinstance(c, tuple):
+            v, f = c
+            texts.append([f % x if math.isfinite(x) else "" for x in v.tolist()])
+        else:
+            texts.append(c)
+    return "".join(",".join(r) + "\n" for r in zip(*texts))
 
 
 def residuals_csv(view: RecordView, selected: MethodView | None, nums: Numbers) -> Download:
@@ -80,13 +105,13 @@ def residuals_csv(view: RecordView, selected: MethodView | None, nums: Numbers) 
     is ``F`` plus the residual, so it is left out to keep the page small.
     """
     d = nums.decimals + 1
-    cols: list[tuple[str, list[str]]] = []
+    cols: list[tuple[str, tuple[np.ndarray, str]]] = []
     if view.has_time:
         dt = float(np.median(np.diff(view.t))) if view.n > 1 else 1.0
         td = max(0, 1 - math.floor(math.log10(dt))) if dt > 0 else 3
         cols.append(("t_s", _column(view.t - view.t[0], min(td, 6))))
     else:
-        cols.append(("sample", [str(i) for i in range(view.n)]))
+        cols.append(("sample", _column(np.arange(view.n), 0)))
     u = view.units
     if not view.reference_is_constant:
         cols.append((f"reference_{u}", _column(view.reference, d)))
@@ -94,14 +119,13 @@ def residuals_csv(view: RecordView, selected: MethodView | None, nums: Numbers) 
     if selected is not None:
         name = selected.label.replace(" ", "").replace("#", "_")
         cols.append((f"error_{name}_{u}", _column(selected.error, d)))
-    lines = [",".join(c for c, _ in cols)]
-    lines += [",".join(row) for row in zip(*(v for _, v in cols))]
+    body = _rows(cols)
     what = f"before and after {selected.label}" if selected is not None else "before calibration"
     ref = "" if not view.reference_is_constant else f"; F = {nums.value(view.reference[0])} {nums.unit}"
     return Download(
         "residuals.csv",
         "text/csv",
-        "\n".join(lines) + "\n",
+        ",".join(c for c, _ in cols) + "\n" + body,
         f"|B| − F per sample, {what} ({view.n} rows, in {view.unit_label}{ref})",
     )
 

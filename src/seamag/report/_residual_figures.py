@@ -194,6 +194,9 @@ def running_band(x: np.ndarray, y: np.ndarray, buckets: int = BAND_BUCKETS) -> t
     cut = per * k
     xs = x[:cut].reshape(k, per)
     ys = y[:cut].reshape(k, per)
+    if np.isfinite(ys).all():  # one vectorised sort (nanpercentile goes bucket by bucket: 0.1 s on an hour)
+        lo, med, hi = np.percentile(ys, [5.0, 50.0, 95.0], axis=1)
+        return np.mean(xs, axis=1), med, lo, hi
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN bucket is NaN, said above
         lo, med, hi = np.nanpercentile(ys, [5.0, 50.0, 95.0], axis=1)

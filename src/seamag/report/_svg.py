@@ -64,11 +64,12 @@ def _segments(x: np.ndarray, y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray
 
 
 def _path_d(px: np.ndarray, py: np.ndarray, close: bool = False) -> str:
-    coords = np.round(np.column_stack([px, py]), 1)
-    pts = " ".join(f"{_n(a)} {_n(b)}" for a, b in coords)
-    head, _, rest = pts.partition(" ")
-    head2, _, rest = rest.partition(" ")
-    return f"M{head} {head2}" + (f"L{rest}" if rest else "") + ("Z" if close else "")
+    """``M x y L x y …`` through the points, 0.1 px (one C-level format of the whole path)."""
+    flat = np.round(np.column_stack([px, py]), 1).ravel().tolist()
+    n = len(flat) // 2
+    return ("M%.1f %.1f" + ("L" if n > 1 else "") + " ".join(["%.1f %.1f"] * (n - 1))) % tuple(flat) + (
+        "Z" if close else ""
+    )
 
 
 def _dash_attr(dash, width: float) -> str:
@@ -148,7 +149,7 @@ def _points_svg(ax: Axes, it: Points) -> list[str]:
     coords = np.round(np.column_stack([px[ok], py[ok]]), 1)
     if not coords.size:
         return []
-    d = "".join(f"M{_n(a)} {_n(b)}h0" for a, b in coords)
+    d = ("M%.1f %.1fh0" * len(coords)) % tuple(coords.ravel().tolist())
     op = f' stroke-opacity="{it.alpha:g}"' if it.alpha < 1 else ""
     return [f'<path d="{d}" stroke="{it.color}" stroke-width="{it.size:g}" stroke-linecap="round"{op}/>']
 

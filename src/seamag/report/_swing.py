@@ -210,7 +210,8 @@ def fit_deviation(heading_deg: ArrayLike, deviation_deg: ArrayLike) -> Deviation
     dev = np.asarray(deviation_deg, dtype=float)
     ok = np.isfinite(psi) & np.isfinite(dev)
     psi, dev = psi[ok], dev[ok]
-    if np.unique((np.mod(psi, 360.0) // SWING_STEP_DEG).astype(int)).size < 5:
+    sectors = np.bincount((np.mod(psi, 360.0) // SWING_STEP_DEG).astype(int), minlength=int(360 // SWING_STEP_DEG))
+    if np.count_nonzero(sectors) < 5:
         return None
     x = _design(psi)
     coef, *_ = np.linalg.lstsq(x, dev, rcond=None)
