@@ -39,8 +39,9 @@ sys.path.insert(0, str(HERE))
 from bench_readers import make_file  # noqa: E402 - the same survey log, generated once for both
 
 SEAMAG = """
-import json, resource, sys, time
-def rss(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+import json, sys, time
+def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
+    return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t0 = time.perf_counter()
 from seamag.cli import main
 import seamag.cli._apply  # the command's modules, as the baselines import theirs first
@@ -49,19 +50,21 @@ try:
 except ImportError:
     pass
 t1 = time.perf_counter()
-rss0 = rss()
+rss0 = hwm()
 code = main(["-q", "apply", sys.argv[1], sys.argv[2], "-o", sys.argv[3], "--overwrite"])
 dt = time.perf_counter() - t1
 assert code == 0
-print(json.dumps({"s": dt, "import_s": t1 - t0, "rss_mb": rss(), "import_rss_mb": rss0}))
+print(json.dumps({"s": dt, "import_s": t1 - t0, "rss_mb": hwm(), "import_rss_mb": rss0}))
 """
 
 NUMPY = """
-import json, resource, sys, time
+import json, sys, time
+def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
+    return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t00 = time.perf_counter()
 import numpy as np
 import_s = time.perf_counter() - t00
-import_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+import_rss_mb = hwm()
 cal = json.load(open(sys.argv[1]))
 w, h = np.array(cal["matrix"]), np.array(cal["offset"])
 t0 = time.perf_counter()
@@ -76,18 +79,20 @@ np.savetxt(sys.argv[3], out, fmt="%.17g", delimiter=",", header=header, comments
 t3 = time.perf_counter()
 print(json.dumps({"s": t3 - t0, "load_s": t1 - t0, "matmul_s": t2 - t1, "save_s": t3 - t2,
                   "import_s": import_s, "import_rss_mb": import_rss_mb,
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "rss_mb": hwm()}))
 """
 
 
 PYARROW = """
-import json, resource, sys, time
+import json, sys, time
+def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
+    return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t00 = time.perf_counter()
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import_s = time.perf_counter() - t00
-import_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+import_rss_mb = hwm()
 cal = json.load(open(sys.argv[1]))
 w, h = np.array(cal["matrix"]), np.array(cal["offset"])
 t0 = time.perf_counter()
@@ -104,7 +109,7 @@ pacsv.write_csv(table, sys.argv[3])
 t3 = time.perf_counter()
 print(json.dumps({"s": t3 - t0, "load_s": t1 - t0, "matmul_s": t2 - t1, "save_s": t3 - t2,
                   "import_s": import_s, "import_rss_mb": import_rss_mb,
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "rss_mb": hwm()}))
 """
 
 

@@ -236,3 +236,27 @@ def test_a_write_that_fails_is_the_error_even_when_a_later_block_is_bad(tmp_path
     with pytest.raises(SystemEnvironmentError, match="no space left"):
         append_columns(src, tmp_path / "o.csv", _compute, chunk_rows=2500)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv"] and _helpers_alive() == []
+
+
+@pytest.mark.parametrize("delimiter", [",", ";", "\t", "whitespace"])
+def test_write_table_writes_the_python_bytes_through_pyarrow(tmp_path, monkeypatch, delimiter):
+    """convert's writer (issue 22): pyarrow formats floats and integers; every byte is what Python writes."""
+    from seamag.io import write_table
+
+    n = 5000
+    rng = np.random.default_rng(8)
+    cols = {
+        "t": np.arange(n) * 0.01,
+        "x": _values(n, 2),
+        "seq": rng.integers(-(2**62), 2**62, n),
+        "u8": rng.integers(0, 255, n).astype(np.uint8),
+        "ok": rng.random(n) > 0.5,
+        "time": np.datetime64("2024-05-01T12:00:00", "ns") + np.arange(n) * np.timedelta64(1, "ms"),
+    }
+    cols["time"][3] = np.datetime64("NaT")
+    if delimiter != "whitespace":
+        cols["text"] = np.array([f'a{i % 7}, "q"' if i % 3 else f"b{i}" for i in range(n)])
+    write_table(tmp_path / "fast.csv", cols, delimiter=delimiter, comments=["from a test"])
+    monkeypatch.setattr(_writing, "_ARROW_ROWS", 10**9)
+    write_table(tmp_path / "slow.csv", cols, delimiter=delimiter, comments=["from a test"])
+    assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "slow.csv").read_bytes()

@@ -185,25 +185,63 @@ def _row_tails(columns: Sequence[object], n: int, float_format: str | None, sep:
     if not _arrow_formats(columns, n, float_format):
         return None
     import pyarrow as pa
-    import pyarrow.compute as pc
 
     arrays = [np.asarray(c) for c in columns]
     pool = pa.system_memory_pool()  # malloc's: pyarrow's default reserves a GiB of address space
-    strings = []
-    for a in arrays:
-        a = np.ascontiguousarray(a, dtype=np.float64)
-        text = pc.cast(pa.array(a, memory_pool=pool), pa.string(), memory_pool=pool)
-        m = np.abs(a)
-        with np.errstate(invalid="ignore"):
-            odd = ~((m >= _SAME_LOW) & (m < _SAME_HIGH)) | (a == np.trunc(a))
-        if odd.any():
-            mask = pa.array(odd, memory_pool=pool)
-            other = pa.array(list(map(repr, a[odd].tolist())), pa.string(), memory_pool=pool)
-            text = pc.replace_with_mask(text, mask, other, memory_pool=pool)
-        if decimal == ",":
-            text = pc.replace_substring(text, ".", ",", memory_pool=pool)
-        strings.append(text)
-    return _RowTails(strings, sep, pool)
+    return _RowTails([_float_text(a, decimal, pool) for a in arrays], sep, pool)
+
+
+def _float_text(values: np.ndarray, decimal: str, pool: object):
+    """1-D floats as a pyarrow string array of what ``repr`` writes (pyarrow's cast, ``repr`` where they differ)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    a = np.ascontiguousarray(values, dtype=np.float64)
+    text = pc.cast(pa.array(a, memory_pool=pool), pa.string(), memory_pool=pool)
+    m = np.abs(a)
+    with np.errstate(invalid="ignore"):
+        odd = ~((m >= _SAME_LOW) & (m < _SAME_HIGH)) | (a == np.trunc(a))
+    if odd.any():
+        mask = pa.array(odd, memory_pool=pool)
+        other = pa.array(list(map(repr, a[odd].tolist())), pa.string(), memory_pool=pool)
+        text = pc.replace_with_mask(text, mask, other, memory_pool=pool)
+    if decimal == ",":
+        text = pc.replace_substring(text, ".", ",", memory_pool=pool)
+    return text
+
+
+def _arrow_lines(
+    names: Sequence[str], arrays: Sequence[np.ndarray], float_format: str | None, delim: str, sep: str
+) -> list[memoryview] | None:
+    """Rows of :func:`write_table`, each ended by a line feed, formatted as :func:`_format_column` does, by pyarrow.
+
+    Floats (without ``float_format``) by :func:`_float_text` and integers by pyarrow's cast, the
+    other columns by :func:`_format_column` (so its checks and messages hold); the rows joined in
+    C. None (the caller formats them in Python) for fewer than :data:`_ARROW_ROWS` rows (a small
+    table does not import pyarrow) or without pyarrow.
+    """
+    n = arrays[0].shape[0]
+    if n < _ARROW_ROWS:
+        return None
+    try:
+        import pyarrow as pa
+        import pyarrow.compute as pc
+    except ImportError:
+        return None
+    pool = pa.system_memory_pool()
+    texts = []
+    for name, a in zip(names, arrays):
+        if a.dtype.kind == "f" and float_format is None:
+            texts.append(_float_text(a, ".", pool))
+        elif a.dtype.kind in "iu":
+            texts.append(pc.cast(pa.array(a, memory_pool=pool), pa.string(), memory_pool=pool))
+        else:
+            texts.append(pa.array(_format_column(name, a, n, float_format, delim), pa.string(), memory_pool=pool))
+    rows = pc.binary_join_element_wise(*texts, sep, memory_pool=pool)
+    rows = pc.binary_join_element_wise(rows, pa.scalar(""), "\n", memory_pool=pool)  # each row and its line feed
+    _, offsets, data = rows.buffers()
+    where = np.frombuffer(offsets, np.int32)[rows.offset : rows.offset + n + 1]
+    return [memoryview(data)[int(where[0]) : int(where[-1])]]
 
 
 def _csv_cell(c: str, delim: str) -> str:
@@ -292,17 +330,23 @@ def write_table(
         if a.ndim != 1 or a.shape[0] != n:
             raise UsageError(f"column {name!r}: shape {a.shape}; every column must be 1-D of length {n}")
     sep = "\t" if delim == " " else delim  # whitespace output: one tab between fields
-    with atomic_write(path, overwrite=overwrite, newline="\n", compress=True) as fh:
+    with atomic_write(path, overwrite=overwrite, mode="wb", compress=True) as fh:
         for c in comments:
             c = str(c)
             if "\n" in c or "\r" in c:
                 raise UsageError(f"comment {_quote(c)} holds a line break; give one line per comment")
-            fh.write((c if c.startswith("#") else "# " + c) + "\n")
-        fh.write(sep.join(names) + "\n")
+            fh.write(((c if c.startswith("#") else "# " + c) + "\n").encode())
+        fh.write((sep.join(names) + "\n").encode())
         step = 65536
         for i in range(0, n, step):
-            cells = [_format_column(k, a[i : i + step], None, float_format, delim) for k, a in zip(names, arrays)]
-            fh.write("".join(sep.join(row) + "\n" for row in zip(*cells)))
+            part = [a[i : i + step] for a in arrays]
+            fast = _arrow_lines(names, part, float_format, delim, sep)  # issue 22: convert's writer
+            if fast is not None:
+                for piece in fast:
+                    fh.write(piece)
+                continue
+            cells = [_format_column(k, a, None, float_format, delim) for k, a in zip(names, part)]
+            fh.write("".join(sep.join(row) + "\n" for row in zip(*cells)).encode())
     return Path(path)
 
 
