@@ -467,7 +467,8 @@ class Axes:
             return major, labels, minor
         if given is None:
             length = self.width if axis == "x" else self.height
-            target = max(2, min(9, int(length // 95))) if axis == "x" else max(3, min(9, int(length // 50)))
+            # about one tick per 95 px across and 40 px up (matplotlib's auto locator at these text sizes)
+            target = max(2, min(9, int(length // 95))) if axis == "x" else max(4, min(9, int(length // 40)))
             a, b = sorted((lo * k, hi * k))
             shown = nice_ticks(a, b, target)
             pos = shown / k
