@@ -4,7 +4,8 @@ seamag: the whole call — validation, start, lm on the geometric cost, uncertai
 identifiability, coverage profile, mirror/anchor checks, the Calibration. scipy: only the
 minimisation of the same residual with seamag's analytic Jacobian, from the identity start
 (R = I, h = 0) with the parameter scales given (x_scale), trust-region reflective and lm.
-Prints the ratio side by side in one run; no pass/fail.
+Prints the ratio side by side in one run; no pass/fail. ``--old SRC`` measures another tree's
+``src/`` in a subprocess too (each tree against its own least_squares runs, alternated, best of).
 """
 
 from __future__ import annotations
@@ -16,6 +17,10 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
@@ -37,11 +42,13 @@ def best_of(fn, repeats=5):
     return min(times), out
 
 
-def main() -> None:
+def measure() -> dict:
+    """This process's seamag (whichever ``src`` is first on the path) against least_squares, best of repeats."""
     warnings.simplefilter("ignore")
     sim = seamag.simulate("tumble", seed=0, duration_s=N / 10)
     b, ref = sim.b_raw, sim.reference
-    t_seamag, cal = best_of(lambda: seamag.calibrate(b, ref), repeats=9)
+    for _ in range(3):  # warm: the first calls' lazy imports and caches
+        seamag.calibrate(b, ref)
     problem = ScalarProblem(b, ref, cost_kind="geometric")
     x0 = problem.from_data_units(np.eye(3), np.zeros(3))
     scales = np.array([1, 1e-2, 1e-2, 1, 1e-2, 1, 1e-2, 1e-2, 1e-2])
@@ -51,23 +58,60 @@ def main() -> None:
             problem.residual, x0, jac=lambda t: problem.residual_jacobian(t)[1], x_scale=scales, method=method
         )
 
-    rows = [
-        (
-            "seamag.calibrate (end to end)",
-            t_seamag,
-            problem.cost(problem.from_data_units(cal.matrix, cal.offset)),
-        )
-    ]
-    for method in ("trf", "lm"):
-        t, sol = best_of(lambda m=method: run(m), repeats=3)
-        rows.append((f"scipy least_squares ({method}, minimisation only)", t, 2 * sol.cost))
-    print(f"calibrate vs least_squares, geometric cost, {N} samples (tumble), best of repeats")
-    print(f"{'':50} {'time':>10} {'ratio':>8} {'cost':>14}")
-    for name, t, cost in rows:
-        print(f"{name:50} {t * 1e3:8.1f} ms {t / rows[1][1]:8.3f} {cost:14.6e}")
-    print(
-        f"seamag / least_squares(trf): {t_seamag / rows[1][1]:.3f}×; / least_squares(lm): {t_seamag / rows[2][1]:.3f}×"
+    # alternate seamag and trf three times, so that a change of the machine's load falls on both
+    t_seamag = t_trf = np.inf
+    for _ in range(3):
+        t, cal = best_of(lambda: seamag.calibrate(b, ref), repeats=5)
+        t_seamag = min(t_seamag, t)
+        t, sol_trf = best_of(lambda: run("trf"), repeats=2)
+        t_trf = min(t_trf, t)
+    t_lm, sol_lm = best_of(lambda: run("lm"), repeats=3)
+    return {
+        "seamag": t_seamag,
+        "trf": t_trf,
+        "lm": t_lm,
+        "cost": problem.cost(problem.from_data_units(cal.matrix, cal.offset)),
+        "cost_trf": 2 * sol_trf.cost,
+        "cost_lm": 2 * sol_lm.cost,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--old", metavar="SRC", help="Another tree's src/ (git archive HEAD~3 src | tar -x -C /tmp/old)."
     )
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        print(json.dumps(measure()))
+        return
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())} ({os.cpu_count()} cores)")
+    trees = [("this tree", measure())]
+    if args.old:
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(
+                p for p in (os.path.abspath(args.old), os.environ.get("PYTHONPATH", "")) if p
+            ),
+        }
+        proc = subprocess.run([sys.executable, __file__, "--child"], capture_output=True, text=True, env=env)
+        if proc.returncode != 0:
+            raise SystemExit(proc.stderr[-3000:])
+        trees.append(("old", json.loads(proc.stdout.strip().splitlines()[-1])))
+    print(f"calibrate vs least_squares, geometric cost, {N} samples (tumble), best of repeats, BLAS one thread")
+    print(f"{'':50} {'time':>10} {'ratio':>8} {'cost':>14}")
+    for name, r in trees:
+        rows = [
+            (f"seamag.calibrate (end to end), {name}", r["seamag"], r["cost"]),
+            ("scipy least_squares (trf, minimisation only)", r["trf"], r["cost_trf"]),
+            ("scipy least_squares (lm, minimisation only)", r["lm"], r["cost_lm"]),
+        ]
+        for label, t, cost in rows:
+            print(f"{label:50} {t * 1e3:8.1f} ms {t / r['trf']:8.3f} {cost:14.6e}")
+        ratios = f"{r['seamag'] / r['trf']:.3f}×; / least_squares(lm): {r['seamag'] / r['lm']:.3f}×"
+        print(f"{name}: seamag / least_squares(trf): {ratios}")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":

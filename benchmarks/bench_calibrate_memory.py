@@ -1,15 +1,18 @@
-"""Peak memory of ``seamag.calibrate`` (method lm) against the number of samples, up to 10 million.
+"""Time and peak memory of ``seamag.calibrate`` (method lm) against the number of samples, up to 10 million.
 
 Each size runs in a fresh subprocess: the readings (a noisy sphere, 3 nT noise, 36 000 nT) are
-generated in place, then the growth of the peak resident set (``ru_maxrss``) during
-``calibrate`` is what the calibration itself needed beyond its (n, 3) input. The second table
-splits the peak by stage with tracemalloc (numpy reports its buffers to it) at a smaller size.
-docs/robustness.md quotes the numbers and the bound they give; docs/benchmarks.md the steps.
+generated in place, a warm-up calibration on 50 000 of them loads what the first call imports,
+then the growth of the peak resident set (``ru_maxrss``) during ``calibrate`` is what the
+calibration itself needed beyond its (n, 3) input, and its wall time over n the µs per sample
+(BLAS on one thread). The second table splits the peak by stage with tracemalloc (numpy reports
+its buffers to it) at a smaller size. docs/benchmarks.md quotes the numbers.
 
-    .venv/bin/python benchmarks/bench_calibrate_memory.py [--sizes 100000,1000000,10000000] [--old SRC]
+    .venv/bin/python benchmarks/bench_calibrate_memory.py [--sizes 1000000,10000000] [--old SRC] [--repeats 3]
 
 ``--old SRC`` runs each size with another tree's ``src/`` too (``git archive HEAD~3 src | tar -x -C
-/tmp/old`` gives one), so that before and after are printed side by side in one run.
+/tmp/old`` gives one), so that before and after are printed side by side in one run; with
+``--repeats N`` the trees alternate N times per size and the best time of each is kept (the
+machine is shared: the load average is printed before and after).
 """
 
 from __future__ import annotations
@@ -25,6 +28,12 @@ import json, resource, sys, time, warnings
 import numpy as np
 import seamag
 n = int(sys.argv[1])
+with warnings.catch_warnings():  # warm: the first call's lazy imports and caches are not the record's cost
+    warnings.simplefilter("ignore")
+    _u = np.random.default_rng(1).normal(size=(50_000, 3))
+    _u /= np.linalg.norm(_u, axis=1, keepdims=True)
+    seamag.calibrate(_u * 36000.0 + [420.0, -260.0, 610.0], reference=36000.0)
+    del _u
 rng = np.random.default_rng(0)
 b = np.empty((n, 3))
 step = 1_000_000
@@ -40,7 +49,8 @@ with warnings.catch_warnings():
     cal = seamag.calibrate(b, reference=36000.0)
 dt = time.perf_counter() - t0
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps({"n": n, "input": b.nbytes, "base": base, "extra": peak - base, "s": dt, "nit": cal.fit["nit"]}))
+print(json.dumps({"n": n, "input": b.nbytes, "base": base, "extra": peak - base, "s": dt, "nit": cal.fit["nit"],
+                  "offset": [float(v) for v in cal.offset]}))
 """
 
 STAGES = """
@@ -74,7 +84,7 @@ def watch(owner, name, label):
             tracemalloc.reset_peak()
             peaks[label] = max(peaks.get(label, 0), max(top, pk) - start)
     setattr(owner, name, g)
-watch(_base, "validate_readings", "validate_readings")
+watch(_base, "checked_readings", "input validation (checked_readings)")
 watch(_objective.ScalarProblem, "residual_jacobian", "one residual + Jacobian (n, 9)")
 watch(_lm, "levenberg_marquardt", "Levenberg-Marquardt loop")
 watch(_scalar_finish, "_gram", "information matrix (chunked)")
@@ -115,20 +125,42 @@ def main() -> None:
         help="Another tree's src/ folder (e.g. an export of an earlier commit): each size runs with it too, "
         "side by side in the same run.",
     )
+    parser.add_argument("--repeats", type=int, default=1, help="Runs per size and tree, alternating; best time kept.")
     args = parser.parse_args()
     mb = 2**20
     trees = [("this tree", None)] + ([("old", os.path.abspath(args.old))] if args.old else [])
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())} ({os.cpu_count()} cores)")
     print(
         f"{'tree':>10}{'samples':>11}{'input MB':>10}{'calibrate peak MB':>19}{'bytes/sample':>14}"
-        f"{'× input':>9}{'time s':>8}"
+        f"{'× input':>9}{'time s':>8}{'µs/sample':>11}{'nit':>5}"
     )
     for n in (int(s) for s in args.sizes.split(",")):
-        for name, src in trees[::-1]:
-            r = run(CHILD, n, src)
+        best: dict[str, dict] = {}
+        for rep in range(max(args.repeats, 1)):
+            for name, src in trees[:: -1 if rep % 2 == 0 else 1]:  # alternate which tree runs first
+                r = run(CHILD, n, src)
+                kept = best.get(name)
+                if kept is None:
+                    best[name] = r
+                else:  # the best time, the largest peak
+                    kept["s"] = min(kept["s"], r["s"])
+                    kept["extra"] = max(kept["extra"], r["extra"])
+        for name, _ in trees[::-1]:
+            r = best[name]
             print(
                 f"{name:>10}{n:>11}{r['input'] / mb:10.0f}{r['extra'] / mb:19.0f}{r['extra'] / n:14.0f}"
-                f"{r['extra'] / r['input']:9.1f}{r['s']:8.1f}"
+                f"{r['extra'] / r['input']:9.1f}{r['s']:8.2f}{r['s'] / n * 1e6:11.3f}{r['nit']:>5}"
             )
+        if len(trees) > 1:
+            new, old = best["this tree"], best["old"]
+            shift = max(abs(a - b) for a, b in zip(new["offset"], old["offset"]))
+            print(
+                f"{'':>10}{n:>11}  this tree / old: time {new['s'] / old['s']:.2f}x, peak "
+                f"{new['extra'] / max(old['extra'], 1):.2f}x; offsets differ by at most {shift:.2e} (data units)"
+            )
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    if args.stages <= 0:
+        return
     peaks = run(STAGES, args.stages)
     print(
         f"\npeak by stage at {args.stages} samples (tracemalloc, beyond what was allocated before the stage; "

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from .._attitude import ned_to_body
 from ._objective import N_PARAMS, ScalarProblem, pack, unpack
 from ._roots import Plane, plane_of
+from ._validation import median_in_place
 
 
 def _gram(problem: ScalarProblem, theta, free, weights, chunk: int = 262_144, *, design=None):
@@ -235,9 +236,9 @@ def _weak_basis(problem, theta, free, single_axis=False, obs=None, normal=None):
     res = np.array(res[:: -(-res.size // ROBUST_ROWS)] if res.size > ROBUST_ROWS else res, dtype=float)
     # A robust residual variance: spikes must not make the data look uninformative. The medians
     # reorder ``res`` in place and |res − median| overwrites it: one (n,) vector, not four.
-    res -= np.median(res, overwrite_input=True)
+    res -= median_in_place(res)  # np.median's numbers, partitioned on one order statistic (5x cheaper)
     np.abs(res, out=res)
-    sigma2 = max((1.4826 * float(np.median(res, overwrite_input=True))) ** 2, 1e-30)
+    sigma2 = max((1.4826 * median_in_place(res)) ** 2, 1e-30)
     del res
     free_idx = np.flatnonzero(free)
     r_sel = np.flatnonzero(free_idx < 6)

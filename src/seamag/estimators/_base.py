@@ -30,7 +30,6 @@ from ._objective import COSTS, N_PARAMS, ScalarProblem, pack, unpack
 from ._pipeline import Estimator
 from ._quadric import closed_form_start, fit_sphere
 from ._roots import (
-    PLANE_CHUNK,
     Plane,
     choose_root,
     circle_offset,
@@ -337,13 +336,13 @@ class ScalarEstimator(ScalarFinish, Estimator):
     def _corrected_plane(problem, theta, readings) -> Plane:
         """The plane of the corrected readings ``R·(b − h)`` (normalised units) at ``theta``.
 
-        A long plain record's from the readings' own mean and scatter mapped through the correction
-        (an affine map: ``R·(b̄ − h)`` and ``R·S·Rᵀ``, no pass over the record); with state or
-        temperature terms, or a record of one block, from the corrected readings themselves.
+        A plain record's from the readings' own mean and scatter mapped through the correction (an
+        affine map: ``R·(b̄ − h)`` and ``R·S·Rᵀ``, no pass over the record; the same plane to rounding,
+        and only whether it is planar is used); with state or temperature terms from the corrected
+        readings themselves.
         """
-        n = problem.n
-        if n <= PLANE_CHUNK or type(problem) is not ScalarProblem:
-            return plane_of_rows(lambda rows: problem.corrected(theta, rows), n)
+        if type(problem) is not ScalarProblem:
+            return plane_of_rows(lambda rows: problem.corrected(theta, rows), problem.n)
         r, h = unpack(theta[:N_PARAMS])
         s = problem.scale
         return plane_of_moments(r @ (readings.mean / s - h), r @ (readings.cov / s**2) @ r.T)

@@ -26,6 +26,9 @@ GN_REACH = 0.5
 MAX_OUTSIDE = 10
 #: Records longer than this are evaluated in chunks of this many samples (bounded memory).
 CHUNK = 262_144
+#: Rows per evaluation of such a record: its 20 rows of workspace (2.6 MB) stay in the processor's
+#: cache, a third faster than evaluating CHUNK rows at a time (bench_calibrate_memory.py).
+CHUNK_ROWS = 16_384
 
 __all__ = ["CHUNK", "LMResult", "STATUS_MESSAGES", "levenberg_marquardt"]
 
@@ -195,7 +198,7 @@ def levenberg_marquardt(
     # cost, so memory stays bounded. Trial points need only the cost; the Jacobian is
     # computed, into one reused buffer pair, once a step is accepted.
     chunked = isinstance(problem, ScalarProblem) and problem.n > CHUNK
-    m = CHUNK if chunked else problem.n
+    m = CHUNK_ROWS if chunked else problem.n
     buffers = [(np.empty(m), np.empty((k_params, m)))]
     current = 0
     # The long record's polish: trials evaluated with their Jacobian, the residual kept per pass
@@ -220,10 +223,10 @@ def levenberg_marquardt(
             r = jac = None
             cost, a, g = 0.0, 0.0, 0.0
             sink = collect(th) if fused and gather and collect is not None else None
-            for start in range(0, problem.n, CHUNK):
-                rows = slice(start, min(start + CHUNK, problem.n))
+            for start in range(0, problem.n, CHUNK_ROWS):
+                rows = slice(start, min(start + CHUNK_ROWS, problem.n))
                 size = rows.stop - rows.start
-                out = buffers[slot] if size == CHUNK else None
+                out = buffers[slot] if size == CHUNK_ROWS else None
                 rc, jc = problem.residual_jacobian(th, rows, out=out)
                 if into is not None:
                     into[rows] = rc
@@ -242,7 +245,7 @@ def levenberg_marquardt(
     def cost_only(th: NDArray[np.float64]) -> float:
         """The cost alone (trial points: the Jacobian is needed only if the step is accepted)."""
         total = 0.0
-        step_rows = CHUNK if chunked else problem.n
+        step_rows = CHUNK_ROWS if chunked else problem.n
         for start in range(0, problem.n, step_rows):
             rows = slice(start, min(start + step_rows, problem.n))
             r_c = problem.residual(th, rows) if chunked else problem.residual(th)
@@ -381,8 +384,8 @@ def levenberg_marquardt(
             r, jac = problem.residual_jacobian(theta)
         elif chunked:  # into one (n,) array, chunk by chunk: the whole record's temporaries never exist at once
             r, jac = np.empty(problem.n), None
-            for start in range(0, problem.n, CHUNK):
-                rows = slice(start, min(start + CHUNK, problem.n))
+            for start in range(0, problem.n, CHUNK_ROWS):
+                rows = slice(start, min(start + CHUNK_ROWS, problem.n))
                 r[rows] = problem.residual(theta, rows)
         else:
             r, jac = problem.residual(theta), None

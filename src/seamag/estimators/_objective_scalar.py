@@ -185,10 +185,10 @@ class ScalarProblem:
     def _workspace(self, m: int, rows: int = 8) -> NDArray[np.float64]:
         key = "_ws" if rows == 8 else f"_ws{rows}"
         ws = self.__dict__.get(key)
-        if ws is None or ws.shape[1] != m:
+        if ws is None or ws.shape[1] < m:
             ws = np.empty((rows, m))
             self.__dict__[key] = ws
-        return ws
+        return ws if ws.shape[1] == m else ws[:, :m]  # a record's last, shorter chunk: the rows' first m
 
     def _evaluate(self, th: NDArray[np.float64], idx, with_jacobian: bool, out=None):
         bt = self._bt if isinstance(idx, slice) and idx == slice(None) else self._bt[:, idx]
