@@ -35,6 +35,16 @@ def _run(args: list[str], env: dict[str, str]) -> float:
     return time.perf_counter() - t0
 
 
+def _imports_matplotlib(args: list[str], env: dict[str, str]) -> bool:
+    """Whether ``seamag ARGS`` imports matplotlib (the command run in-process, ``sys.modules`` after)."""
+    code = (
+        "import sys; from seamag.cli import main; main(" + repr(["-q", *args]) + "); "
+        "print(any(m.split('.')[0] == 'matplotlib' for m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    return done.stdout.strip().splitlines()[-1:] == ["True"]
+
+
 def _steps(csv: Path, cal_path: Path) -> list[tuple[str, float]]:
     """Seconds per step of the report in this process (matplotlib's import falls in the first figure)."""
     import numpy as np
@@ -86,6 +96,8 @@ def main() -> None:
                 report = [*base, "--report", str(d / "report.html")]
                 times.setdefault((tree, "calibrate --report"), []).append(_run(report, tree_env))
         size = (d / "report.html").stat().st_size
+        page = [*base, "--report", str(d / "report.html")]
+        imported = {tree: _imports_matplotlib(page, tree_env) for tree, tree_env in trees.items()}
         print(
             f"# calibrate --report against calibrate, {args.samples} samples, best of {args.repeats} (fresh processes,"
             f" alternated); python {platform.python_version()}, {os.cpu_count()} cores,"
@@ -99,6 +111,8 @@ def main() -> None:
                 extra = f"{r - b:9.2f}" if case != "calibrate" else ""
                 print(f"{case:<22} {tree:<10} {min(ts):8.2f} {sorted(ts)[len(ts) // 2]:9.2f} {ratio:6.2f} {extra}")
         print(f"# the page (this tree): {size / 1e6:.2f} MB")
+        print("# matplotlib imported by calibrate --report: " + ", ".join(f"{t} {'yes' if v else 'no'}"
+                                                                        for t, v in imported.items()))  # fmt: skip
         print("# the report's steps in one warm process (s)")
         for step, seconds in _steps(csv, d / "cal.json"):
             print(f"  {step:<40} {seconds:6.3f}" if seconds else f"  {step}")
