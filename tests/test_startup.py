@@ -196,3 +196,29 @@ def test_the_command_line_pins_blas_to_one_thread_unless_told(tmp_path):
     assert plain.returncode == 0 and told.returncode == 0, plain.stderr[-500:] + told.stderr[-500:]
     assert "blas: 1 None" in plain.stderr
     assert "blas: None 3" in told.stderr
+
+
+#: Calibrate and apply a CSV long enough for the pyarrow reader and writer, then list the modules.
+LONG_CSV = r"""
+import sys
+from seamag.cli import main
+csv, cal, out = sys.argv[1:4]
+assert main(["simulate", "tumble", "--seed", "1", "--duration", "1200", "--rate", "10", "-o", csv, "-q"]) == 0
+assert main(["calibrate", csv, "--reference", "38000", "-o", cal, "-q"]) == 0
+assert main(["apply", cal, csv, "-o", out, "-q"]) == 0
+print("modules:", *sorted(sys.modules))
+"""
+
+
+def test_reading_and_writing_through_pyarrow_do_not_import_pandas(tmp_path):
+    """pyarrow's numpy conversions would import pandas (0.8 s) where it is installed: seamag goes by the buffers."""
+    pytest.importorskip("pyarrow")
+    pytest.importorskip("pandas")  # without pandas there is nothing to avoid
+    paths = [str(tmp_path / name) for name in ("t.csv", "cal.json", "out.csv")]
+    proc = subprocess.run(
+        [sys.executable, "-c", LONG_CSV, *paths], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    modules = set(proc.stdout.split("modules:", 1)[1].split())
+    assert "pyarrow" in modules  # the pyarrow paths ran (12 000 rows: above their thresholds)
+    assert "pandas" not in modules

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputDataError, UsageError
+from ._arrow import numpy_values
 from ._columns import _Layout, _quote
 
 
@@ -313,7 +314,7 @@ def _arrow_numbers(block: bytes, n: int, lay: _Layout, usecols: list[int]) -> np
         return None
     if table.num_rows != n:
         return None
-    return np.column_stack([table.column(c).to_numpy() for c in used]) if used else np.empty((n, 0))
+    return np.column_stack([numpy_values(table.column(c)) for c in used]) if used else np.empty((n, 0))
 
 
 def _columns_to_read(block: bytes, idx: _LineIndex, lay: _Layout) -> tuple[list[int], bool] | None:

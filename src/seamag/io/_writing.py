@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import InputDataError, UsageError
 from ._ahead import WriteBehind
+from ._arrow import arrow_floats, arrow_ints, arrow_mask, arrow_scalar, arrow_strings
 from ._atomic import atomic_write
 from ._cells import _Parsed
 from ._columns import _check_units, _normalise_delimiter, _quote
@@ -119,7 +120,9 @@ class _RowTails:
     def strings(self) -> list[str]:
         import pyarrow.compute as pc
 
-        return pc.binary_join_element_wise("", *self.columns, self.sep, memory_pool=self.pool).to_pylist()
+        lead, sep = arrow_scalar(""), arrow_scalar(self.sep)
+        rows = pc.binary_join_element_wise(lead, *self.columns, sep, memory_pool=self.pool)
+        return rows.to_pylist()
 
     def splice(self, block: bytes, feeds: np.ndarray | None = None) -> list[memoryview | bytes] | None:
         """``block`` (one data row per line, each ended by a line feed) with each row's tail; None if it is not.
@@ -144,7 +147,7 @@ class _RowTails:
         offsets[1:] = ends
         lines = pa.Array.from_buffers(pa.binary(), n, [None, pa.py_buffer(offsets), pa.py_buffer(block)])
         cells = [c.view(pa.binary()) for c in self.columns]  # the same buffers, typed as bytes
-        sep = pa.scalar(self.sep.encode(), pa.binary())
+        sep = arrow_scalar(self.sep.encode())
         out = pc.binary_join_element_wise(lines, *cells, sep, memory_pool=self.pool)
         _, offs, data = out.buffers()
         where = np.frombuffer(offs, np.int32)[out.offset : out.offset + n + 1]
@@ -197,13 +200,13 @@ def _float_text(values: np.ndarray, decimal: str, pool: object):
     import pyarrow.compute as pc
 
     a = np.ascontiguousarray(values, dtype=np.float64)
-    text = pc.cast(pa.array(a, memory_pool=pool), pa.string(), memory_pool=pool)
+    text = pc.cast(arrow_floats(a), pa.string(), memory_pool=pool)
     m = np.abs(a)
     with np.errstate(invalid="ignore"):
         odd = ~((m >= _SAME_LOW) & (m < _SAME_HIGH)) | (a == np.trunc(a))
     if odd.any():
-        mask = pa.array(odd, memory_pool=pool)
-        other = pa.array(list(map(repr, a[odd].tolist())), pa.string(), memory_pool=pool)
+        mask = arrow_mask(odd)
+        other = arrow_strings(list(map(repr, a[odd].tolist())))
         text = pc.replace_with_mask(text, mask, other, memory_pool=pool)
     if decimal == ",":
         text = pc.replace_substring(text, ".", ",", memory_pool=pool)
@@ -234,11 +237,12 @@ def _arrow_lines(
         if a.dtype.kind == "f" and float_format is None:
             texts.append(_float_text(a, ".", pool))
         elif a.dtype.kind in "iu":
-            texts.append(pc.cast(pa.array(a, memory_pool=pool), pa.string(), memory_pool=pool))
+            texts.append(pc.cast(arrow_ints(a), pa.string(), memory_pool=pool))
         else:
-            texts.append(pa.array(_format_column(name, a, n, float_format, delim), pa.string(), memory_pool=pool))
-    rows = pc.binary_join_element_wise(*texts, sep, memory_pool=pool)
-    rows = pc.binary_join_element_wise(rows, pa.scalar(""), "\n", memory_pool=pool)  # each row and its line feed
+            texts.append(arrow_strings(_format_column(name, a, n, float_format, delim)))
+    rows = pc.binary_join_element_wise(*texts, arrow_scalar(sep), memory_pool=pool)
+    # each row and its line feed
+    rows = pc.binary_join_element_wise(rows, arrow_scalar(""), arrow_scalar("\n"), memory_pool=pool)
     _, offsets, data = rows.buffers()
     where = np.frombuffer(offsets, np.int32)[rows.offset : rows.offset + n + 1]
     return [memoryview(data)[int(where[0]) : int(where[-1])]]
