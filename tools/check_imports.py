@@ -75,10 +75,12 @@ cli:         cli __main__
 #: ``python -X importtime -c "import numpy; import X"`` (numpy itself: 0.1 s): every scipy
 #: subpackage costs 0.25-1.9 s more (``import seamag``, ``seamag.io`` and the CLI's start
 #: load none); matplotlib 0.3-0.5 s; ppigrf 0.37 s; dask.distributed 0.42 s; the others are
-#: optional (the ``logs``, ``serial``, ``dask`` and ``map`` extras) and absent from a plain install.
+#: optional (the ``logs``, ``serial``, ``dask`` and ``map`` extras) and absent from a plain install; rich
+#: (50 ms, 54 modules) draws progress only on a terminal.
 #: Everything else, the standard library and seamag's own modules included, is imported at
 #: module level.
 LAZY = (
+    "rich",
     "scipy",
     "matplotlib",
     "ppigrf",

@@ -21,8 +21,6 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from ..report._format import unit_label
 from ._options import quiet_from
@@ -111,6 +109,9 @@ def progress(
     if not progress_enabled(quiet, stream):
         yield _noop
         return
+    from rich.console import Console  # lazy: 50 ms, only on a terminal
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
     console = Console(file=sys.stderr if stream is None else stream)
     columns = [SpinnerColumn(), TextColumn("[bold]{task.description}")]
     columns += [BarColumn(), MofNCompleteColumn()] if total else [TextColumn("iteration {task.completed}")]
@@ -138,6 +139,8 @@ def status(quiet: bool | click.Context | None, message: str, *, stream: Any = No
     if not progress_enabled(quiet, stream):
         yield
         return
+    from rich.console import Console  # lazy: 50 ms, only on a terminal
+
     console = Console(file=sys.stderr if stream is None else stream)
     with console.status(message):
         yield
