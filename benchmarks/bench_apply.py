@@ -44,7 +44,7 @@ def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, n
     return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t0 = time.perf_counter()
 from seamag.cli import main
-import seamag.cli._apply  # the command's modules, as the baselines import theirs first
+import seamag.cli._apply, seamag.workflow  # the command's modules, as the baselines import theirs first
 try:
     import pyarrow, pyarrow.csv, pyarrow.compute  # what apply imports on its first block
 except ImportError:

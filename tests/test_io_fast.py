@@ -250,6 +250,7 @@ def test_write_table_writes_the_python_bytes_through_pyarrow(tmp_path, monkeypat
         "x": _values(n, 2),
         "seq": rng.integers(-(2**62), 2**62, n),
         "u8": rng.integers(0, 255, n).astype(np.uint8),
+        "u64": np.arange(n, dtype=np.uint64) + np.uint64(2**64 - n),  # beyond int64's range
         "ok": rng.random(n) > 0.5,
         "time": np.datetime64("2024-05-01T12:00:00", "ns") + np.arange(n) * np.timedelta64(1, "ms"),
     }
