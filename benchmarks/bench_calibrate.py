@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import inspect  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -76,6 +77,59 @@ def measure() -> dict:
     }
 
 
+def stages(repeats: int = 7) -> list[tuple[str, float]]:
+    """Where one warm ``seamag.calibrate`` of the 36 000 samples spends its time: each stage's best (s).
+
+    Each stage is timed inclusively (what it calls counts in it) by wrapping the function where the
+    pipeline looks it up; the best over ``repeats`` calls is kept per stage.
+    """
+    from seamag import _calibrate
+    from seamag.estimators import _base, _lm, _pipeline, _scalar_finish
+
+    warnings.simplefilter("ignore")
+    sim = seamag.simulate("tumble", seed=0, duration_s=N / 10)
+    b, ref = sim.b_raw, sim.reference
+    spent: dict[str, float] = {}
+
+    def watch(owner, name, label):
+        f = getattr(owner, name)
+
+        def g(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t0
+
+        static = isinstance(inspect.getattr_static(owner, name), staticmethod)
+        setattr(owner, name, staticmethod(g) if static else g)
+
+    watch(_base.ScalarEstimator, "_validate", "input checks")
+    watch(_base.ScalarEstimator, "_start", "closed-form start")
+    watch(_lm.LMCalibrator, "_lm", "lm (subset, then the full record)")
+    watch(_base, "_anchor", "anchor test (weak directions)")
+    watch(_base.ScalarEstimator, "_corrected_plane", "corrected plane (mirror test)")
+    watch(_scalar_finish, "_magnitude", "finish: corrected |B| (spike test)")
+    watch(_scalar_finish, "spike_warning", "finish: spike test")
+    watch(_scalar_finish.ScalarFinish, "_information", "finish: information matrix")
+    watch(_scalar_finish.ScalarFinish, "_covariance", "finish: covariance (HAC scores, widening)")
+    watch(_pipeline, "total_field_metrics", "finish: metrics")
+    watch(_scalar_finish, "_with_coverage", "finish: coverage-gap profile")
+    watch(_scalar_finish.ScalarFinish, "_finish", "finish, all")
+    watch(_calibrate, "saturation_mask", "model check: saturation")
+    watch(_calibrate, "check_against_data", "model check")
+    best: dict[str, float] = {}
+    for k in range(repeats + 2):
+        spent.clear()
+        t0 = time.perf_counter()
+        seamag.calibrate(b, ref)
+        spent["whole calibrate"] = time.perf_counter() - t0
+        if k >= 2:  # warm
+            for label, t in spent.items():
+                best[label] = min(best.get(label, np.inf), t)
+    return sorted(best.items(), key=lambda kv: -kv[1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -111,6 +165,10 @@ def main() -> None:
             print(f"{label:50} {t * 1e3:8.1f} ms {t / r['trf']:8.3f} {cost:14.6e}")
         ratios = f"{r['seamag'] / r['trf']:.3f}×; / least_squares(lm): {r['seamag'] / r['lm']:.3f}×"
         print(f"{name}: seamag / least_squares(trf): {ratios}")
+    trf = trees[0][1]["trf"]
+    print(f"\nwhere this tree's calibrate spends its time (best of 7 warm calls; share of trf's {trf * 1e3:.1f} ms)")
+    for label, t in stages():
+        print(f"  {label:<46}{t * 1e3:8.2f} ms {t / trf:8.3f}")
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 

@@ -364,10 +364,10 @@ def _magnitude(corrected, n: int) -> NDArray[np.float64]:
     if not callable(corrected):
         return np.linalg.norm(corrected, axis=1)
     out = np.empty(n)
-    if n <= METRICS_CHUNK:
+    if n <= METRICS_CHUNK:  # one block: np.linalg.norm's numbers, as before
         out[:] = np.linalg.norm(corrected(slice(0, n)), axis=1)
         return out
-    for start in range(0, n, METRICS_CHUNK):  # a long record: √(v·v) per row (linalg.norm is 5x slower)
+    for start in range(0, n, METRICS_CHUNK):  # √(v·v) per row: np.linalg.norm(axis=1) takes 5x as long
         rows = slice(start, min(start + METRICS_CHUNK, n))
         v = corrected(rows)
         np.sqrt(np.einsum("ij,ij->i", v, v), out=out[rows])
