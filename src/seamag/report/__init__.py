@@ -7,11 +7,12 @@ thresholded quality scorecard; then the downloads (residuals, Table 1, the
 selected calibration, a parameter block to copy), and the evidence: the paper's
 figures and table, the heading deviation and compass swing table, the
 residual's distribution and its map on the sphere, coverage, identifiability,
-parameters and provenance. Figures are PNGs and downloads ``data:`` URIs;
-nothing is loaded from the network. See ``docs/report.md``.
+parameters and provenance. Figures are inline SVG (written directly, without
+matplotlib; ``--png`` draws the same figures through matplotlib) and downloads
+``data:`` URIs; nothing is loaded from the network. See ``docs/report.md``.
 
 The names below are imported on first use, so ``seamag.report._verdict`` (the
-method verdicts the terminal prints too) loads without matplotlib.
+method verdicts the terminal prints too) loads without the page's modules.
 """
 
 from __future__ import annotations

@@ -203,8 +203,7 @@ def _shared_methods(ctx: FigureContext) -> list[MethodView]:
 def line_entry(label: str, color: str, *, width: float = 1.8 * PT, dash=None, marker: str | None = None,
                alpha: float = 1.0) -> Entry:  # fmt: skip
     """A legend entry drawn as a line sample (``dash`` as :meth:`~seamag.report._plot.Axes.plot`'s)."""
-    d = dash if isinstance(dash, tuple) and dash and not isinstance(dash[-1], tuple) else line_dash(dash)
-    return Entry(label, color, "line", width, d, marker, 5 * PT, alpha)
+    return Entry(label, color, "line", width, line_dash(dash), marker, 5 * PT, alpha)
 
 
 def dot_entry(label: str, color: str, size: float = 3 * PT) -> Entry:

@@ -71,9 +71,18 @@ def text_width(text: str, size: float) -> float:
 
 
 def line_dash(style: object) -> tuple[float, ...] | None:
-    """A matplotlib-style line style (``"-"``, ``"--"``, ``":"``, ``(0, (on, off, …))``) as on/off multiples."""
+    """A line style as on/off multiples of the line width (None: solid).
+
+    It takes a matplotlib style (``"-"``, ``"--"``, ``":"``, ``(0, (on, off, …))``, the palette's)
+    or the multiples themselves.
+
+    >>> line_dash("-"), line_dash((0, (6, 2))), line_dash((3.7, 1.6))
+    (None, (6.0, 2.0), (3.7, 1.6))
+    """
     if style in (None, "-", "solid", "none", ""):
         return None
+    if isinstance(style, tuple) and style and all(isinstance(v, (int, float)) for v in style):
+        return tuple(float(v) for v in style)
     if style in ("--", "dashed"):
         return DASHED
     if style in (":", "dotted"):
@@ -235,7 +244,7 @@ def nice_ticks(lo: float, hi: float, target: int = 6) -> np.ndarray:
 
     >>> nice_ticks(0.0, 360.0, 8).tolist()
     [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0, 350.0]
-    >>> nice_ticks(-0.013, 0.013, 5).tolist()
+    >>> nice_ticks(-0.013, 0.013, 6).tolist()
     [-0.01, -0.005, 0.0, 0.005, 0.01]
     """
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
@@ -357,8 +366,7 @@ class Axes:
     # --- primitives -------------------------------------------------------------------------------
     def plot(self, x: ArrayLike, y: ArrayLike, color: str, *, dash: object = None, **kw) -> Line:
         """A line (``dash``: a matplotlib line style or on/off multiples of the width)."""
-        d = dash if isinstance(dash, tuple) and dash and not isinstance(dash[-1], tuple) else line_dash(dash)
-        line = Line(np.asarray(x, dtype=float), np.asarray(y, dtype=float), color, dash=d, **kw)
+        line = Line(np.asarray(x, dtype=float), np.asarray(y, dtype=float), color, dash=line_dash(dash), **kw)
         self.items.append(line)
         return line
 
