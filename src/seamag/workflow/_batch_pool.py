@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib
 import logging
 import multiprocessing
 import os
@@ -111,12 +112,29 @@ def start_method() -> str:
 PRELOAD = ["seamag.workflow._batch_file"]
 
 
+#: The CSV reader's and writer's optional engine (:mod:`seamag.io`): imported once before the workers
+#: start, so that they inherit it instead of each importing it on its first block (0.2 s apiece).
+READERS = ("pyarrow", "pyarrow.csv", "pyarrow.compute")
+
+
 def _context() -> Any:
     method = start_method()
     ctx = multiprocessing.get_context(method)
     if method == "forkserver":
-        ctx.set_forkserver_preload(PRELOAD)
+        ctx.set_forkserver_preload(PRELOAD + [name for name in READERS if _installed(name)])
+    elif method == "fork":
+        for name in READERS:
+            _installed(name)  # imported here: the forked workers have it
     return ctx
+
+
+def _installed(name: str) -> bool:
+    """Import ``name`` if it is installed (an optional dependency); whether it is."""
+    try:
+        importlib.import_module(name)
+    except ImportError:
+        return False
+    return True
 
 
 def _worker_main(conn: Any, parent_pid: int, environ: dict[str, str]) -> None:
