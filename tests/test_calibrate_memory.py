@@ -10,7 +10,9 @@ from support.internals import (
     METRICS_CHUNK,
     PLANE_CHUNK,
     SPIKE_SIGMAS,
+    checked_readings,
     plane_of,
+    plane_of_moments,
     plane_of_rows,
     spike_rows,
     total_field_metrics,
@@ -56,6 +58,11 @@ def test_metrics_block_by_block_match_the_whole_arrays(n):
         assert got_array[key] == pytest.approx(value, rel=1e-12), key
         assert got_rows[key] == got_array[key], key
     assert got_rows["n_samples"] == n
+    # a long record's metrics from the spike test's errors |B_cal| − F (no correction formed again)
+    errors = np.linalg.norm(corrected, axis=1) - reference
+    got_errors = total_field_metrics(raw, lambda rows: (raw[rows] - offset) @ matrix.T, reference, error_after=errors)
+    for key, value in want.items():
+        assert got_errors[key] == pytest.approx(value, rel=1e-12), key
     # the corrected field is a sphere of 36 000 with 3 nT noise: the truth the numbers must show
     assert 2.5 < got_rows["rmse_after"] < 3.5
     assert got_rows["rmse_before"] > 100.0
@@ -98,3 +105,27 @@ def test_one_reference_value_is_a_view_not_a_copy():
     ref = validate_reference(36000.0, 2_000, raw)
     assert ref.shape == (2_000,) and np.all(ref == 36000.0)
     assert ref.strides == (0,) and not ref.flags.writeable
+
+
+def test_the_checks_moments_give_the_plane_and_the_corrected_plane():
+    rng = np.random.default_rng(12)
+    n = PLANE_CHUNK + 9_001  # two blocks: the checks' moments in one pass about a shift
+    angle = rng.uniform(0, 2 * np.pi, n)
+    tilt = 0.2 * rng.normal(size=n)
+    pts = np.column_stack([np.cos(angle), np.sin(angle), tilt]) * 36000.0 + [420.0, -260.0, 610.0]
+    found = checked_readings(pts)
+    assert found.values is pts  # the caller's array, not a copy
+    direct = plane_of(pts)
+    mine = plane_of_moments(found.mean, found.cov)
+    np.testing.assert_allclose(mine.normal, direct.normal, atol=1e-12)
+    np.testing.assert_allclose(mine.centre, direct.centre, rtol=1e-12)
+    assert mine.ratio == pytest.approx(direct.ratio, rel=1e-9)
+    # the affine image R·(b − h): its plane from the moments mapped through the correction
+    r = np.array([[1.05, 0.02, -0.01], [0.0, 0.97, 0.015], [0.0, 0.0, 1.02]])
+    h = np.array([400.0, -250.0, 600.0])
+    image = plane_of((pts - h) @ r.T)
+    mapped = plane_of_moments(r @ (found.mean - h), r @ found.cov @ r.T)
+    np.testing.assert_allclose(mapped.normal, image.normal, atol=1e-12)
+    assert mapped.ratio == pytest.approx(image.ratio, rel=1e-9)
+    # and the median magnitude the reference check uses, computed once
+    assert found.magnitude_median == pytest.approx(float(np.median(np.linalg.norm(pts, axis=1))), rel=1e-15)

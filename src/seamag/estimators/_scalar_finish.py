@@ -84,8 +84,11 @@ class ScalarFinish:
         field_total = float(np.mean(ref_used))
         error_after = None
         if getattr(self, "loss", "linear") == "linear":
-            after = _magnitude(after_vec, arr.shape[0])
-            after -= ref_used
+            if arr.shape[0] > METRICS_CHUNK and terms is None and fixed_w is None and ref is not None:
+                after = _error_after(problem, theta)  # W = R, h = s·h̃: the problem's own magnitude residual
+            else:
+                after = _magnitude(after_vec, arr.shape[0])
+                after -= ref_used
             spikes = spike_warning(
                 after,
                 field_total,
@@ -371,6 +374,21 @@ def _magnitude(corrected, n: int) -> NDArray[np.float64]:
         rows = slice(start, min(start + METRICS_CHUNK, n))
         v = corrected(rows)
         np.sqrt(np.einsum("ij,ij->i", v, v), out=out[rows])
+    return out
+
+
+def _error_after(problem, theta: NDArray[np.float64], rows_per_block: int = 16_384) -> NDArray[np.float64]:
+    """``|B_cal| − F`` per sample (data units) of a plain fit with a reference: ``s·(|R(b̃ − h̃)| − F̃)``.
+
+    The problem's magnitude residual on its own (3, n) rows, block by block (two and a half times as
+    fast as forming ``(b − h)·Wᵀ``; the same numbers to rounding).
+    """
+    magnitude = problem.with_cost("magnitude")
+    out = np.empty(problem.n)
+    for start in range(0, problem.n, rows_per_block):
+        rows = slice(start, min(start + rows_per_block, problem.n))
+        out[rows] = magnitude.residual(theta, rows)
+    out *= problem.scale
     return out
 
 
