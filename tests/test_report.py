@@ -733,6 +733,7 @@ def test_batch_overview_has_each_dives_verdict_and_flags_the_one_that_departs(ba
     outside = [v for v in parsed.links if not v.startswith(("data:", "#"))]
     assert outside and all((page.parent / v).is_file() for v in outside)  # only the dives' own files, beside it
     assert all(src.startswith("data:image/png;base64,") for src in re.findall(r'<img[^>]* src="([^"]+)"', text))
+    assert re.search(r'<svg id="img-dives" class="fig"[^>]*viewBox=', text) and "<img" not in text  # inline SVG
     i = text.index('id="dives"')
     rows = re.findall(r"<tr>(.*?)</tr>", text[i : text.index("</table>", i)], re.S)[1:]
     assert len(rows) == 4

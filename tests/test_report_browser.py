@@ -432,7 +432,7 @@ def test_copy_block_reproduces_apply_on_thrusters(thrusters_cli, browser):
 
 
 def test_batch_overview_in_chromium(tmp_path, browser):
-    """``batch --report``: the overview page at 1400 and 390 px and on A4 (images decode, no sideways scroll)."""
+    """``batch --report``: the overview page at 1400 and 390 px and on A4 (its SVG drawn, no sideways scroll)."""
     inputs = []
     for k in range(3):
         sim = seamag.simulate("tumble", seed=k + 1, duration_s=90.0)
@@ -450,16 +450,18 @@ def test_batch_overview_in_chromium(tmp_path, browser):
     console = []
     page.on("console", lambda m: console.append(m.text))
     page.goto((out / "overview.html").as_uri())
-    assert page.evaluate("Array.from(document.images).filter(i => i.complete && i.naturalWidth > 0).length") == 1
+    assert page.evaluate(DRAWN_FIGURES) == ["img-dives"] and page.evaluate("document.images.length") == 0
     assert not console and page.locator("#dives tbody tr").count() == 3
     page.screenshot(path=str(ARTIFACTS / "overview-1400.jpg"), full_page=True, type="jpeg", quality=55)
     page.set_viewport_size({"width": 390, "height": 844})
     width = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
     assert width[0] <= width[1], f"scrolls sideways at 390 px: {width}"
     drawn = page.evaluate(DRAWN_WIDTHS)["img-dives"]
-    natural = page.evaluate("document.images[0].naturalWidth")
-    smallest = float(page.evaluate("getComputedStyle(document.images[0]).getPropertyValue('--phone-min')").strip()[:-2])
+    natural = page.evaluate("document.getElementById('img-dives').viewBox.baseVal.width")
+    fig = "getComputedStyle(document.getElementById('img-dives')).getPropertyValue('--phone-min')"
+    smallest = float(page.evaluate(fig).strip()[:-2])
     assert drawn >= smallest - 1 and smallest < natural  # kept wide enough for its smallest text at 9 CSS px
+    assert page.evaluate(SMALLEST_TEXT)["img-dives"]["size"] >= 8.95
     page.screenshot(path=str(ARTIFACTS / "overview-390.jpg"), full_page=True, type="jpeg", quality=55)
     page.emulate_media(media="print")
     pdf = page.pdf(format="A4", margin=MARGIN)

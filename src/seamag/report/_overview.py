@@ -13,8 +13,9 @@ Is the vehicle's magnetism stable? The page answers it in three parts:
   is more than :data:`DEPART_SIGMA` combined standard deviations (its own σ and the run's robust
   spread, in quadrature) from the median of the other dives.
 
-The page follows the calibration report's rules: self-contained (inline CSS, the figure as a
-``data:`` PNG, a Content-Security-Policy that loads nothing), numbers from
+The page follows the calibration report's rules: self-contained (inline CSS, the figure as
+inline SVG from a scene of :mod:`seamag.report._plot`, a Content-Security-Policy that loads
+nothing), numbers from
 :mod:`seamag.report._format`, written atomically.
 """
 
@@ -34,12 +35,12 @@ from .._trust import assess
 from .._version import __version__
 from ..errors import SeamagError
 from ..io import atomic_write, check_writable
-from ._figure_context import DPI, FIG_WIDTH_IN, STYLE, RenderedFigure, fixed_figure, png_bytes
-from ._figures import in_display_unit, min_font_px
+from ._figure_context import FIG_WIDTH, PT, RenderedFigure
+from ._figures import rendered
 from ._format import Numbers, sig, unit_label
 from ._html import CSP, page_css
 from ._markup import esc, figure, table
-from ._mpl import mpl
+from ._plot import Figure
 
 __all__ = ["DiveSummary", "dive_summaries", "departures", "overview_html", "write_overview", "DEPART_SIGMA"]
 
@@ -217,41 +218,41 @@ def _flag(dives: list[DiveSummary], nums: Numbers) -> list[DiveSummary]:
     return [DiveSummary(**{**d.__dict__, "flags": tuple(f)}) for d, f in zip(dives, flags)]
 
 
+#: A dive's marker, and a departing dive's (Okabe–Ito blue and vermillion).
+DIVE_COLOR, DEPARTS_COLOR = "#0072B2", "#D55E00"
+
+
 def _figure(dives: list[DiveSummary], nums: Numbers) -> RenderedFigure | None:
     """Hard iron and scale per dive with ±1σ bars, against the run's median (dashed)."""
     if not any(np.isfinite(d.offset).all() for d in dives):
         return None
     n = len(dives)
-    x = np.arange(n)
-    with mpl().matplotlib.rc_context(STYLE):
-        fig = fixed_figure(FIG_WIDTH_IN, 6.6, left=1.2, right=0.3, bottom=1.0, top=0.4, hspace=0.45, wspace=0.35)
-        axes = fig.subplots(2, 3, sharex=True)
-        for row, (key, std_key, label) in enumerate(
-            (("offset", "offset_std", f"hard iron h ({nums.unit})"), ("scale", "scale_std", "scale W (diagonal)"))
-        ):
-            for k, axis in enumerate("xyz"):
-                ax = axes[row][k]
-                v = np.array([getattr(d, key)[k] for d in dives])
-                s = np.nan_to_num(np.array([getattr(d, std_key)[k] for d in dives]), nan=0.0)
-                flagged = np.array([any(f.startswith(f"{'hard iron' if row == 0 else 'scale'} {axis} ")
-                                        for f in d.flags) for d in dives], dtype=bool)  # fmt: skip
-                ax.errorbar(x[~flagged], v[~flagged], yerr=s[~flagged], fmt="o", color="#0072B2", ms=5, capsize=3)
-                if flagged.any():
-                    ax.errorbar(x[flagged], v[flagged], yerr=s[flagged], fmt="s", color="#D55E00", ms=6, capsize=3)
-                if np.isfinite(v).any():
-                    ax.axhline(float(np.nanmedian(v)), color="0.4", ls="--", lw=1.0)
-                ax.set_title(f"{axis}", loc="left")
-                if k == 0:
-                    ax.set_ylabel(label)
-                ax.ticklabel_format(axis="y", useOffset=False, style="plain")
-        for ax in axes[1]:
-            ax.set_xticks(x)
-            ax.set_xticklabels([d.name for d in dives], rotation=60, ha="right", fontsize=10 if n <= 12 else 8)
-        in_display_unit(fig, nums)
-        png = png_bytes(fig)
-        w, h = fig.get_size_inches() * DPI
-        smallest = min_font_px(fig)
-    return RenderedFigure("dives", png, int(round(w)), int(round(h)), {"min_font_px": smallest})
+    x = np.arange(n, dtype=float)
+    fig = Figure(FIG_WIDTH, 660.0)
+    boxes = fig.grid(2, 3, left=120.0, right=30.0, bottom=100.0, top=40.0, hspace=0.45, wspace=0.35)
+    for row, (key, std_key, label) in enumerate(
+        (("offset", "offset_std", f"hard iron h ({nums.unit})"), ("scale", "scale_std", "scale W (diagonal)"))
+    ):
+        for k, axis in enumerate("xyz"):
+            ax = fig.add_axes(*boxes[row][k])
+            v = np.array([getattr(d, key)[k] for d in dives], dtype=float)
+            s = np.nan_to_num(np.array([getattr(d, std_key)[k] for d in dives], dtype=float), nan=0.0)
+            flagged = np.array([any(f.startswith(f"{'hard iron' if row == 0 else 'scale'} {axis} ")
+                                    for f in d.flags) for d in dives], dtype=bool)  # fmt: skip
+            ax.errorbar(x[~flagged], v[~flagged], s[~flagged], DIVE_COLOR, marker_size=5 * PT)
+            if flagged.any():
+                ax.errorbar(x[flagged], v[flagged], s[flagged], DEPARTS_COLOR, marker="s", marker_size=6 * PT)
+            if np.isfinite(v).any():
+                ax.hline(float(np.nanmedian(v)), "#666666", dash="--", width=1.0 * PT)
+            ax.title = axis
+            ax.ylabel = label if k == 0 else ""
+            ax.xlim = (-0.5, n - 0.5)
+            ax.xticks = x
+            ax.xticklabels = [d.name for d in dives]
+            ax.show_xticklabels = row == 1
+            ax.xtick_rotation = 60.0
+            ax.xtick_size = (10 if n <= 12 else 8) * PT
+    return rendered("dives", fig, nums=nums)
 
 
 def overview_html(dives: list[DiveSummary], *, title: str, created: str, out_dir: str = "") -> str:

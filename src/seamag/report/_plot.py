@@ -38,6 +38,7 @@ __all__ = [
     "Rule",
     "Span",
     "Note",
+    "ErrorBars",
     "Legend",
     "Entry",
     "nice_ticks",
@@ -167,6 +168,20 @@ class Span:
     axis: str
     color: str
     alpha: float = 0.15
+
+
+@dataclass
+class ErrorBars:
+    """Markers at ``(x, y)`` with vertical bars ``y ± err`` and caps ``cap`` px wide each side."""
+
+    x: np.ndarray
+    y: np.ndarray
+    err: np.ndarray
+    color: str
+    marker: str = "o"
+    marker_size: float = 7.0
+    width: float = 1.5
+    cap: float = 4.2
 
 
 @dataclass
@@ -346,6 +361,8 @@ class Axes:
     xticklabels: Sequence[str] | None = None
     yticklabels: Sequence[str] | None = None
     ytick_colors: Sequence[str] | None = None
+    xtick_rotation: float = 0.0
+    xtick_size: float | None = None
     show_xticklabels: bool = True
     show_yticklabels: bool = True
     xlabel: str = ""
@@ -375,6 +392,12 @@ class Axes:
         pts = Points(np.asarray(x, dtype=float), np.asarray(y, dtype=float), color, **kw)
         self.items.append(pts)
         return pts
+
+    def errorbar(self, x: ArrayLike, y: ArrayLike, err: ArrayLike, color: str, **kw) -> ErrorBars:
+        """Markers with ± bars (a value and its standard deviation)."""
+        e = ErrorBars(*(np.asarray(v, dtype=float) for v in (x, y, err)), color, **kw)
+        self.items.append(e)
+        return e
 
     def band(self, x: ArrayLike, lo: ArrayLike, hi: ArrayLike, color: str, alpha: float = 0.35) -> Band:
         """The area between two curves."""
@@ -418,6 +441,8 @@ class Axes:
         for it in self.items:
             if isinstance(it, (Line, Points)):
                 vals.append(it.x if axis == "x" else it.y)
+            elif isinstance(it, ErrorBars):
+                vals.extend([it.x] if axis == "x" else [it.y - it.err, it.y + it.err])
             elif isinstance(it, Band):
                 vals.extend([it.x] if axis == "x" else [it.lo, it.hi])
             elif isinstance(it, Rects):
@@ -506,7 +531,7 @@ class Axes:
         out = [(t, s) for t, s in ((self.xlabel, TEXT["label"]), (self.ylabel, TEXT["label"]),
                                    (self.title, self.title_size)) if t]  # fmt: skip
         if self.show_xticklabels:
-            out += [(t, TEXT["tick"]) for t in self.ticks("x")[1]]
+            out += [(t, self.xtick_size or TEXT["tick"]) for t in self.ticks("x")[1]]
         if self.show_yticklabels:
             out += [(t, TEXT["tick"]) for t in self.ticks("y")[1]]
         if self.twin is not None:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._mpl import mpl
-from ._plot import Axes, Band, Entry, Figure, Legend, Line, Note, Points, Rects, Rule, Span
+from ._plot import Axes, Band, Entry, ErrorBars, Figure, Legend, Line, Note, Points, Rects, Rule, Span
 
 if TYPE_CHECKING:
     import matplotlib.figure
@@ -86,6 +86,9 @@ def _items(a, ax: Axes) -> None:
             a.scatter(it.x, it.y, s=(it.size * _PT) ** 2, color=it.color, alpha=it.alpha, lw=0)
         elif isinstance(it, Band):
             a.fill_between(it.x, it.lo, it.hi, color=it.color, alpha=it.alpha, lw=0)
+        elif isinstance(it, ErrorBars):
+            a.errorbar(it.x, it.y, yerr=it.err, fmt=it.marker, color=it.color, ms=it.marker_size * _PT,
+                       elinewidth=it.width * _PT, capsize=it.cap * _PT)  # fmt: skip
         elif isinstance(it, Rects):
             verts = [[(x0, y0), (x1, y0), (x1, y1), (x0, y1)] for x0, x1, y0, y1 in zip(it.x0, it.x1, it.y0, it.y1)]
             coll = m.matplotlib.collections.PolyCollection(
@@ -127,6 +130,12 @@ def _axes(fig_mpl, ax: Axes, fig: Figure):
         which.set_tick_params(labelsize=tick_pt)
     for label, colour in zip(a.get_yticklabels(), list(ax.ytick_colors or [])):
         label.set_color(colour)
+    if ax.xtick_rotation or ax.xtick_size:
+        for label in a.get_xticklabels():
+            label.set_rotation(ax.xtick_rotation)
+            label.set_fontsize((ax.xtick_size or 15.3) * _PT)
+            if ax.xtick_rotation:
+                label.set_horizontalalignment("right")
     a.tick_params(labelbottom=ax.show_xticklabels, labelleft=ax.show_yticklabels and not ax.ticks_right)
     if ax.ticks_right:
         a.yaxis.tick_right()

@@ -22,6 +22,7 @@ from ._plot import (
     Axes,
     Band,
     Entry,
+    ErrorBars,
     Figure,
     Legend,
     Line,
@@ -115,10 +116,11 @@ def marker_path(marker: str, x: float, y: float, size: float) -> str:
 
 
 def _text(x: float, y: float, text: str, size: float, *, anchor: str = "start", color: str = "black",
-          rotate: bool = False) -> str:  # fmt: skip
+          rotate: float = 0.0) -> str:  # fmt: skip
+    """One ``<text>``; ``rotate`` degrees counter-clockwise about its anchor (90: a y label)."""
     fill = "" if color in ("black", "#000000") else f' fill="{color}"'
     anc = "" if anchor == "start" else f' text-anchor="{anchor}"'
-    rot = f' transform="rotate(-90 {_n(x)} {_n(y)})"' if rotate else ""
+    rot = f' transform="rotate({_n(-rotate)} {_n(x)} {_n(y)})"' if rotate else ""
     return f'<text x="{_n(x)}" y="{_n(y)}" font-size="{size:g}"{anc}{fill}{rot}>{escape(text, quote=False)}</text>'
 
 
@@ -163,6 +165,25 @@ def _runs(ok: np.ndarray) -> list[np.ndarray]:
     starts = np.concatenate([idx[:1], idx[breaks + 1]])
     ends = np.concatenate([idx[breaks], idx[-1:]]) + 1
     return [np.arange(a, b) for a, b in zip(starts, ends)]
+
+
+def _errorbars_svg(ax: Axes, it: ErrorBars) -> list[str]:
+    px, py = ax.to_px("x", it.x), ax.to_px("y", it.y)
+    lo, hi = ax.to_px("y", it.y - it.err), ax.to_px("y", it.y + it.err)
+    bars, marks = [], []
+    for x, y, a, b in zip(px, py, lo, hi):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        if math.isfinite(a) and math.isfinite(b) and abs(b - a) > 0:
+            w = _n(2 * it.cap)
+            bars.append(f"M{_n(x)} {_n(a)}V{_n(b)}M{_n(x - it.cap)} {_n(a)}h{w}M{_n(x - it.cap)} {_n(b)}h{w}")
+        marks.append(marker_path(it.marker, x, y, it.marker_size))
+    out = []
+    if bars:
+        out.append(f'<path d="{"".join(bars)}" fill="none" stroke="{it.color}" stroke-width="{it.width:g}"/>')
+    if marks:
+        out.append(f'<path d="{"".join(marks)}" fill="{it.color}"/>')
+    return out
 
 
 def _band_svg(ax: Axes, it: Band) -> list[str]:
@@ -300,9 +321,13 @@ def _axis_svg(ax: Axes) -> tuple[list[str], list[str]]:
         f'stroke="black" stroke-width="{FRAME_WIDTH:g}"/>'
     )
     ts = TEXT["tick"]
-    if ax.show_xticklabels:
-        base = bottom + 2 * TICK + 0.78 * ts
-        out += [_text(x, base, lab, ts, anchor="middle") for x, lab in inside_x]
+    xs = ax.xtick_size or ts
+    if ax.show_xticklabels and ax.xtick_rotation:  # turned labels end under their tick
+        base = bottom + 2 * TICK + 0.5 * xs
+        out += [_text(x, base, lab, xs, anchor="end", rotate=ax.xtick_rotation) for x, lab in inside_x]
+    elif ax.show_xticklabels:
+        base = bottom + 2 * TICK + 0.78 * xs
+        out += [_text(x, base, lab, xs, anchor="middle") for x, lab in inside_x]
     widest = 0.0
     if ax.show_yticklabels:
         colours = list(ax.ytick_colors or [])
@@ -318,7 +343,7 @@ def _axis_svg(ax: Axes) -> tuple[list[str], list[str]]:
     if ax.ylabel:
         gap = 2 * TICK + widest + 6.0
         x = (right + gap + 0.8 * TEXT["label"]) if ax.ticks_right else (ax.left - gap - 0.25 * TEXT["label"])
-        out.append(_text(x, ax.top + ax.height / 2, ax.ylabel, TEXT["label"], anchor="middle", rotate=True))
+        out.append(_text(x, ax.top + ax.height / 2, ax.ylabel, TEXT["label"], anchor="middle", rotate=90.0))
     if ax.twin is not None:
         ty, tl = ax.twin_ticks()
         tw = 0.0
@@ -326,7 +351,7 @@ def _axis_svg(ax: Axes) -> tuple[list[str], list[str]]:
             out.append(_text(right + 2 * TICK, float(ax.to_px("y", v)) + 0.35 * ts, lab, ts))
             tw = max(tw, text_width(lab, ts))
         xr = right + 2 * TICK + tw + 6.0 + 0.8 * TEXT["label"]
-        out.append(_text(xr, ax.top + ax.height / 2, ax.twin[1], TEXT["label"], anchor="middle", rotate=True))
+        out.append(_text(xr, ax.top + ax.height / 2, ax.twin[1], TEXT["label"], anchor="middle", rotate=90.0))
     if ax.title:
         out.append(_text(ax.left, ax.top - ax.title_pad - 0.25 * ax.title_size, ax.title, ax.title_size,
                          color=ax.title_color))  # fmt: skip
@@ -353,6 +378,8 @@ def _axes_svg(ax: Axes, clip_id: str, fig: Figure) -> list[str]:
             body += _points_svg(ax, it)
         elif isinstance(it, Band):
             body += _band_svg(ax, it)
+        elif isinstance(it, ErrorBars):
+            body += _errorbars_svg(ax, it)
         elif isinstance(it, Rects):
             body += _rects_svg(ax, it)
         elif isinstance(it, Rule):
