@@ -114,3 +114,20 @@ def test_median_without_a_copy_is_numpy_s():
         assert median_of(x) == np.median(x)
         np.testing.assert_array_equal(x, before)  # the caller's array is left as it was
     assert median_of(np.broadcast_to(7.5, (1_000,))) == 7.5
+
+
+@pytest.mark.parametrize("with_times", [False, True], ids=["white", "with the reference's variation"])
+def test_the_polish_s_score_sums_are_the_finish_s_own(monkeypatch, with_times):
+    # lm's last pass over the record gathers the HAC score sums (and the variation's loadings); the
+    # covariance from them is the one the finish's own pass over the record gives at the same θ
+    b = _record(5)
+    kw = {"times": np.arange(N) * 0.1} if with_times else {}  # 10 Hz: the variation prior applies
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gathered = seamag.calibrate(b, reference=F, **kw)
+        monkeypatch.setattr(seamag.LMCalibrator, "_score_collector", lambda self, problem, free: None)
+        own = seamag.calibrate(b, reference=F, **kw)
+    np.testing.assert_array_equal(gathered.offset, own.offset)
+    cov_g, cov_o = (np.asarray(c.uncertainty["covariance"]) for c in (gathered, own))
+    np.testing.assert_allclose(cov_g, cov_o, rtol=1e-8, atol=1e-8 * np.abs(cov_o).max())
+    assert gathered.uncertainty["correlation_factor"] == pytest.approx(own.uncertainty["correlation_factor"], rel=1e-8)
