@@ -104,18 +104,20 @@ def _gamma_fraction(a: float, x: float, log_prefactor: float) -> float:
     d = 1.0 / b
     h = d
     for i in range(1, _max_iterations(a) + 1):
-        an = -i * (i - a)
         b += 2.0
-        d = an * d + b
-        d = _TINY if abs(d) < _TINY else d
-        c = b + an / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
+        d, c = _lentz(d, c, -i * (i - a), b)
         step = d * c
         h *= step
         if abs(step - 1.0) < _EPS:
             break
     return math.exp(log_prefactor) * h
+
+
+def _lentz(d: float, c: float, a: float, b: float) -> tuple[float, float]:
+    """One term ``a / (b + …)`` of a continued fraction by the modified Lentz method: the new ``(1/D, C)``."""
+    d = b + a * d
+    c = b + a / c
+    return 1.0 / (_TINY if abs(d) < _TINY else d), (_TINY if abs(c) < _TINY else c)
 
 
 def _beta_i(a: float, b: float, x: float, y: float) -> float:
@@ -140,19 +142,9 @@ def _beta_fraction(a: float, b: float, x: float) -> float:
     h = d
     for m in range(1, _max_iterations(max(a, b)) + 1):
         m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = _TINY if abs(d) < _TINY else d
-        c = 1.0 + aa / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
+        d, c = _lentz(d, c, m * (b - m) * x / ((qam + m2) * (a + m2)), 1.0)
         h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = _TINY if abs(d) < _TINY else d
-        c = 1.0 + aa / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
+        d, c = _lentz(d, c, -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2)), 1.0)
         step = d * c
         h *= step
         if abs(step - 1.0) < _EPS:

@@ -33,7 +33,7 @@ _CONFIG_HELP = "Sensor file (JSON, see seamag/data/sensor_example.json). Default
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
+def convert(ctx, **params):
     """Turn an MCU frame stream or SD-card log, or an autopilot/robot/array log, into the CSV seamag reads.
 
     Frames (ADS1256 codes): t (s), x, y, z (nT), seq; damaged frames are skipped (never turned into rows) and
@@ -49,4 +49,4 @@ def convert(ctx, frames, output, fmt, streams, config_path, overwrite):
 
     Example: seamag convert dive3.bin -o dive3.csv --config sensor.json
     """
-    body(__name__).run(ctx, frames, output, fmt, streams, config_path, overwrite)
+    body(__name__).run(ctx, **params)

@@ -74,10 +74,7 @@ from ._options import (
 @json_option
 @overwrite_option
 @verbosity_options
-def anomaly(
-    calibration, survey, output, variation, variation_quiet, variation_std, date, piece, line_column, no_level,
-    allow_large_anomaly, report_path, fmt, columns, streams, units, delimiter, decimal, as_json, overwrite,
-):  # fmt: skip
+def anomaly(**params):
     """The magnetic anomaly along SURVEY corrected by CALIBRATION, with its 1σ and the line checks.
 
     ΔT = |B_cal| − F_IGRF(position, time) − variation (and the vector anomaly in NED with attitude and a
@@ -91,25 +88,4 @@ def anomaly(
 
     Example: seamag anomaly dive3.cal.json survey.csv --variation bou20141101vmin.min -o anomaly.nc
     """
-    body(__name__).run(
-        calibration,
-        survey,
-        output,
-        variation,
-        variation_quiet,
-        variation_std,
-        date,
-        piece,
-        line_column,
-        no_level,
-        allow_large_anomaly,
-        report_path,
-        fmt,
-        columns,
-        streams,
-        units,
-        delimiter,
-        decimal,
-        as_json,
-        overwrite,
-    )
+    body(__name__).run(**params)

@@ -42,7 +42,7 @@ from ._options import (
 @input_format_options
 @overwrite_option
 @verbosity_options
-def apply(calibration, input, output, columns, drop_missing, piece, streams, units, delimiter, decimal, overwrite):
+def apply(**params):
     """Apply CALIBRATION (JSON) to INPUT; write every input column plus x_cal, y_cal, z_cal, f_cal.
 
     Streams the file in chunks, so its size is not limited by memory. INPUT's unit (--units,
@@ -58,6 +58,4 @@ def apply(calibration, input, output, columns, drop_missing, piece, streams, uni
     The exit code is 0 whatever the calibration's verdict; a reject verdict, and a corrected field
     that departs from the calibration's reference (another sensor), are said on stderr even with -q.
     """
-    body(__name__).run(
-        calibration, input, output, columns, drop_missing, piece, streams, units, delimiter, decimal, overwrite
-    )
+    body(__name__).run(**params)

@@ -49,7 +49,7 @@ OWN_OPTIONS = ("inputs", "out_dir", "manifest", "workers", "scheduler", "overwri
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def batch(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, report_path, **_settings):
+def batch(ctx, **params):
     """Calibrate and correct each INPUT on its own; write DIR/<name>.cal.json, .corrected.csv, .log.
 
     Takes calibrate's options (--seed, --strict, --fix-matrix, --windows, --drop-missing,
@@ -65,4 +65,4 @@ def batch(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, report_
 
     Example: seamag batch 'dives/*.csv' --site -37.65,50.40,3000 --date 2019-01-01 --out calibrated/
     """
-    body(__name__).run(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, report_path)
+    body(__name__).run(ctx, **params)

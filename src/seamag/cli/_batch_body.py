@@ -23,7 +23,7 @@ from ._options import (
 )
 
 
-def run(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, report_path) -> None:
+def run(ctx, inputs, out_dir, manifest, workers, scheduler, overwrite, report_path, **_settings) -> None:
     """The command's work (``seamag batch --help`` says what it does)."""
     quiet = quiet_from(ctx)
     if report_path is not None and Path(report_path).parent.resolve() != Path(out_dir).resolve():

@@ -65,7 +65,7 @@ def _moved_to_report(flag: str, **attrs):
 @_moved_to_report("--convergence-axis")
 @verbosity_options
 @click.pass_context
-def calibrate(ctx, inputs, output, report_path, show_table1, as_json, overwrite, **_settings):
+def calibrate(ctx, **params):
     """Estimate a correction from a calibration manoeuvre in INPUT (CSV/text with a header, or a log).
 
     Logs (.bin, .ulg, ROS bag, HDF5, NetCDF, Parquet) are read as seamag convert writes them.
@@ -73,4 +73,4 @@ def calibrate(ctx, inputs, output, report_path, show_table1, as_json, overwrite,
 
     Example: seamag calibrate dive3.csv --site -37.65,50.40,3000 --date 2019-01-01 -o dive3.cal.json
     """
-    body(__name__).run(ctx, inputs, output, report_path, show_table1, as_json, overwrite)
+    body(__name__).run(ctx, **params)

@@ -28,7 +28,7 @@ from ._progress import progress_factory, report_progress, status
 log = logging.getLogger("seamag")
 
 
-def run(ctx, inputs, output, report_path, show_table1, as_json, overwrite) -> None:
+def run(ctx, inputs, output, report_path, show_table1, as_json, overwrite, **_settings) -> None:
     """The command: plan, fit, judge, write and print (see ``seamag calibrate --help``)."""
     if output == "-" and as_json:
         raise UsageError("-o - and --json both print on stdout; give -o a file name, or leave out --json")

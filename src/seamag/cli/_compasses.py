@@ -26,6 +26,6 @@ from ._options import FINITE, json_option, overwrite_option, streams_option, ver
 @overwrite_option
 @json_option
 @verbosity_options
-def compasses(log, reference, field_ned, method, threshold, streams, out, overwrite, as_json):
+def compasses(**params):
     """Calibrate every compass of an ArduPilot or PX4 LOG, compare them, and pick the best."""
-    body(__name__).run(log, reference, field_ned, method, threshold, streams, out, overwrite, as_json)
+    body(__name__).run(**params)

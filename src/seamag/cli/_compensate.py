@@ -72,10 +72,7 @@ from ._options import columns_option, input_format_options, json_option, overwri
 @json_option
 @overwrite_option
 @verbosity_options
-def compensate(
-    records, output, model, model_out, scalar, calibration, terms, band, ridge, order, trim, simulate_to, seed, truth,
-    columns, delimiter, decimal, as_json, overwrite,
-):  # fmt: skip
+def compensate(**params):
     """Fit a Tolles-Lawson compensation of a scalar magnetometer on a box record, and apply it.
 
     RECORDS is BOX [SURVEY]: the compensation box (time, x, y, z of the calibrated vector
@@ -84,24 +81,4 @@ def compensate(
     Prints the figure of merit before and after, the improvement ratio, each coefficient with
     its 1-sigma and variance inflation factor. --simulate writes a simulated box instead.
     """
-    body(__name__).run(
-        records,
-        output,
-        model,
-        model_out,
-        scalar,
-        calibration,
-        terms,
-        band,
-        ridge,
-        order,
-        trim,
-        simulate_to,
-        seed,
-        truth,
-        columns,
-        delimiter,
-        decimal,
-        as_json,
-        overwrite,
-    )
+    body(__name__).run(**params)

@@ -22,6 +22,6 @@ from ._options import overwrite_option, report_meta_options, seed_option, verbos
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def demo(ctx, out_dir, seed, title, meta, overwrite):
+def demo(ctx, **params):
     """Simulate the paper's dive, calibrate it, check it on a survey, and write the files to --out."""
-    body(__name__).run(ctx, out_dir, seed, title, meta, overwrite)
+    body(__name__).run(ctx, **params)

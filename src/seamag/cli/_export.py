@@ -61,10 +61,7 @@ from ._options import FINITE, POSITIVE, json_option, overwrite_option, verbosity
 @json_option
 @overwrite_option
 @verbosity_options
-def export(
-    calibration, to, compass, output, orientation, current_orientation, readings, motor, device_id, offsets_max,
-    rotation_tolerance, node, force, as_json, overwrite,
-):  # fmt: skip
+def export(**params):
     """Write CALIBRATION (JSON) as the firmware's own parameters: ArduPilot, PX4 or ROS.
 
     Each convention is the firmware's own (docs/export.md): ArduPilot adds COMPASS_OFS (mG)
@@ -75,20 +72,4 @@ def export(
     a value beyond the firmware's limits too (exit 4), and so is a calibration whose verdict is
     reject unless --force is given. With --json the result goes to stdout and the file to -o.
     """
-    body(__name__).run(
-        calibration,
-        to,
-        compass,
-        output,
-        orientation,
-        current_orientation,
-        readings,
-        motor,
-        device_id,
-        offsets_max,
-        rotation_tolerance,
-        node,
-        force,
-        as_json,
-        overwrite,
-    )
+    body(__name__).run(**params)

@@ -28,6 +28,6 @@ from ._options import FINITE, json_option, verbosity_options
 )
 @json_option
 @verbosity_options
-def igrf(lat, lon, depth, date, units, as_json):
+def igrf(**params):
     """IGRF-14 field at a site: north, east, down, total (nT or --units), inclination, declination (deg)."""
-    body(__name__).run(lat, lon, depth, date, units, as_json)
+    body(__name__).run(**params)

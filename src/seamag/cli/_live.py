@@ -57,8 +57,7 @@ _CONFIG_HELP = "Sensor file (JSON, see seamag/data/sensor_example.json). Default
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def live(ctx, port, baud, mavlink, record, config_path, reference, site, date, duration, stop_when_converged,
-         coverage_target, stable_nt, output, as_json, overwrite):  # fmt: skip
+def live(ctx, **params):
     """Calibrate live from the MCU's serial stream while the vehicle turns.
 
     Records the raw bytes (--record) before decoding them, shows the attitude
@@ -68,21 +67,4 @@ def live(ctx, port, baud, mavlink, record, config_path, reference, site, date, d
 
     Example: seamag live --port /dev/ttyUSB0 --record dive3.bin --reference 36141 -o dive3.cal.json
     """
-    body(__name__).run(
-        ctx,
-        port,
-        baud,
-        mavlink,
-        record,
-        config_path,
-        reference,
-        site,
-        date,
-        duration,
-        stop_when_converged,
-        coverage_target,
-        stable_nt,
-        output,
-        as_json,
-        overwrite,
-    )
+    body(__name__).run(ctx, **params)

@@ -83,28 +83,7 @@ log = logging.getLogger("seamag")
 @overwrite_option
 @verbosity_options
 @click.pass_context
-def report(
-    ctx,
-    calibrations,
-    input,
-    output,
-    png_dir,
-    columns,
-    reference,
-    title,
-    meta,
-    survey_tilt,
-    noise,
-    holdout,
-    table_interval,
-    convergence_axis,
-    drop_missing,
-    streams,
-    units,
-    delimiter,
-    decimal,
-    overwrite,
-):
+def report(ctx, **params):
     """Write a self-contained HTML report of CAL.json (one or more) applied to INPUT.
 
     The page opens with a verdict (accept, use with care or reject: the selected calibration,
@@ -119,25 +98,4 @@ def report(
 
     Example: seamag report dive3.cal.json dive3.csv -o dive3-report.html --meta vehicle=AUV-3 --meta dive=3
     """
-    body(__name__).run(
-        ctx,
-        calibrations,
-        input,
-        output,
-        png_dir,
-        columns,
-        reference,
-        title,
-        meta,
-        survey_tilt,
-        noise,
-        holdout,
-        table_interval,
-        convergence_axis,
-        drop_missing,
-        streams,
-        units,
-        delimiter,
-        decimal,
-        overwrite,
-    )
+    body(__name__).run(ctx, **params)

@@ -92,10 +92,7 @@ from ._options import POSITIVE, overwrite_option, seed_option, verbosity_options
 )
 @overwrite_option
 @verbosity_options
-def simulate(
-    scenario, output, seed, duration, rate, manoeuvre_path, observatory_path, truth, lag_s, temperature_c,
-    frames_path, corrupt, state_lag, overwrite,
-):  # fmt: skip
+def simulate(**params):
     """Simulate a calibration manoeuvre with known truth.
 
     Or the files of a survey with its observatory (anomaly-survey) or of a compensation box (compensation-box).
@@ -111,19 +108,4 @@ def simulate(
 
     The files and --truth are written together: all of them, or (on an error or a signal) none.
     """
-    body(__name__).run(
-        scenario,
-        output,
-        seed,
-        duration,
-        rate,
-        manoeuvre_path,
-        observatory_path,
-        truth,
-        lag_s,
-        temperature_c,
-        frames_path,
-        corrupt,
-        state_lag,
-        overwrite,
-    )
+    body(__name__).run(**params)
