@@ -545,7 +545,7 @@ def test_state_lag_report_draws_each_estimated_columns_residual_against_its_lag(
     ax = axes[-1]
     assert ax.xlabel == "lag τ of current_2 behind the magnetometer (ms)"  # the scan spans ±1 s: in ms
     assert search["curve"]["kind"].startswith("total field")  # the calibration held at the estimates
-    assert "RMS |B| − F, calibration held (nT)" == ax.ylabel
+    assert "RMS |B| − F, calibration held (nT)" == ax.ylabel.replace("\n", " ")  # in two lines where it is long
     (line,) = _items(ax, "Line")
     curve = np.column_stack([line.x, line.y])
     np.testing.assert_allclose(curve[:, 0], 1e3 * np.asarray(search["curve"]["lag_s"]))

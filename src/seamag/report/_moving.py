@@ -124,6 +124,7 @@ def _lag_panel(
         ax.vspan(k * (tau_s - 2 * std_s), k * (tau_s + 2 * std_s), colour, alpha=0.15)
     ax.xlabel = f"{what} ({unit})"
     ax.ylabel = ylabel
+    ax.fit_ylabel()
     ax.title = f"τ = {lag_text(tau_s, std_s, span_s=span)}{note}"
     ax.title_size = SIZES["small"]
     ax.title_color = note_colour

@@ -255,20 +255,29 @@ class Legend:
 
 
 def nice_ticks(lo: float, hi: float, target: int = 6) -> np.ndarray:
-    """Round tick values between ``lo`` and ``hi``: steps of 1, 2, 2.5 or 5 × 10ᵏ, about ``target`` of them.
+    """Round tick values between ``lo`` and ``hi``: steps of 1, 2, 2.5 or 5 × 10ᵏ, the most up to ``target + 1``.
 
     >>> nice_ticks(0.0, 360.0, 8).tolist()
     [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0, 350.0]
     >>> nice_ticks(-0.013, 0.013, 6).tolist()
     [-0.01, -0.005, 0.0, 0.005, 0.01]
+    >>> nice_ticks(-3100.0, 1600.0, 4).tolist()
+    [-3000.0, -2000.0, -1000.0, 0.0, 1000.0]
     """
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         return np.array([lo]) if math.isfinite(lo) else np.array([])
-    raw = (hi - lo) / max(1, target)
-    mag = 10.0 ** math.floor(math.log10(raw))
-    step = next(m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw * (1 - 1e-9))
-    first = math.ceil(lo / step - 1e-9)
-    last = math.floor(hi / step + 1e-9)
+    k = math.floor(math.log10((hi - lo) / max(1, target)))
+    best = None
+    for e in (k - 1, k, k + 1, k + 2):
+        for m in (1.0, 2.0, 2.5, 5.0):
+            step = m * 10.0**e
+            first, last = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+            count = last - first + 1
+            if 2 <= count <= target + 1 and (best is None or count > best[0]):
+                best = (count, step, first, last)
+    if best is None:  # a range too short for two round ticks: its middle
+        return np.array([0.5 * (lo + hi)])
+    _, step, first, last = best
     ticks = np.arange(first, last + 1) * step
     ticks[np.abs(ticks) < step * 1e-9] = 0.0
     return ticks
@@ -366,6 +375,7 @@ class Axes:
     show_xticklabels: bool = True
     show_yticklabels: bool = True
     xlabel: str = ""
+    #: The y label; a newline breaks it in two lines (a label longer than the axes is tall).
     ylabel: str = ""
     title: str = ""
     title_color: str = "black"
@@ -525,6 +535,12 @@ class Axes:
         shown = nice_ticks(lo * factor, hi * factor, max(2, min(9, int(self.height // 55))))
         d = _step_decimals(shown)
         return shown / factor, [tick_label(v, d) for v in shown]
+
+    def fit_ylabel(self) -> None:
+        """Break the y label in two lines at its last ``", "`` when it is longer than the axes are tall."""
+        if text_width(self.ylabel, TEXT["label"]) > self.height and ", " in self.ylabel:
+            head, _, tail = self.ylabel.rpartition(", ")
+            self.ylabel = f"{head},\n{tail}"
 
     def texts(self) -> list[tuple[str, float]]:
         """Every text this axes draws with its size (labels, title, ticks, legend, notes)."""

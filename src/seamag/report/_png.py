@@ -112,6 +112,7 @@ def _items(a, ax: Axes) -> None:
 
 
 def _axes(fig_mpl, ax: Axes, fig: Figure):
+    m = mpl()
     a = fig_mpl.add_axes(
         [ax.left / fig.width, 1.0 - (ax.top + ax.height) / fig.height, ax.width / fig.width, ax.height / fig.height]
     )
@@ -127,6 +128,7 @@ def _axes(fig_mpl, ax: Axes, fig: Figure):
         pos, labels, minor = ax.ticks(axis)
         which.set_ticks(pos, labels)
         which.set_ticks(minor, minor=True)
+        which.set_minor_formatter(m.matplotlib.ticker.NullFormatter())  # the scene labels its major ticks only
         which.set_tick_params(labelsize=tick_pt)
     for label, colour in zip(a.get_yticklabels(), list(ax.ytick_colors or [])):
         label.set_color(colour)

@@ -343,7 +343,10 @@ def _axis_svg(ax: Axes) -> tuple[list[str], list[str]]:
     if ax.ylabel:
         gap = 2 * TICK + widest + 6.0
         x = (right + gap + 0.8 * TEXT["label"]) if ax.ticks_right else (ax.left - gap - 0.25 * TEXT["label"])
-        out.append(_text(x, ax.top + ax.height / 2, ax.ylabel, TEXT["label"], anchor="middle", rotate=90.0))
+        lines = ax.ylabel.split("\n")  # a label of two lines: the first farther from the axis
+        step = (1.2 if ax.ticks_right else -1.2) * TEXT["label"]
+        for k, line in enumerate(lines[::-1] if not ax.ticks_right else lines):
+            out.append(_text(x + k * step, ax.top + ax.height / 2, line, TEXT["label"], anchor="middle", rotate=90.0))
     if ax.twin is not None:
         ty, tl = ax.twin_ticks()
         tw = 0.0
