@@ -1,12 +1,13 @@
 """A warm ``seamag`` and ``python`` for tests that run shell commands (issue 22: fewer interpreter starts).
 
-:func:`start` runs a server: one interpreter that imports seamag's command line and every
-command's module once, then forks a child per command. The folder it returns holds ``seamag``
-and ``python`` shims for ``PATH``: each is a tiny client (standard library only, no site) that
-hands the server its argument list, working folder, environment and its own stdin, stdout and
-stderr (the descriptors themselves, over a Unix socket), waits for the child and exits with its
-exit code. So a shell example's ``seamag calibrate ...`` runs the real command, in the caller's
-folder, with the caller's environment and streams (a pipe stays a pipe, a terminal a terminal),
+:func:`start` runs a server: one interpreter that imports seamag's command line, every
+command's module and every module of the library once, then forks a child per command. The
+folder it returns holds ``seamag`` and ``python`` shims for ``PATH``: each is a tiny client
+(standard library only, no site) that hands the server its argument list, working folder,
+environment and its own stdin, stdout and stderr (the descriptors themselves, over a Unix
+socket), waits for the child and exits with its exit code. So a shell example's
+``seamag calibrate ...`` runs the real command, in the caller's folder, with the caller's
+environment and streams (a pipe stays a pipe, a terminal a terminal),
 without paying the interpreter's start and numpy's, scipy's and seamag's imports each time.
 
 What the child does is what ``python -m seamag`` does: it runs ``seamag.__main__`` (the start-up
@@ -21,10 +22,12 @@ from __future__ import annotations
 
 import builtins
 import contextlib
+import importlib
 import io
 import json
 import logging
 import os
+import pkgutil
 import runpy
 import select
 import signal
@@ -165,32 +168,75 @@ def _child(conn: socket.socket) -> None:
         os._exit(int(code) & 0xFF)
 
 
+def _import_the_library() -> None:
+    """Import every module of seamag (and with them numpy, scipy and the rest they import at the top).
+
+    The command modules import the library lazily (issue 22: a command pays only for what it
+    uses), so their ``--help`` alone leaves numpy, scipy and seamag's own modules to every child;
+    imported here once, a child pays none of it. The optional packages the library imports
+    inside functions (pyarrow, the log readers, Dask) are still imported by the child that uses
+    them.
+    """
+    import seamag
+
+    for found in pkgutil.walk_packages(seamag.__path__, "seamag."):
+        if found.name.rsplit(".", 1)[-1] == "__main__":
+            continue  # runpy runs it in the child, as `python -m seamag` does
+        with contextlib.suppress(ImportError):  # an optional extra not installed: its child imports nothing
+            importlib.import_module(found.name)
+
+
 def serve(path: str, parent: int) -> None:
     """The server loop: import once, then fork a child per connection; ends with its parent ``parent``."""
     from seamag.cli import COMMANDS, main
 
     filters = list(warnings.filters)
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        for name in COMMANDS:  # each command's --help imports its module (and the library behind it)
+        for name in COMMANDS:  # each command's --help imports its module
             main([name, "--help"])
+        _import_the_library()
     logging.root.handlers.clear()  # as a fresh interpreter has it: the command's basicConfig sets its own
     logging.root.setLevel(logging.WARNING)
     warnings.filters[:] = filters
     srv = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     srv.bind(path)
     srv.listen(64)
-    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
+    signal.signal(signal.SIGTERM, _end)
     sys.stdout.write("ready\n")
     sys.stdout.flush()
-    while os.getppid() == parent:
-        ready, _, _ = select.select([srv], [], [], 1.0)
-        if not ready:
-            continue
-        conn, _ = srv.accept()
-        if os.fork() == 0:
-            srv.close()
-            _child(conn)
-        conn.close()
+    try:
+        while os.getppid() == parent:
+            ready, _, _ = select.select([srv], [], [], 1.0)
+            _reap()
+            if not ready:
+                continue
+            conn, _ = srv.accept()
+            if os.fork() == 0:
+                srv.close()
+                _child(conn)
+            conn.close()
+    finally:
+        _reap()
+
+
+def _end(signum: int, frame: object) -> None:
+    raise SystemExit(0)
+
+
+def _reap() -> None:
+    """Wait for the children that have ended.
+
+    Waited for, not left to the kernel (``SIGCHLD`` ignored), so that their CPU time adds up in
+    the server's and, when the suite stops the server, in the suite's own (``time make test``
+    counts the commands the warm shims ran).
+    """
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
 
 
 #: Whether this platform can run the server (fork, Unix sequenced-packet sockets, passing descriptors).
