@@ -261,3 +261,22 @@ def test_write_table_writes_the_python_bytes_through_pyarrow(tmp_path, monkeypat
     monkeypatch.setattr(_writing, "_ARROW_ROWS", 10**9)
     write_table(tmp_path / "slow.csv", cols, delimiter=delimiter, comments=["from a test"])
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "slow.csv").read_bytes()
+
+
+def test_write_table_on_two_threads_writes_the_parts_in_order_and_raises_the_first_error(tmp_path, monkeypatch):
+    from seamag.errors import UsageError
+    from seamag.io import write_table
+
+    n = 3 * _writing._TABLE_ROWS + 123  # four parts: two formatted on the writer's thread
+    cols = {"t": np.arange(n) * 0.01, "x": _values(n, 4), "seq": np.arange(n)}
+    write_table(tmp_path / "fast.csv", cols)
+    monkeypatch.setattr(_writing, "_ARROW_ROWS", 10**9)
+    write_table(tmp_path / "slow.csv", cols)
+    assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "slow.csv").read_bytes()
+    monkeypatch.undo()
+    text = np.array(["ok"] * n, dtype=object)
+    text[_writing._TABLE_ROWS - 1] = "first\nbreak"  # the last row of the first part (the writer's)
+    text[_writing._TABLE_ROWS + 1] = "second\nbreak"  # the second part (the main thread's)
+    with pytest.raises(UsageError, match="first"):
+        write_table(tmp_path / "bad.csv", {"t": cols["t"], "note": text})
+    assert not (tmp_path / "bad.csv").exists() and _helpers_alive() == []

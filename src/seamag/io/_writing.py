@@ -341,17 +341,48 @@ def write_table(
                 raise UsageError(f"comment {_quote(c)} holds a line break; give one line per comment")
             fh.write(((c if c.startswith("#") else "# " + c) + "\n").encode())
         fh.write((sep.join(names) + "\n").encode())
-        step = 65536
-        for i in range(0, n, step):
-            part = [a[i : i + step] for a in arrays]
-            fast = _arrow_lines(names, part, float_format, delim, sep)  # issue 22: convert's writer
-            if fast is not None:
-                for piece in fast:
-                    fh.write(piece)
-                continue
-            cells = [_format_column(k, a, None, float_format, delim) for k, a in zip(names, part)]
-            fh.write("".join(sep.join(row) + "\n" for row in zip(*cells)).encode())
+        parts = [[a[i : i + _TABLE_ROWS] for a in arrays] for i in range(0, n, _TABLE_ROWS)]
+
+        def write_pieces(pieces: list[bytes | memoryview]) -> None:
+            for piece in pieces:
+                fh.write(piece)
+
+        def write_rows(part: list[np.ndarray]) -> None:
+            write_pieces(_table_rows(names, part, float_format, delim, sep))
+
+        if len(parts) < 2 or n < 2 * _ARROW_ROWS:
+            for part in parts:
+                write_rows(part)
+        else:  # issue 22 (convert's writer): every other part formatted and written on a second thread
+            with WriteBehind() as writer:
+                try:
+                    for k, part in enumerate(parts):
+                        if k % 2 == 0:
+                            writer.submit(write_rows, part)
+                        else:
+                            writer.submit(write_pieces, _table_rows(names, part, float_format, delim, sep))
+                    writer.finish()
+                except BaseException as exc:
+                    error = writer.first_error(exc)  # an earlier part's error first, as one thread raised it
+                    if error is exc:
+                        raise
+                    raise error from None
     return Path(path)
+
+
+#: Rows :func:`write_table` formats at a time.
+_TABLE_ROWS = 65536
+
+
+def _table_rows(
+    names: Sequence[str], part: list[np.ndarray], float_format: str | None, delim: str, sep: str
+) -> list[bytes | memoryview]:
+    """Rows of :func:`write_table`, each ended by a line feed, in pieces to write: by pyarrow, else in Python."""
+    fast = _arrow_lines(names, part, float_format, delim, sep)
+    if fast is not None:
+        return fast
+    cells = [_format_column(k, a, None, float_format, delim) for k, a in zip(names, part)]
+    return ["".join(sep.join(row) + "\n" for row in zip(*cells)).encode()]
 
 
 def append_columns(
