@@ -1,7 +1,10 @@
 """matplotlib for the report's figures, imported on first use.
 
-matplotlib takes about 0.5 s to import; ``seamag calibrate --help`` (and a calibrate without
-``--report``) should not pay it. The figure modules call :func:`mpl` for the few pieces they use.
+matplotlib takes about 0.35–0.5 s to import; no calibrate, with or without ``--report``, pays it:
+the calibration report and the batch overview draw their figures as SVG written directly
+(:mod:`seamag.report._svg`). It is imported for ``report --png`` (:mod:`seamag.report._png`) and
+the anomaly page's figures (:mod:`seamag.report._survey_page`, :mod:`seamag.report._map`), which
+call :func:`mpl` for the few pieces they use.
 """
 
 from __future__ import annotations
