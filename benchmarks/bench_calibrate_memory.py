@@ -36,7 +36,7 @@ with warnings.catch_warnings():  # warm: the first call's lazy imports and cache
     del _u
 rng = np.random.default_rng(0)
 b = np.empty((n, 3))
-step = 1_000_000
+step = 100_000  # small blocks: their temporaries (10 MB) must not set the baseline's peak
 for i in range(0, n, step):  # in place, so the baseline holds the input and little else
     u = rng.normal(size=(min(step, n - i), 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
