@@ -12,7 +12,6 @@ figure's smallest font), with screenshots in test-artifacts/.
 
 from __future__ import annotations
 
-import base64
 import csv
 import io
 import json
@@ -103,6 +102,8 @@ class _Tables(HTMLParser):
             self._cell = []
         elif tag == "img":
             self.images[a.get("id", "")] = a.get("src", "")
+        elif tag == "svg" and a.get("id", "").startswith("img-"):  # a figure drawn as inline SVG
+            self.images[a["id"]] = "svg"
 
     def handle_endtag(self, tag):
         if tag == "td" and self._cell is not None:
@@ -184,9 +185,11 @@ def test_the_page_holds_the_numbers_of_the_json(reported):
     assert dist == pytest.approx(var["distance_km"], rel=5e-3)
     assert f"±{anomaly['sigma_level']:.3f} nT" in html
 
-    # self-contained: the page's only images are data: PNGs, nothing loads from outside
+    # self-contained: the page's figures are inline SVG, nothing loads from outside
     assert "default-src 'none'" in html and not re.search(r"""(?:src|href)=["'](?!data:|#)""", html)
-    text = re.sub(r"<code[^>]*>.*?</code>|<style>.*?</style>|<table.*?</table>|<[^>]+>", " ", html, flags=re.S)
+    assert "<img" not in html and not re.search(r"url\((?!#)", html)
+    text = re.sub(r"<code[^>]*>.*?</code>|<style>.*?</style>|<table.*?</table>|<svg.*?</svg>|<[^>]+>", " ", html,
+                  flags=re.S)  # fmt: skip
     assert not insignificant_numbers(text), insignificant_numbers(text)[:5]
 
 
@@ -195,8 +198,7 @@ def test_the_map_is_gridded_with_the_extra_and_the_track_without_it(reported, mo
     d, html, _ = reported
     page = _parse(html)
     assert set(page.images) == {"img-along-track", "img-anomaly-map"} and "map-extra" not in page.ids
-    for src in page.images.values():
-        assert base64.b64decode(src.partition(",")[2])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert set(page.images.values()) == {"svg"}  # drawn without matplotlib
     # the spacing: the survey's longer side (about 800 m) over 40 cells, rounded to 1, 2 or 5 × 10^k
     with open(d / "anomaly.csv", newline="") as fh:
         rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
@@ -257,12 +259,12 @@ def test_the_page_in_headless_chromium(reported):
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed: browser check skipped")
     d, html, _ = reported
     exe = _chromium()
-    # the same page rendered in-process: the same PNGs, whose notes carry each figure's smallest font
+    # the same page rendered in-process: the same SVG figures, whose notes carry each figure's smallest font
     done = anomaly_file(str(d / "cal.json"), str(d / "survey.csv"), variation=str(d / OBS), variation_quiet=QUIET)
     again = survey_page(done, calibration=str(d / "cal.json"), survey=str(d / "survey.csv"))
     page_images = _parse(html).images
     for key, fig in again.figures.items():
-        assert base64.b64decode(page_images[f"img-{key}"].partition(",")[2]) == fig.png, key
+        assert page_images[f"img-{key}"] == "svg" and fig.svg[len("<svg") :] in html, key
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_api.sync_playwright() as p:
         try:
@@ -275,13 +277,16 @@ def test_the_page_in_headless_chromium(reported):
         page.goto((d / "page.html").as_uri())
         for width in (1400, 390):
             page.set_viewport_size({"width": width, "height": 900 if width > 1000 else 844})
-            decoded = page.evaluate("Array.from(document.images).filter(i => i.complete && i.naturalWidth > 0).length")
+            decoded = page.evaluate(
+                "Array.from(document.querySelectorAll('svg.fig')).filter(s => s.getBoundingClientRect().width > 0 "
+                "&& s.querySelectorAll('text').length > 0).length"
+            )
             assert decoded == len(again.figures) and not console, (decoded, console[:3])
             scroll = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
             assert scroll[0] <= scroll[1], f"scrolls sideways at {width} px: {scroll}"
             drawn = page.evaluate(
-                "Object.fromEntries(Array.from(document.images).map(i => [i.id, "
-                "[i.getBoundingClientRect().width, i.naturalWidth]]))"
+                "Object.fromEntries(Array.from(document.querySelectorAll('svg.fig')).map(i => [i.id, "
+                "[i.getBoundingClientRect().width, i.viewBox.baseVal.width]]))"
             )
             for key, fig in again.figures.items():
                 shown, natural = drawn[f"img-{key}"]

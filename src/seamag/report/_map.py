@@ -1,31 +1,40 @@
-"""The anomaly map: a gridded anomaly (``seamag.survey._grid.AnomalyGrid``) with the track on it.
+"""The gridded anomaly map (the survey page's figure, and ``map_figure`` for a notebook or a report).
 
-:func:`fig_anomaly_map` draws the anomaly (a diverging scale centred on zero) and, beside it,
-its 1σ where the grid has one, both with the survey track over them; :func:`map_figure` renders
-it as the report's PNG (:class:`~seamag.report._figure_context.RenderedFigure`). matplotlib is
-imported on first use (:func:`seamag.report._mpl.mpl`).
+:func:`fig_anomaly_map` records the anomaly grid of :func:`seamag.survey.grid_anomaly` (and its 1σ
+beside it, when the grid has one) with the track over both, as a scene
+(:mod:`seamag.report._plot`): each cell a rectangle on a diverging scale centred on zero, one unit
+as long east as north. The survey page embeds it as SVG; :func:`map_figure` also draws it as PNG
+through matplotlib (imported then only), for the users who paste it into a cruise report.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from ._figure_context import DPI, FIG_WIDTH_IN, STYLE, RenderedFigure, png_bytes
-from ._mpl import mpl
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+from ._figure_context import FIG_WIDTH, PT, RenderedFigure, line_entry, png_bytes
+from ._figures import rendered
+from ._plot import Figure, Legend, colormap, equal_box
+from ._png import scene_to_matplotlib
 
 __all__ = ["fig_anomaly_map", "map_figure"]
 
 #: Most track points drawn (every k-th sample beyond that).
 TRACK_POINTS = 20_000
+#: The track over the map.
+TRACK_COLOR = "#262626"
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    """Cell edges around cell centres (half-way between them, half a cell beyond the ends)."""
+    c = np.asarray(centres, dtype=float)
+    if c.size == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
 
 
 def fig_anomaly_map(grid, *, title: str | None = None) -> Figure:
-    """The anomaly grid (and its σ) with the track, as a :class:`matplotlib.figure.Figure`.
+    """The anomaly grid (and its σ) with the track, as a recorded figure.
 
     Parameters
     ----------
@@ -34,47 +43,52 @@ def fig_anomaly_map(grid, *, title: str | None = None) -> Figure:
     title : str, optional
         Above the anomaly panel (default: the method and the spacing).
     """
-    m = mpl()
     ds = grid.dataset
     has_sigma = "sigma" in ds
-    with m.matplotlib.rc_context(STYLE):
-        fig = m.Figure(figsize=(FIG_WIDTH_IN, 4.6 if has_sigma else 6.0), layout="constrained")
-        axes = fig.subplots(1, 2 if has_sigma else 1, squeeze=False)[0]
-        east = np.asarray(ds["easting"]) / 1000.0
-        north = np.asarray(ds["northing"]) / 1000.0
-        values = np.asarray(ds["anomaly"])
-        finite = values[np.isfinite(values)]
-        span = float(np.max(np.abs(finite))) if finite.size else 1.0
-        norm = m.TwoSlopeNorm(vcenter=0.0, vmin=-span or -1.0, vmax=span or 1.0)
-        mesh = axes[0].pcolormesh(east, north, values, cmap="RdBu_r", norm=norm, shading="nearest")
-        fig.colorbar(mesh, ax=axes[0], label="anomaly (nT)")
-        step = max(1, grid.track.easting.size // TRACK_POINTS)
-        te = grid.track.easting[::step] / 1000.0
-        tn = grid.track.northing[::step] / 1000.0
-        for ax in axes:
-            ax.plot(te, tn, color="0.15", lw=0.6, alpha=0.7, label="track")
-            ax.set_xlabel("easting (km)")
-            ax.set_aspect("equal", adjustable="box")
-            ax.grid(False)
-        axes[0].set_ylabel("northing (km)")
-        axes[0].set_title(title or f"anomaly, {ds.attrs.get('method', '')} grid at {ds.attrs.get('spacing_m', 0):g} m")
-        if has_sigma:
-            sig = axes[1].pcolormesh(east, north, np.asarray(ds["sigma"]), cmap="viridis", shading="nearest")
-            fig.colorbar(sig, ax=axes[1], label="1σ (nT)")
-            axes[1].set_title("its 1σ")
-        axes[0].legend(loc="upper right", frameon=True)
+    height = 460.0 if has_sigma else 600.0
+    fig = Figure(FIG_WIDTH, height)
+    (cells,) = fig.grid(1, 2 if has_sigma else 1, left=85.0, right=70.0, top=50.0, bottom=60.0, wspace=0.35)
+    east = np.asarray(ds["easting"], dtype=float) / 1000.0
+    north = np.asarray(ds["northing"], dtype=float) / 1000.0
+    xe, ye = _edges(east), _edges(north)
+    x0, x1 = np.meshgrid(xe[:-1], ye[:-1])[0].ravel(), np.meshgrid(xe[1:], ye[:-1])[0].ravel()
+    y0, y1 = np.meshgrid(xe[:-1], ye[:-1])[1].ravel(), np.meshgrid(xe[:-1], ye[1:])[1].ravel()
+    step = max(1, grid.track.easting.size // TRACK_POINTS)
+    te = grid.track.easting[::step] / 1000.0
+    tn = grid.track.northing[::step] / 1000.0
+    values = np.asarray(ds["anomaly"], dtype=float)
+    finite = values[np.isfinite(values)]
+    span = float(np.max(np.abs(finite))) if finite.size else 1.0
+    span = span or 1.0
+    head = title or f"anomaly, {ds.attrs.get('method', '')} grid at {ds.attrs.get('spacing_m', 0):g} m"
+    panels = [(values, -span, span, "RdBu_r", "anomaly (nT)", head)]
+    if has_sigma:
+        sigma = np.asarray(ds["sigma"], dtype=float)
+        ok = sigma[np.isfinite(sigma)]
+        lo, hi = (float(ok.min()), float(ok.max())) if ok.size else (0.0, 1.0)
+        panels.append((sigma, lo, hi if hi > lo else lo + 1.0, "viridis", "1σ (nT)", "its 1σ"))
+    for k, ((left, top, w, h), (v, lo, hi, cmap, label, head)) in enumerate(zip(cells, panels)):
+        box = equal_box((left, top, w * 0.82, h), float(xe[-1] - xe[0]), float(ye[-1] - ye[0]))
+        ax = fig.add_axes(*box, grid_x=False, grid_y=False)
+        keep = np.isfinite(v).ravel()
+        colours = colormap(cmap, (v.ravel()[keep] - lo) / (hi - lo))
+        ax.rects(x0[keep], x1[keep], y0[keep], y1[keep], colours)
+        ax.plot(te, tn, TRACK_COLOR, width=0.6 * PT, alpha=0.7, label="track")
+        ax.xlim, ax.ylim = (float(xe[0]), float(xe[-1])), (float(ye[0]), float(ye[-1]))
+        ax.xlabel = "easting (km)"
+        ax.ylabel = "northing (km)" if k == 0 else ""
+        ax.title = head
+        fig.colorbar((box[0] + box[2] + 0.03 * w, box[1], 0.04 * w, box[3]), lo, hi, cmap, label)
+    legend = Legend([line_entry("track", TRACK_COLOR, width=0.6 * PT, alpha=0.7)], 0.0, 8.0)
+    legend.left = FIG_WIDTH - 20.0 - legend.width
+    fig.legends.append(legend)
     return fig
 
 
 def map_figure(grid, *, title: str | None = None, key: str = "anomaly-map") -> RenderedFigure:
-    """The anomaly map as the report's PNG (:func:`fig_anomaly_map`)."""
-    fig = fig_anomaly_map(grid, title=title)
-    png = png_bytes(fig)
-    w, h = fig.get_size_inches()
-    return RenderedFigure(
-        key,
-        png,
-        int(round(w * DPI)),
-        int(round(h * DPI)),
-        {"method": grid.dataset.attrs.get("method"), "spacing_m": grid.dataset.attrs.get("spacing_m")},
-    )
+    """The anomaly map as the page's figure (SVG) and as PNG (drawn through matplotlib: :func:`fig_anomaly_map`)."""
+    scene = fig_anomaly_map(grid, title=title)
+    fig = rendered(key, scene, {"method": grid.dataset.attrs.get("method"),
+                                "spacing_m": grid.dataset.attrs.get("spacing_m")})  # fmt: skip
+    return RenderedFigure(fig.key, png_bytes(scene_to_matplotlib(scene)), fig.width_px, fig.height_px, fig.notes,
+                          svg=fig.svg, scene=scene)  # fmt: skip

@@ -43,6 +43,7 @@ __all__ = [
     "Entry",
     "nice_ticks",
     "log_ticks",
+    "equal_box",
     "tick_label",
     "colormap",
     "text_width",
@@ -346,6 +347,20 @@ def colormap(name: str, values: ArrayLike) -> list[str]:
     return [f"#{r:02x}{g:02x}{b:02x}" for r, g, b in rgb]
 
 
+def equal_box(box: tuple[float, float, float, float], dx: float, dy: float) -> tuple[float, float, float, float]:
+    """The largest box inside ``box`` (px) with sides as ``dx`` to ``dy``, centred (equal units across and up).
+
+    >>> equal_box((0.0, 0.0, 200.0, 100.0), 1.0, 1.0)
+    (50.0, 0.0, 100.0, 100.0)
+    """
+    left, top, w, h = box
+    if not (dx > 0 and dy > 0):
+        return box
+    scale = min(w / dx, h / dy)
+    bw, bh = dx * scale, dy * scale
+    return (left + (w - bw) / 2, top + (h - bh) / 2, bw, bh)
+
+
 @dataclass
 class Axes:
     """A box of the figure (``left``, ``top``, ``width``, ``height`` in figure px) with its data and axes.
@@ -613,6 +628,37 @@ class Figure:
             [(float(lefts[c]), top + r * cell_h * (1 + hspace), float(widths[c]), cell_h) for c in range(ncols)]
             for r in range(nrows)
         ]
+
+    def colorbar(
+        self,
+        box: tuple[float, float, float, float],
+        lo: float,
+        hi: float,
+        cmap: str,
+        label: str,
+        *,
+        log: bool = False,
+        steps: int = 64,
+    ) -> Axes:
+        """A colour bar at ``box`` (px): :func:`colormap` ``cmap`` from ``lo`` to ``hi`` (log-spaced with ``log``).
+
+        Its ticks and label are on its right; a label naming a field unit is scaled with the others
+        (:func:`seamag.report._figures.in_display_unit`).
+        """
+        bar = self.add_axes(*box, ticks_right=True, grid_x=False, grid_y=False)
+        f = np.linspace(0.0, 1.0, steps + 1)
+        if log:
+            edges = lo * (hi / lo) ** f
+            bar.yscale = "log"
+        else:
+            edges = lo + (hi - lo) * f
+        bar.rects(np.zeros(steps), np.ones(steps), edges[:-1], edges[1:], colormap(cmap, (f[:-1] + f[1:]) / 2))
+        bar.xlim, bar.ylim = (0.0, 1.0), (lo, hi)
+        bar.xticks = []
+        if log:
+            bar.yticks = log_ticks(lo, hi)[0]
+        bar.ylabel = label
+        return bar
 
     def text(self, x: float, y: float, text: str, *, size: float = TEXT["note"], anchor: str = "middle") -> Note:
         """A text at figure px ``(x, y)`` (baseline)."""

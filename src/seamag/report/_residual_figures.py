@@ -38,7 +38,7 @@ from ._figure_context import (
     patch_entry,
 )
 from ._palette import RAW_COLOR, REF_COLOR, method_style
-from ._plot import Axes, Figure, Legend, colormap, log_ticks
+from ._plot import Axes, Figure, Legend, colormap
 
 #: Greys of the unranked methods (matplotlib's "0.6", "0.45" and "0.4").
 GREY_60, GREY_45, GREY_40 = "#999999", "#737373", "#666666"
@@ -376,20 +376,7 @@ def _cell_map(fig: Figure, box, values: np.ndarray, colors: list[str], scale: tu
     ax.ylabel = "elevation"
     ax.title = title
     kind, lo, hi, cmap = scale
-    bar = fig.add_axes(left + w * 0.95, top, w * 0.05, h, ticks_right=True, grid_x=False, grid_y=False)
-    f = np.linspace(0.0, 1.0, COLORBAR_STEPS + 1)
-    if kind == "log":
-        edges = lo * (hi / lo) ** f
-        bar.yscale = "log"
-    else:
-        edges = lo + (hi - lo) * f
-    bar.rects(np.zeros(COLORBAR_STEPS), np.ones(COLORBAR_STEPS), edges[:-1], edges[1:],
-              colormap(cmap, (f[:-1] + f[1:]) / 2))  # fmt: skip
-    bar.xlim, bar.ylim = (0.0, 1.0), (lo, hi)
-    bar.xticks = []
-    if kind == "log":
-        bar.yticks = log_ticks(lo, hi)[0]
-    bar.ylabel = label
+    fig.colorbar((left + w * 0.95, top, w * 0.05, h), lo, hi, cmap, label, log=kind == "log", steps=COLORBAR_STEPS)
     return ax
 
 

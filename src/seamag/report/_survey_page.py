@@ -1,7 +1,8 @@
 """The survey's page: ``seamag anomaly CAL SURVEY --report PATH`` (issue 25, items 3 and 4).
 
 One self-contained HTML page for an anomaly survey, by the calibration report's rules (inline CSS
-from ``page.css``, figures as ``data:`` PNGs, the same Content-Security-Policy, numbers from
+from ``page.css``, figures as inline SVG from scenes of :mod:`seamag.report._plot`, without
+matplotlib, the same Content-Security-Policy, numbers from
 :mod:`seamag.report._format`), in four parts:
 
 * **the calibration used**: the trust rule's decision on it and what it holds against it (the
@@ -30,7 +31,6 @@ import os
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,16 +39,13 @@ from .._version import __version__
 from ..errors import UsageError
 from ..io import atomic_write, check_writable
 from ..survey import Track, grid_anomaly, require_map_extra
-from ._figure_context import DPI, FIG_WIDTH_IN, STYLE, RenderedFigure, fixed_figure, png_bytes
-from ._figures import min_font_px
+from ._figure_context import FIG_WIDTH, PT, RenderedFigure, line_entry, patch_entry
+from ._figures import rendered
 from ._format import decimals, deg, fixed, sig, unit_label
 from ._html import CSP, page_css
 from ._map import fig_anomaly_map
 from ._markup import esc, figure, table, tidy_numbers
-from ._mpl import mpl
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+from ._plot import Figure, Legend, colormap
 
 __all__ = [
     "LARGEST_CROSSOVERS",
@@ -96,10 +93,10 @@ class SurveyPage:
     spacing_m: float | None = None
 
 
-def _render(key: str, fig: Figure, notes: dict | None = None) -> RenderedFigure:
-    png = png_bytes(fig)
-    w, h = fig.get_size_inches() * DPI
-    return RenderedFigure(key, png, int(round(w)), int(round(h)), {**(notes or {}), "min_font_px": min_font_px(fig)})
+#: The anomaly, its band, and the zero line.
+ANOMALY_COLOR, BAND_COLOR, ZERO_COLOR = "#0072B2", "#56B4E9", "#666666"
+#: Colour levels of the track coloured by ΔT (one path of points per level).
+TRACK_LEVELS = 64
 
 
 def _minutes(t: np.ndarray) -> tuple[np.ndarray, str]:
@@ -125,39 +122,51 @@ def fig_along_track(result) -> Figure:
     x, label = _minutes(result.t)
     step = max(1, result.n // TRACK_POINTS)
     xs, a, s = x[::step], result.anomaly[::step], result.sigma[::step]
-    with mpl().matplotlib.rc_context(STYLE):
-        fig = fixed_figure(FIG_WIDTH_IN, 4.2, left=1.1, right=0.3, bottom=0.75, top=0.75)
-        ax = fig.subplots()
-        ax.fill_between(xs, a - s, a + s, color="#56B4E9", alpha=0.45, lw=0, label="±1σ")
-        ax.plot(xs, a, color="#0072B2", lw=0.9, label="ΔT")
-        ax.axhline(0.0, color="0.4", lw=0.8, ls="--")
-        ax.set_xlabel(label)
-        ax.set_ylabel(f"anomaly ΔT ({u})")
-        ax.set_title(
-            f"ΔT = |B_cal| − F_IGRF − variation, {result.n} samples; median 1σ {sig(np.median(result.sigma))} {u}",
-            loc="left",
-        )
-        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.08), ncols=2, frameon=False, borderaxespad=0.0)
+    fig = Figure(FIG_WIDTH, 420.0)
+    ax = fig.add_axes(110.0, 75.0, FIG_WIDTH - 110.0 - 30.0, 420.0 - 75.0 - 75.0)
+    ax.band(xs, a - s, a + s, BAND_COLOR, alpha=0.45)
+    ax.plot(xs, a, ANOMALY_COLOR, width=0.9 * PT, label="ΔT")
+    ax.hline(0.0, ZERO_COLOR, width=0.8 * PT, dash="--")
+    ax.xlabel = label
+    ax.ylabel = f"anomaly ΔT ({u})"
+    ax.title = f"ΔT = |B_cal| − F_IGRF − variation, {result.n} samples; median 1σ {sig(np.median(result.sigma))} {u}"
+    legend = Legend([patch_entry("±1σ", BAND_COLOR, alpha=0.45), line_entry("ΔT", ANOMALY_COLOR, width=0.9 * PT)],
+                    ax.left, 0.0, ncols=2)  # fmt: skip
+    legend.top = ax.top - 0.08 * ax.height - legend.row_height - 8.0  # above the title
+    ax.legend = legend
     return fig
 
 
 def fig_track_map(track: Track, units: str = "nT") -> Figure:
     """The track coloured by ΔT on a diverging scale centred on zero (the map without the map extra)."""
-    m = mpl()
     step = max(1, track.easting.size // TRACK_POINTS)
     e, n, a = track.easting[::step] / 1000.0, track.northing[::step] / 1000.0, track.anomaly[::step]
     finite = a[np.isfinite(a)]
     span = float(np.max(np.abs(finite))) if finite.size else 1.0
-    with m.matplotlib.rc_context(STYLE):
-        fig = fixed_figure(FIG_WIDTH_IN * 0.8, 6.0, left=1.1, right=1.4, bottom=0.75, top=0.45)
-        ax = fig.subplots()
-        norm = m.TwoSlopeNorm(vcenter=0.0, vmin=-(span or 1.0), vmax=span or 1.0)
-        pts = ax.scatter(e, n, c=a, cmap="RdBu_r", norm=norm, s=6, lw=0)
-        fig.colorbar(pts, ax=ax, label=f"anomaly ({unit_label(units)})", fraction=0.05, pad=0.02)
-        ax.set_xlabel("easting (km)")
-        ax.set_ylabel("northing (km)")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title("the track coloured by ΔT", loc="left")
+    span = span or 1.0
+    width = 0.8 * FIG_WIDTH
+    fig = Figure(width, 600.0)
+    ax = fig.add_axes(110.0, 45.0, width - 110.0 - 140.0, 600.0 - 45.0 - 75.0)
+    level = np.rint(np.clip((a + span) / (2 * span), 0.0, 1.0) * TRACK_LEVELS)
+    colours = colormap("RdBu_r", np.arange(TRACK_LEVELS + 1) / TRACK_LEVELS)
+    for k in np.unique(level[np.isfinite(level)]).astype(int):
+        pick = level == k
+        ax.scatter(e[pick], n[pick], colours[k], size=math.sqrt(6.0) * PT)
+    # equal units east and north: the limits grow along the shorter side to the box's proportions
+    ok = np.isfinite(e) & np.isfinite(n)
+    if ok.any():
+        (x0, x1), (y0, y1) = (float(e[ok].min()), float(e[ok].max())), (float(n[ok].min()), float(n[ok].max()))
+        pad = 0.05 * max(x1 - x0, y1 - y0) or 0.5
+        x0, x1, y0, y1 = x0 - pad, x1 + pad, y0 - pad, y1 + pad
+        per_px = max((x1 - x0) / ax.width, (y1 - y0) / ax.height)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        ax.xlim = (cx - per_px * ax.width / 2, cx + per_px * ax.width / 2)
+        ax.ylim = (cy - per_px * ax.height / 2, cy + per_px * ax.height / 2)
+    ax.xlabel = "easting (km)"
+    ax.ylabel = "northing (km)"
+    ax.title = "the track coloured by ΔT"
+    fig.colorbar((ax.left + ax.width + 12.0, ax.top, 0.05 * ax.width, ax.height), -span, span, "RdBu_r",
+                 f"anomaly ({unit_label(units)})")  # fmt: skip
     return fig
 
 
@@ -386,7 +395,7 @@ def _map(result, spacing: float | None) -> tuple[RenderedFigure, str, bool, floa
     try:
         require_map_extra()
     except UsageError:
-        fig = _render("track-map", fig_track_map(track, result.units))
+        fig = rendered("track-map", fig_track_map(track, result.units))
         return (
             fig,
             f"The track, each sample coloured by its anomaly ΔT ({esc(u)}), on a scale centred on zero.",
@@ -395,9 +404,8 @@ def _map(result, spacing: float | None) -> tuple[RenderedFigure, str, bool, floa
         )
     step = float(spacing) if spacing is not None else map_spacing(track)
     grid = grid_anomaly(track, step)
-    with mpl().matplotlib.rc_context(STYLE):
-        drawn = fig_anomaly_map(grid, title=f"ΔT, block means on a {sig(step)} m grid")
-        fig = _render("anomaly-map", drawn, {"spacing_m": step})
+    fig = rendered("anomaly-map", fig_anomaly_map(grid, title=f"ΔT, block means on a {sig(step)} m grid"),
+                  {"spacing_m": step})  # fmt: skip
     caption = (
         f"The anomaly gridded on {esc(sig(step))} m cells (each the inverse-variance weighted mean of its samples; "
         f"cells without a sample are empty), with the track over it; beside it, each cell's 1σ ({esc(u)}). "
@@ -444,7 +452,7 @@ def survey_page(
     created = created or datetime.now(timezone.utc).isoformat(timespec="seconds")
     places = decimals(done.calibration)
     u = esc(unit_label(result.units))
-    along = _render("along-track", fig_along_track(result))
+    along = rendered("along-track", fig_along_track(result))
     map_fig, map_caption, gridded, step = _map(result, spacing)
     t = result.t[~np.isnat(result.t)]
     span = f"{str(t[0])[:19]} to {str(t[-1])[:19]} UTC" if t.size else "no time"
