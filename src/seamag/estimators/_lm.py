@@ -183,10 +183,6 @@ class LMCalibrator(ScalarEstimator):
             max_iterations=int(self.max_iterations),
         )
         nfev = nit = 0
-        if self._polished(problem):
-            settings["stop_sigma"] = POLISH_SIGMA
-            if self.loss == "linear":  # the finish's score sums from the last pass (IRLS reweights)
-                settings["collect"] = self._score_collector(problem, free)
         if self._subset_first(problem):
             # Most iterations on a subset (same normalisation, so the same θ); the full data
             # then need only the final one or two steps.
@@ -197,6 +193,10 @@ class LMCalibrator(ScalarEstimator):
             nfev, nit = sub.nfev, sub.nit
             if sub.status >= 0:
                 theta0 = sub.x
+        if self._polished(problem):  # after the subset's run, which needs neither
+            settings["stop_sigma"] = POLISH_SIGMA
+            if self.loss == "linear":  # the finish's score sums from the last pass (IRLS reweights)
+                settings["collect"] = self._score_collector(problem, free)
         if nfev and sub.status > 0 and (problem.n_params != N_PARAMS or "stop_sigma" in settings):
             # State/temperature terms (issue 13): the subset's minimum is a Gauss–Newton start for the full
             # record; the default damping would crawl along their weak directions (8 steps instead of 2).

@@ -42,8 +42,8 @@ STATUS_MESSAGES = {
     1: "converged: gradient norm below gtol",
     2: "converged: a full Gauss–Newton step would lower the cost by less than ftol (relative)",
     3: "converged: relative step size below xtol at a Gauss–Newton step",
-    4: "converged: a full Gauss–Newton step would move the parameters by less than stop_sigma standard "
-    "deviations (the long record's polish)",
+    4: "converged: a full Gauss–Newton step would move the parameters by a negligible fraction of their "
+    "standard deviations (below 0.01σ in a long record's polish on all samples)",
 }
 
 
