@@ -280,3 +280,34 @@ def test_write_table_on_two_threads_writes_the_parts_in_order_and_raises_the_fir
     with pytest.raises(UsageError, match="first"):
         write_table(tmp_path / "bad.csv", {"t": cols["t"], "note": text})
     assert not (tmp_path / "bad.csv").exists() and _helpers_alive() == []
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs FIFOs")
+def test_pipes_are_read_and_written_on_the_main_thread(tmp_path):
+    """A read from a pipe or a write into one may wait for ever: no helper thread, so an interrupt never waits."""
+    import os
+    import threading
+
+    src = tmp_path / "in.csv"
+    _survey_file(src, n=6000)
+    seen = []
+
+    def compute(chunk):
+        seen.append(sorted(_helpers_alive()))
+        return _compute(chunk)
+
+    append_columns(src, tmp_path / "file.csv", compute, chunk_rows=2500)
+    assert seen[0] == ["seamag-read", "seamag-write"]  # a regular file, both ways
+    fifo_in, fifo_out = tmp_path / "in.fifo", tmp_path / "out.fifo"
+    os.mkfifo(fifo_in)
+    os.mkfifo(fifo_out)
+    got = bytearray()
+    feed = threading.Thread(target=lambda: fifo_in.write_bytes(src.read_bytes()), daemon=True)
+    drain = threading.Thread(target=lambda: got.extend(fifo_out.read_bytes()), daemon=True)
+    feed.start()
+    drain.start()
+    seen.clear()
+    append_columns(fifo_in, fifo_out, compute, chunk_rows=2500)
+    drain.join(10)
+    assert seen and all(s == [] for s in seen)
+    assert bytes(got) == (tmp_path / "file.csv").read_bytes()

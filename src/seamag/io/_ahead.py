@@ -8,6 +8,10 @@ on a helper's thread is raised again on the main thread where the sequential cod
 raised it (the reader's when its block is asked for, the writer's at the next block or at the
 end), and leaving the ``with`` block on any error stops and joins the helper before the input is
 closed or the output discarded. Queues of ``depth`` blocks keep the memory flat.
+
+Only regular files are read and written on a helper's thread: a read from a pipe, a FIFO or a
+terminal, or a write into one, may wait for ever, and an interrupt (Ctrl-C, SIGTERM) must not
+wait for that helper; those are read and written on the main thread (:class:`WriteNow`).
 """
 
 from __future__ import annotations
@@ -170,3 +174,24 @@ class WriteBehind:
         self._send(None)
         self._thread.join()
         self._raise()
+
+
+class WriteNow:
+    """:class:`WriteBehind`'s interface, each call run at once on the calling thread (streams, stdout)."""
+
+    def __enter__(self) -> WriteNow:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def submit(self, fn: Callable[..., object], *args: object) -> None:
+        """Run ``fn(*args)`` now."""
+        fn(*args)
+
+    def finish(self) -> None:
+        """Nothing waits."""
+
+    def first_error(self, exc: BaseException) -> BaseException:
+        """``exc``: every earlier call ran before it."""
+        return exc

@@ -364,15 +364,16 @@ def _iter_parsed(
 ) -> Iterator[tuple[Survey, list[bytes], _Parsed, np.ndarray]]:
     """The chunks of ``src`` with their lines, parsed blocks and kept rows.
 
-    ``ahead``: the blocks are read, hashed and (where pyarrow alone reads them) parsed by a thread
-    of their own one block ahead (:class:`._ahead.ReadAhead`); close the generator to stop it.
+    ``ahead``: a regular file's blocks are read, hashed and (where pyarrow alone reads them) parsed
+    by a thread of their own one block ahead (:class:`._ahead.ReadAhead`; a pipe or stdin, which may
+    wait for ever, is read here); close the generator to stop it.
     """
     lay = src.layout
     units = _resolve_units(lay, declared)
     _log.info("%s", _describe(lay, units))
     with contextlib.ExitStack() as stack:
         blocks: Iterator[tuple[bytes, list[bytes], np.ndarray | None]]
-        if ahead:
+        if ahead and src.fh.regular:
             engine = src.engine
             read = ((b, ls, _arrow_ahead(b, lay, engine, ls.ends)) for b, ls in src.line_blocks(chunk_rows))
             blocks = stack.enter_context(ReadAhead(read))

@@ -131,6 +131,11 @@ class _Stream:
             if stat.S_ISREG(st.st_mode):
                 self.fd, self.stat0 = fd, st
 
+    @property
+    def regular(self) -> bool:
+        """Whether the input is a regular file (read to its end without waiting on a writer)."""
+        return self.stat0 is not None
+
     def unchanged(self) -> None:
         """Refuse a file whose size or modification time changed while it was read (exit 3).
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputDataError, UsageError
-from ._ahead import WriteBehind
+from ._ahead import WriteBehind, WriteNow
 from ._arrow import arrow_floats, arrow_ints, arrow_mask, arrow_scalar, arrow_strings
 from ._atomic import atomic_write
 from ._cells import _Parsed
@@ -24,6 +24,7 @@ from ._columns import _check_units, _normalise_delimiter, _quote
 from ._outputs import plan_outputs
 from ._reading import Survey, _check_chunk_rows, _iter_parsed
 from ._source import _Source
+from ._targets import target_kind
 
 
 @dataclass(frozen=True)
@@ -354,7 +355,7 @@ def write_table(
             for part in parts:
                 write_rows(part)
         else:  # issue 22 (convert's writer): every other part formatted and written on a second thread
-            with WriteBehind() as writer:
+            with _writer_for(path) as writer:
                 try:
                     for k, part in enumerate(parts):
                         if k % 2 == 0:
@@ -368,6 +369,11 @@ def write_table(
                         raise
                     raise error from None
     return Path(path)
+
+
+def _writer_for(path: str | os.PathLike) -> WriteBehind | WriteNow:
+    """The writer's thread for a file; none for stdout or a stream (a write into one may wait for ever)."""
+    return WriteBehind() if target_kind(path) == "file" else WriteNow()
 
 
 #: Rows :func:`write_table` formats at a time.
@@ -457,7 +463,7 @@ def append_columns(
         _Source(src, columns, delimiter, _engine, decimal) as source,
         atomic_write(dst, overwrite=overwrite, mode="wb", compress=True) as out,
         contextlib.closing(_iter_parsed(source, chunk_rows, allow_missing, declared, ahead=True)) as parsed,
-        WriteBehind() as writer,
+        _writer_for(dst) as writer,
     ):
         # Three stages per block (issue 22): read and parse on the reader's thread, one block ahead;
         # compute and check here; format and write on the writer's thread, in order, behind.
