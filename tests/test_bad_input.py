@@ -9,7 +9,6 @@ docs/robustness.md lists the same cases with their messages.
 import json
 import logging
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -432,13 +431,12 @@ def test_apply_failing_late_leaves_no_partial_file(capsys, tmp_path, cal_json):
 # --- the same through a real process: no traceback, one line; -v adds it --------------------------------
 
 
-def seamag_process(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "seamag", *map(str, args)], capture_output=True, text=True, timeout=120
-    )
+def seamag_process(folder, *args):
+    """``seamag ARGS...`` in a process of its own: the warm ``seamag`` in ``folder`` (tests/support/warm.py)."""
+    return subprocess.run([str(folder / "seamag"), *map(str, args)], capture_output=True, text=True, timeout=120)
 
 
-def test_subprocess_errors_are_one_line(tmp_path, good_csv):
+def test_subprocess_errors_are_one_line(tmp_path, good_csv, warm_seamag):
     empty = tmp_path / "empty.csv"
     empty.write_text("")
     broken = tmp_path / "broken.json"
@@ -449,15 +447,15 @@ def test_subprocess_errors_are_one_line(tmp_path, good_csv):
         (["calibrate", good_csv, "--reference", REFERENCE, "-o", tmp_path / "x" / "c.json"], 2, "does not exist"),
     ]
     for args, expected, word in cases:
-        proc = seamag_process(*args)
+        proc = seamag_process(warm_seamag, *args)
         assert_refused(proc.returncode, proc.stderr, expected, word)
         assert proc.stdout == ""
     assert not (tmp_path / "o.csv").exists()
 
 
-def test_subprocess_verbose_shows_the_traceback(tmp_path):
+def test_subprocess_verbose_shows_the_traceback(tmp_path, warm_seamag):
     empty = tmp_path / "empty.csv"
     empty.write_text("")
-    proc = seamag_process("-v", "calibrate", empty, "--reference", REFERENCE)
+    proc = seamag_process(warm_seamag, "-v", "calibrate", empty, "--reference", REFERENCE)
     assert proc.returncode == 3
     assert "Traceback" in proc.stderr and proc.stderr.strip().splitlines()[-1].startswith("seamag: error:")

@@ -9,7 +9,6 @@ other commands' modules. Real recordings from tests/data and seeded synthetic re
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +20,14 @@ DATA = Path(__file__).parent / "data"
 PX4 = DATA / "pyulog_sample_flight" / "sample_mag_att.ulg"
 
 
-def seamag(*args: str) -> subprocess.CompletedProcess:
-    """``python -m seamag ARGS...`` in a fresh process (Python's own warning display, not pytest's)."""
-    return subprocess.run([sys.executable, "-m", "seamag", *args], capture_output=True, text=True, timeout=120)
+def seamag(folder: Path, *args: str) -> subprocess.CompletedProcess:
+    """``seamag ARGS...`` in a process of its own (Python's own warning display, not pytest's).
+
+    The warm ``seamag`` in ``folder`` (tests/support/warm.py): a process forked from one that has
+    imported seamag, as a fresh interpreter has it; where importing seamag warns, it starts a
+    fresh interpreter instead, so an import's warning is never hidden from these tests.
+    """
+    return subprocess.run([str(folder / "seamag"), *args], capture_output=True, text=True, timeout=120)
 
 
 def python_warning_lines(stderr: str) -> list[str]:
@@ -31,24 +35,24 @@ def python_warning_lines(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if ".py:" in line or "Warning:" in line or line.startswith("  ")]
 
 
-def test_a_vector_fit_prints_no_python_warning_even_quiet(tmp_path):
+def test_a_vector_fit_prints_no_python_warning_even_quiet(tmp_path, warm_seamag):
     # the PX4 flight turns 28° of heading: a vector fit is weakly determined and refused (exit 4)
-    res = seamag("-q", "calibrate", str(PX4), "--site", "47.4,8.5,-400", "--date", "2016-12-01", "--method",
-                 "vector", "-o", str(tmp_path / "v.cal.json"))  # fmt: skip
+    res = seamag(warm_seamag, "-q", "calibrate", str(PX4), "--site", "47.4,8.5,-400", "--date", "2016-12-01",
+                 "--method", "vector", "-o", str(tmp_path / "v.cal.json"))  # fmt: skip
     assert res.returncode == 4, res.stderr
     assert python_warning_lines(res.stderr) == [], res.stderr
     assert [line for line in res.stderr.splitlines() if line] == [res.stderr.strip()]  # -q: the error line alone
     assert res.stderr.startswith("seamag: error: ")
 
 
-def test_compasses_says_each_warning_once_as_a_log_line():
-    res = seamag("compasses", str(PX4), "--reference", "47943")
+def test_compasses_says_each_warning_once_as_a_log_line(warm_seamag):
+    res = seamag(warm_seamag, "compasses", str(PX4), "--reference", "47943")
     assert res.returncode == 0, res.stderr
     assert python_warning_lines(res.stderr) == [], res.stderr
     weak = [line for line in res.stderr.splitlines() if "weakly determined" in line]
     assert weak and all(line.startswith("seamag: ") for line in weak)
     assert len(weak) == len(set(weak))  # said once per run
-    quiet = seamag("-q", "compasses", str(PX4), "--reference", "47943")
+    quiet = seamag(warm_seamag, "-q", "compasses", str(PX4), "--reference", "47943")
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr  # -q: only errors
 
 

@@ -14,7 +14,11 @@
   writer is alive (it holds the file's lock) is not.
 
 The subprocess tests synchronise on a line the child writes at a named point
-(``SEAMAG_TEST_PAUSE``, :func:`seamag._startup.fault_point`), never on a delay.
+(``SEAMAG_TEST_PAUSE``, :func:`seamag._startup.fault_point`), never on a delay. Those of the
+process itself (start-up, a full disk by ``RLIMIT_FSIZE``, SIGKILL) start a real interpreter;
+those of the command's own handlers (between the outputs) a warm ``seamag``
+(tests/support/warm.py: a process forked from one that has imported seamag, the signal passed
+on to it, its exit code passed back).
 """
 
 from __future__ import annotations
@@ -329,7 +333,7 @@ CONSOLE_SCRIPT = "import sys; from seamag.__main__ import run; sys.argv[0] = 'se
 
 
 def paused(argv: list[str], point: str, cwd: Path, launcher: list[str] | None = None) -> subprocess.Popen:
-    """Start ``seamag argv`` and return once it says it has reached ``point``."""
+    """Start ``seamag argv`` (``launcher``, or ``python -m seamag``); return once it has reached ``point``."""
     env = {**os.environ, "SEAMAG_TEST_PAUSE": point}
     command = cmd(*argv) if launcher is None else [*launcher, *argv]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=cwd)
@@ -369,8 +373,10 @@ SIMULATE = ["simulate", "tumble", "--duration", "5", "-o", "s.csv", "--truth", "
 @posix_only
 @pytest.mark.parametrize("point", ["staged", "placing"])
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_a_signal_between_the_outputs_leaves_none(point, signum, code, tmp_path):
-    proc = paused(SIMULATE, point, tmp_path)
+def test_a_signal_between_the_outputs_leaves_none(point, signum, code, tmp_path, warm_seamag):
+    """The command's own handlers at work, not the start-up's: a warm ``seamag`` (a forked process) will do."""
+    warm = [str(warm_seamag / "seamag")]
+    proc = paused(SIMULATE, point, tmp_path, warm)
     if point == "placing":
         assert (tmp_path / "s.csv").exists() and not (tmp_path / "truth.json").exists()  # half placed now
     proc.send_signal(signum)
@@ -380,15 +386,15 @@ def test_a_signal_between_the_outputs_leaves_none(point, signum, code, tmp_path)
     last = err.strip().splitlines()[-1]
     assert last.startswith("seamag: interrupted (") and "none of s.csv, truth.json was written" in last, err
     assert "Traceback" not in err
-    proc = subprocess.run(cmd(*SIMULATE), capture_output=True, cwd=tmp_path, timeout=120)  # and it reruns
+    proc = subprocess.run([*warm, *SIMULATE], capture_output=True, cwd=tmp_path, timeout=120)  # and it reruns
     assert proc.returncode == 0, proc.stderr.decode()
 
 
 @posix_only
-def test_a_signal_between_the_renames_with_overwrite_restores_the_old_files(tmp_path):
+def test_a_signal_between_the_renames_with_overwrite_restores_the_old_files(tmp_path, warm_seamag):
     (tmp_path / "s.csv").write_text("old record")
     (tmp_path / "truth.json").write_text("old truth")
-    proc = paused([*SIMULATE, "--overwrite"], "placing", tmp_path)
+    proc = paused([*SIMULATE, "--overwrite"], "placing", tmp_path, [str(warm_seamag / "seamag")])
     proc.send_signal(signal.SIGTERM)
     rc, err = ended(proc)
     assert rc == 143, err

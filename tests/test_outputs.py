@@ -12,12 +12,17 @@
   are written into as a stream and stay what they are, for every command with ``-o``; a
   socket and a block device are refused (exit 2).
 
-The signal tests run ``python -m seamag`` in a child process and wait for a condition (a
-``.part`` file appearing, a file finishing), never for a time.
+The signal tests run seamag in a child process and wait for a condition (a ``.part`` file
+holding rows, a file finishing), never for a time; a record being written comes through a FIFO
+the test feeds without end, so the signal reaches it mid-write however fast the machine. The
+child is the warm ``seamag`` of tests/support/warm.py (forked from a process that has imported
+seamag; signals passed on, the exit code passed back) where the command's own handlers are
+tested, ``python -m seamag`` where the process's start-up or inherited descriptors are.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -265,7 +270,13 @@ def read_summary(out: Path) -> dict[str, dict]:
 
 
 def seamag_cmd(*args: str) -> list[str]:
+    """A real interpreter: for what the process itself does (its streams at start-up, inherited descriptors)."""
     return [sys.executable, "-m", "seamag", *args]
+
+
+def warm_seamag_cmd(folder: Path):
+    """The warm ``seamag`` (tests/support/warm.py): the command's own handlers, without an interpreter start."""
+    return lambda *args: [str(folder / "seamag"), *args]
 
 
 def wait_for(condition, proc: subprocess.Popen, what: str, limit_s: float = 60.0) -> None:
@@ -290,35 +301,70 @@ def finish(proc: subprocess.Popen) -> tuple[int, str]:
     return proc.returncode, err.decode()
 
 
-@pytest.fixture(scope="module")
-def long_record(tmp_path_factory):
-    """A 300 000-line file (constant rows): apply takes about a second to write its output."""
-    d = tmp_path_factory.mktemp("long")
-    (d / "long.csv").write_text("t,x,y,z\n" + "0.1,20000.5,1000.25,-30000.75\n" * 300_000)
-    return d / "long.csv"
+def feed(fifo: Path, header: bytes, block: bytes, stop: threading.Event) -> threading.Thread:
+    """Write ``header`` and then ``block`` after ``block`` into ``fifo`` until ``stop`` or its reader is gone.
+
+    The input never ends while the reader runs, so seamag is in the middle of its output
+    whenever a signal reaches it, however fast it reads and writes.
+    """
+
+    def run() -> None:
+        with contextlib.suppress(BrokenPipeError), open(fifo, "wb") as fh:  # the reader gone: the writer ends
+            fh.write(header)
+            while not stop.is_set():
+                fh.write(block)
+                fh.flush()
+
+    writer = threading.Thread(target=run, daemon=True)
+    writer.start()
+    return writer
+
+
+def started_writing(folder: Path, name: str) -> bool:
+    """Whether a ``.NAME.*.part`` file in ``folder`` holds some of its output already."""
+    for part in folder.glob(f".{name}.*.part"):
+        with contextlib.suppress(FileNotFoundError):
+            if part.stat().st_size > 0:
+                return True
+    return False
 
 
 @posix_only
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
-def test_a_signal_mid_write_leaves_no_part_file(signum, code, work, long_record, tmp_path):
+def test_a_signal_mid_write_leaves_no_part_file(signum, code, work, tmp_path, warm_seamag):
+    """apply reads a FIFO the test feeds without end: signalled once its output holds rows.
+
+    A warm ``seamag`` (the command's own handlers at work, not the start-up's).
+    """
+    fifo = tmp_path / "record.csv"
+    os.mkfifo(fifo)
     out = tmp_path / "corrected.csv"
     proc = subprocess.Popen(
-        seamag_cmd("apply", str(work / "cal.json"), str(long_record), "-o", str(out)),
+        [str(warm_seamag / "seamag"), "apply", str(work / "cal.json"), str(fifo), "-o", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
-    wait_for(lambda: any(tmp_path.glob(".corrected.csv.*.part")), proc, "the temporary output appeared")
-    proc.send_signal(signum)
-    rc, err = finish(proc)
+    stop = threading.Event()
+    writer = feed(fifo, b"t,x,y,z\n", b"0.1,20000.5,1000.25,-30000.75\n" * 5000, stop)
+    try:
+        wait_for(lambda: started_writing(tmp_path, out.name), proc, "the first corrected rows were written")
+        proc.send_signal(signum)
+        rc, err = finish(proc)
+    finally:
+        stop.set()
+        with contextlib.suppress(OSError):  # a writer still waiting for its reader to open the FIFO
+            os.close(os.open(fifo, os.O_RDONLY | os.O_NONBLOCK))
+        writer.join(10)
     assert rc == code, err
-    assert list(tmp_path.iterdir()) == []  # no output, no .part
+    assert sorted(p.name for p in tmp_path.iterdir()) == [fifo.name]  # no output, no .part
     assert err.strip().splitlines()[-1].startswith("seamag: interrupted (")
     assert "Traceback" not in err
 
 
 @posix_only
-def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path):
+def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path, warm_seamag):
     """The issue's case: after a SIGTERM the rerun must not say 'cal.json exists … pass --overwrite'."""
+    seamag_cmd = warm_seamag_cmd(warm_seamag)
     lines = (work / "dive.csv").read_text().splitlines(keepends=True)
     big = tmp_path / "big.csv"
     big.write_text(lines[0] + "".join(lines[1:]) * 100)  # 60 000 rows: the same tumble, many times
@@ -342,8 +388,9 @@ def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path):
 
 
 @posix_only
-def test_ctrl_c_stops_the_batch_pool_and_writes_the_summary(work, tmp_path):
+def test_ctrl_c_stops_the_batch_pool_and_writes_the_summary(work, tmp_path, warm_seamag):
     """A FIFO with no writer blocks its worker for ever: only stopping the pool ends the run."""
+    seamag_cmd = warm_seamag_cmd(warm_seamag)
     fifo = tmp_path / "stuck.csv"
     os.mkfifo(fifo)
     out = tmp_path / "out"
@@ -508,9 +555,9 @@ def test_dev_fd_from_a_shell_process_substitution(work, tmp_path):
     cmd = " ".join(seamag_cmd("apply", str(work / "cal.json"), str(work / "dive.csv"), "-o", f">(cat > {out})"))
     proc = subprocess.run([bash, "-c", f"{cmd}; wait"], capture_output=True, timeout=120)
     assert proc.returncode == 0, proc.stderr.decode()
-    for _ in range(200):  # the substituted process may finish just after seamag
-        if out.exists() and out.read_bytes().endswith(b"\n"):
-            break
+    start = time.monotonic()
+    while not (out.exists() and out.read_bytes().endswith(b"\n")):  # the substituted process may end after seamag
+        assert time.monotonic() - start < 60, "cat did not write the copy"  # a hang guard, not a timing
         time.sleep(0.01)
     assert out.read_bytes().startswith(b"t,")
 

@@ -84,9 +84,14 @@ while True:
     except InterruptedError:
         continue
 if len(data) != 4:
-    sys.stderr.write("warm seamag: the command's process ended without an exit code\n")
+    sys.stderr.write("warm seamag: the server ended before the command\n")
     sys.exit(1)
-sys.exit(struct.unpack("i", data)[0])
+code = struct.unpack("i", data)[0]
+if code < 0:  # the command was killed by a signal: end the same way, as its process would have
+    if -code != signal.SIGKILL:
+        signal.signal(-code, signal.SIG_DFL)
+    os.kill(os.getpid(), -code)
+sys.exit(code)
 """
 
 
@@ -163,9 +168,7 @@ def _child(conn: socket.socket) -> None:
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
                 stream.flush()
-        with contextlib.suppress(OSError):
-            conn.send(struct.pack("i", int(code) & 0xFF))
-        os._exit(int(code) & 0xFF)
+        os._exit(int(code) & 0xFF)  # the server tells the client, from the child's wait status
 
 
 def _import_the_library() -> None:
@@ -191,52 +194,78 @@ def serve(path: str, parent: int) -> None:
     from seamag.cli import COMMANDS, main
 
     filters = list(warnings.filters)
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+    quiet = contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO())
+    with quiet[0], quiet[1], warnings.catch_warnings(record=True) as caught:
         for name in COMMANDS:  # each command's --help imports its module
             main([name, "--help"])
         _import_the_library()
+    if caught:  # a fresh interpreter would show it: the children must not be spared it (start() goes cold)
+        first = warnings.formatwarning(caught[0].message, caught[0].category, caught[0].filename, caught[0].lineno)
+        sys.stdout.write("cold " + " ".join(first.split()) + "\n")
+        sys.stdout.flush()
+        return
     logging.root.handlers.clear()  # as a fresh interpreter has it: the command's basicConfig sets its own
     logging.root.setLevel(logging.WARNING)
     warnings.filters[:] = filters
     srv = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     srv.bind(path)
     srv.listen(64)
+    wake_r, wake_w = socket.socketpair()  # SIGCHLD wakes the loop (the self-pipe trick)
+    wake_r.setblocking(False)
+    wake_w.setblocking(False)
+    signal.set_wakeup_fd(wake_w.fileno(), warn_on_full_buffer=False)
+    signal.signal(signal.SIGCHLD, lambda signum, frame: None)
     signal.signal(signal.SIGTERM, _end)
     sys.stdout.write("ready\n")
     sys.stdout.flush()
+    clients: dict[int, socket.socket] = {}  # a running child's pid -> its client's connection
     try:
         while os.getppid() == parent:
-            ready, _, _ = select.select([srv], [], [], 1.0)
-            _reap()
-            if not ready:
+            ready, _, _ = select.select([srv, wake_r], [], [], 1.0)
+            if wake_r in ready:
+                with contextlib.suppress(BlockingIOError):
+                    wake_r.recv(4096)
+            _reap(clients)
+            if srv not in ready:
                 continue
             conn, _ = srv.accept()
-            if os.fork() == 0:
+            pid = os.fork()
+            if pid == 0:
+                signal.set_wakeup_fd(-1)
                 srv.close()
+                wake_r.close()
+                wake_w.close()
                 _child(conn)
-            conn.close()
+            clients[pid] = conn
     finally:
-        _reap()
+        _reap(clients)
 
 
 def _end(signum: int, frame: object) -> None:
     raise SystemExit(0)
 
 
-def _reap() -> None:
-    """Wait for the children that have ended.
+def _reap(clients: dict[int, socket.socket]) -> None:
+    """Wait for the children that have ended and send each one's client its exit status.
 
-    Waited for, not left to the kernel (``SIGCHLD`` ignored), so that their CPU time adds up in
-    the server's and, when the suite stops the server, in the suite's own (``time make test``
-    counts the commands the warm shims ran).
+    The status comes from the wait, so a command that ends by ``os._exit`` (seamag's signal
+    handlers do: 128 + the signal's number) or is killed by a signal is told as it happened:
+    a code 0-255, or minus the signal's number. Waited for, not left to the kernel (``SIGCHLD``
+    ignored), the children's CPU time also adds up in the server's and, when the suite stops the
+    server, in the suite's own (``time make test`` counts the commands the warm shims ran).
     """
     while True:
         try:
-            pid, _ = os.waitpid(-1, os.WNOHANG)
+            pid, status = os.waitpid(-1, os.WNOHANG)
         except ChildProcessError:
             return
         if pid == 0:
             return
+        conn = clients.pop(pid, None)
+        if conn is not None:
+            with contextlib.suppress(OSError):
+                conn.send(struct.pack("i", os.waitstatus_to_exitcode(status)))
+            conn.close()
 
 
 #: Whether this platform can run the server (fork, Unix sequenced-packet sockets, passing descriptors).
@@ -247,16 +276,14 @@ def start(env: dict[str, str] | None = None) -> tuple[Path, subprocess.Popen | N
     """Start the server; return the folder of the ``seamag`` and ``python`` shims, and the server's process.
 
     ``env`` is the server's environment (``PYTHONPATH`` decides which seamag it imports). Stop it
-    with :func:`stop`. Where the platform cannot run it (not :data:`AVAILABLE`), the shims start
-    a real interpreter each (``python -m seamag``) and there is no server (None).
+    with :func:`stop`. Where the platform cannot run it (not :data:`AVAILABLE`), or where importing
+    seamag raises a Python warning (which a fresh interpreter would print on each command's
+    stderr, and a forked child would not), the shims start a real interpreter each
+    (``python -m seamag``) and there is no server (None).
     """
     folder = Path(tempfile.mkdtemp(prefix="seamag-warm-"))
     if not AVAILABLE:
-        for name, line in (("seamag", f'"{sys.executable}" -m seamag'), ("python", f'"{sys.executable}"')):
-            shim = folder / name
-            shim.write_text(f'#!/bin/sh\nexec {line} "$@"\n')
-            shim.chmod(0o755)
-        return folder, None
+        return _cold(folder), None
     sock = str(folder / "s")
     client = folder / "client.py"
     client.write_text(_CLIENT.format(socket=sock, real=sys.executable))
@@ -268,10 +295,24 @@ def start(env: dict[str, str] | None = None) -> tuple[Path, subprocess.Popen | N
     code = f"import sys; sys.path.insert(0, {here!r}); import warm; warm.serve({sock!r}, {os.getpid()})"
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
     line = proc.stdout.readline()
+    if line.startswith(b"cold "):
+        proc.wait(60)
+        why = line[5:].decode().strip()
+        warnings.warn(f"the warm seamag starts real interpreters: importing seamag warns: {why}", stacklevel=2)
+        return _cold(folder), None
     if line.strip() != b"ready":
         proc.kill()
         raise RuntimeError(f"the warm seamag server did not start (exit {proc.wait()})")
     return folder, proc
+
+
+def _cold(folder: Path) -> Path:
+    """Shims in ``folder`` that start a real interpreter each."""
+    for name, line in (("seamag", f'"{sys.executable}" -m seamag'), ("python", f'"{sys.executable}"')):
+        shim = folder / name
+        shim.write_text(f'#!/bin/sh\nexec {line} "$@"\n')
+        shim.chmod(0o755)
+    return folder
 
 
 def stop(folder: Path, proc: subprocess.Popen | None) -> None:
