@@ -224,26 +224,23 @@ def test_real_gauss_recording_selects_lm_and_names_its_misfit():
 
 def test_gauss_figures_and_messages_are_in_mg():
     """The figures plot gauss data with mG ticks and labels; a library message's gauss numbers read in mG."""
-    from matplotlib.figure import Figure
-
     nums = Numbers("gauss", 0.53)
     assert (Numbers("gauss", 3.0).unit, Numbers("uT", 48.0).scale) == ("gauss", 1.0)  # mG below 1 G only
-    fig = Figure()
-    ax, hist = fig.subplots(1, 2)
-    rng = np.random.default_rng(0)
-    ax.plot(rng.normal(0.0, 0.00245, 200))  # |B| − F of a gauss record: a few thousandths
-    ax.set_ylabel(f"|B| − F ({nums.unit})")
-    ax.set_title(f"RMSE {nums.error(0.00245)} {nums.unit}; noise 0.0000837 gauss")
-    hist.hist(rng.normal(0.0, 0.00245, 200), density=True, orientation="horizontal")  # as fig_residual
-    hist.set_xlabel("density (1/gauss)")
-    in_display_unit(fig, nums)
-    fig.canvas.draw()
-    assert (ax.get_ylabel(), hist.get_xlabel()) == ("|B| − F (mG)", "density (1/mG)")
-    assert ax.get_title() == "RMSE 2.45 mG; noise 0.0837 mG"
-    ticks = [float(t.get_text().replace("−", "-")) for t in ax.get_yticklabels() if t.get_text()]
-    assert ax.get_ylim()[1] < 0.02 and 1.0 < max(map(abs, ticks)) < 20, ticks  # data in gauss, ticks in mG
-    dens = [float(t.get_text().replace("−", "-")) for t in hist.get_xticklabels() if t.get_text()]
-    assert max(dens) < 1.0 < hist.get_xlim()[1], dens  # a density per gauss of ~100 reads ~0.1 per mG
+    survey = seamag.io.read_table(SUNSIDED)
+    cal = _calibrate(survey.b, None, "lm", units=survey.units)
+    rep = render_report(b_raw=survey.b, calibrations=[cal], reference=None, t_s=survey.t_s)
+    _, ax, hist = rep.figures["residual"].scene.axes  # before, after, the histogram (as fig_residual draws them)
+    assert (ax.ylabel, hist.xlabel) == ("|B| − F (mG)", "density (1/mG)")
+    assert ax.title.startswith(f"after lm: RMSE {nums.error(cal.rmse_after)} mG") and "gauss" not in ax.title
+    ticks = [float(t.replace("−", "-")) for t in ax.ticks("y")[1]]
+    assert ax.limits("y")[1] < 0.02 and 1.0 < max(map(abs, ticks)) < 20, ticks  # data in gauss, ticks in mG
+    assert ticks == [round(t) for t in ticks]  # round in mG
+    dens = [float(t) for t in hist.ticks("x")[1]]
+    assert max(dens) < 1.0 < hist.limits("x")[1], dens  # a density per gauss of ~100 reads ~0.1 per mG
+    # the rule on a text of a figure: a gauss number in a title is rewritten in mG
+    ax.title = "RMSE 0.00245 gauss; noise 0.0000837 gauss"
+    in_display_unit(rep.figures["residual"].scene, nums)
+    assert ax.title == "RMSE 2.45 mG; noise 0.0837 mG" and ax.ylabel == "|B| − F (mG)"
     assert unit_words("h changes by (0.00384, -0.00165, 0.00144) gauss (|Δh| 0.00442 gauss)") == (
         "h changes by (3.84, -1.65, 1.44) mG (|Δh| 4.42 mG)"
     )

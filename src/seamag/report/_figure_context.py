@@ -1,13 +1,12 @@
 """The report figures' context, sizes and the helpers the figure modules share.
 
 :class:`FigureContext` (what a ``fig_*`` function draws from), :class:`RenderedFigure`
-(one figure of the page: its SVG, or a PNG for the pages still drawn with matplotlib), the
+(one figure of the page: its SVG, the scene it came from, and a PNG on demand), the
 sizes of the figures, and the small helpers (time axis, shared scales, legend entries) used by
 :mod:`seamag.report._time_figures`, :mod:`seamag.report._residual_figures` and
 :mod:`seamag.report._moving`, which record their figures as scenes (:mod:`seamag.report._plot`).
 
-The anomaly page, its map and the batch overview are still drawn with matplotlib
-(:func:`fixed_figure`, :data:`STYLE`, :func:`png_bytes`; matplotlib imported on first use).
+:func:`png_bytes` draws a matplotlib figure as PNG (``--png``, :func:`seamag.report._map.map_figure`).
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ import numpy as np
 
 from ._analysis import MethodView, RecordView
 from ._format import Numbers
-from ._mpl import mpl
 from ._plot import TEXT, Entry, line_dash
 from ._plot import Figure as Scene
 from ._png import scene_to_matplotlib
@@ -29,13 +27,11 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 from ._swing import SwingTable
 
-__all__ = ["RenderedFigure", "FigureContext", "png_bytes", "fixed_figure", "DPI", "FIG_WIDTH_IN", "FIG_WIDTH"]
+__all__ = ["RenderedFigure", "FigureContext", "png_bytes", "DPI", "FIG_WIDTH", "HALF_WIDTH", "PT"]
 
 #: Resolution of the PNGs, dots per inch (a scene's pixel is a PNG's pixel).
 DPI = 100
-#: Width of a full-width figure, inches (1000 px: the page's content width on a laptop).
-FIG_WIDTH_IN = 10.0
-#: Width of a full-width figure, px.
+#: Width of a full-width figure, px (the page's content width on a laptop).
 FIG_WIDTH = 1000.0
 #: Width of a half-width figure, px.
 HALF_WIDTH = 660.0
@@ -46,21 +42,6 @@ TIME_BUCKETS = 900
 #: Most points drawn per data set in a scatter plot.
 SCATTER_POINTS = 4000
 
-STYLE = {
-    "font.size": 12,
-    "axes.titlesize": 12.5,
-    "axes.labelsize": 12,
-    "legend.fontsize": 11,
-    "xtick.labelsize": 11,
-    "ytick.labelsize": 11,
-    "axes.grid": True,
-    "grid.alpha": 0.35,
-    "lines.linewidth": 1.3,
-    "lines.markersize": 5,
-    "figure.facecolor": "white",
-    "savefig.facecolor": "white",
-    "axes.formatter.useoffset": False,
-}
 
 
 @dataclass(frozen=True)
@@ -72,8 +53,8 @@ class RenderedFigure:
     key : str
         Identifier (HTML id, file name of ``--png`` without its extension).
     png : bytes
-        The PNG image of a figure drawn with matplotlib (the anomaly and batch pages); empty for
-        a scene (the calibration report's figures: :attr:`svg`, and :meth:`png_image` on demand).
+        The PNG image when it was drawn already (:func:`seamag.report._map.map_figure`); empty
+        for the pages' figures (their :attr:`svg`; :meth:`png_image` draws the PNG on demand).
     width_px, height_px : int
         Image size, pixels.
     notes : dict
@@ -129,44 +110,6 @@ class FigureContext:
     convergence_axis: str = "iterations"
     #: State and temperature columns of the record (``docs/moving_field.md``), for the moving-field figure.
     terms: dict | None = None
-
-
-def fixed_figure(
-    width_in: float,
-    height_in: float,
-    *,
-    left: float = 1.0,
-    right: float = 0.25,
-    bottom: float = 0.65,
-    top: float = 0.35,
-    hspace: float = 0.3,
-    wspace: float = 0.3,
-) -> Figure:
-    """A figure with fixed margins in inches, room for its labels and outside legends laid out by hand.
-
-    No layout engine: constrained layout measured every text twice per draw and was about half
-    of each figure's cost (issue 22: 3.2 of 6.9 s of drawing on 36 000 samples). The margins are
-    what each figure's labels need at the page's font sizes (:data:`STYLE`).
-
-    Parameters
-    ----------
-    width_in, height_in : float
-        Figure size, inches.
-    left, right, bottom, top : float
-        Margins around the axes grid, inches.
-    hspace, wspace : float
-        Space between rows and columns of axes, as a fraction of the mean axes height and width.
-    """
-    fig = mpl().Figure(figsize=(width_in, height_in))
-    fig.subplots_adjust(
-        left=left / width_in,
-        right=1.0 - right / width_in,
-        bottom=bottom / height_in,
-        top=1.0 - top / height_in,
-        hspace=hspace,
-        wspace=wspace,
-    )
-    return fig
 
 
 def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:

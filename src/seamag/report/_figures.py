@@ -27,12 +27,10 @@ draws the same scene through matplotlib (:mod:`seamag.report._png`).
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING
 
-from ._figure_context import DPI, FigureContext, RenderedFigure
+from ._figure_context import FigureContext, RenderedFigure
 from ._format import Numbers, unit_label, unit_words
 from ._moving import fig_moving_field
-from ._mpl import mpl
 from ._plot import Figure
 from ._residual_figures import (
     fig_coverage,
@@ -45,10 +43,7 @@ from ._residual_figures import (
 from ._svg import svg_document
 from ._time_figures import fig_convergence, fig_total_field
 
-if TYPE_CHECKING:
-    import matplotlib.figure
-
-__all__ = ["FIGURE_KEYS", "render_figures", "in_display_unit", "min_font_px", "rendered"]
+__all__ = ["FIGURE_KEYS", "render_figures", "in_display_unit", "rendered"]
 
 
 def rendered(key: str, fig: Figure, notes: dict | None = None, nums: Numbers | None = None) -> RenderedFigure:
@@ -63,23 +58,6 @@ def rendered(key: str, fig: Figure, notes: dict | None = None, nums: Numbers | N
     return RenderedFigure(key, b"", int(round(fig.width)), int(round(fig.height)), notes, svg=svg, scene=fig)
 
 
-def min_font_px(fig: Figure | matplotlib.figure.Figure) -> float:
-    """The smallest text drawn in ``fig``, in image pixels (a matplotlib figure's: points × DPI / 72).
-
-    The page keeps a figure at least as wide on a phone as makes this text 9 CSS px
-    (:func:`seamag.report._markup.img`: the figure scrolls inside its own box rather than shrink
-    to 4–5 px text at 390 px).
-    """
-    if isinstance(fig, Figure):
-        return fig.min_text_px
-    sizes = [
-        t.get_fontsize()
-        for t in fig.findobj(mpl().matplotlib.text.Text)
-        if t.get_visible() and t.get_text().strip() and t.figure is not None
-    ]
-    return float(min(sizes)) * DPI / 72.0 if sizes else 12.0 * DPI / 72.0
-
-
 def _unit_patterns(nums: Numbers) -> tuple[re.Pattern, re.Pattern, str]:
     shown, data = re.escape(nums.unit), re.escape(unit_label(nums.units))
     per = re.compile(rf"\(1/(?:{shown}|{data})\)")
@@ -87,7 +65,7 @@ def _unit_patterns(nums: Numbers) -> tuple[re.Pattern, re.Pattern, str]:
     return per, plain, data
 
 
-def in_display_unit(fig: Figure | matplotlib.figure.Figure, nums: Numbers) -> None:
+def in_display_unit(fig: Figure, nums: Numbers) -> None:
     """Write ``fig``'s field axes and texts in the page's unit (:attr:`Numbers.unit`: mG for gauss data).
 
     The figures plot the data in their own unit. An axis whose label names the page's unit
@@ -95,49 +73,26 @@ def in_display_unit(fig: Figure | matplotlib.figure.Figure, nums: Numbers) -> No
     scaled by :attr:`Numbers.scale` (round in the scaled values) and the page's unit; every other
     text (titles, legends) has its numbers in gauss rewritten in mG
     (:func:`~seamag.report._format.unit_words`). Nothing changes when the factor is 1 (nT, µT data).
-    A matplotlib figure (the batch overview) is rewritten the same way.
     """
     factor = nums.scale
     if factor == 1.0:
         return
     per, plain, data = _unit_patterns(nums)
-
-    def scale_of(label: str) -> float | None:
-        if per.search(label):
-            return 1.0 / factor
-        if plain.search(label):
-            return factor
-        return None
-
-    if isinstance(fig, Figure):
-        for ax in fig.axes:
-            for axis in ("x", "y"):
-                label = ax.xlabel if axis == "x" else ax.ylabel
-                k = scale_of(label)
-                if k is None:
-                    continue
-                ax.tick_scale[axis] = k
-                new = re.sub(rf"\b{data}\b", nums.unit, label)
-                if axis == "x":
-                    ax.xlabel = new
-                else:
-                    ax.ylabel = new
-        fig.rewrite_texts(lambda t: unit_words(t) if "gauss" in t else t)
-        return
-    ticker = mpl().matplotlib.ticker
     for ax in fig.axes:
-        for axis in (ax.xaxis, ax.yaxis):
-            label = axis.get_label().get_text()
-            k = scale_of(label)
-            if k is None:
+        for axis in ("x", "y"):
+            label = ax.xlabel if axis == "x" else ax.ylabel
+            if per.search(label):
+                ax.tick_scale[axis] = 1.0 / factor
+            elif plain.search(label):
+                ax.tick_scale[axis] = factor
+            else:
                 continue
-            axis.set_label_text(re.sub(rf"\b{data}\b", nums.unit, label))
-            axis.set_major_formatter(ticker.FuncFormatter(lambda v, _pos, k=k: f"{v * k:.6g}"))
-            axis.set_minor_formatter(ticker.NullFormatter())
-    for text in fig.findobj(mpl().matplotlib.text.Text):
-        words = text.get_text()
-        if words and "gauss" in words:
-            text.set_text(unit_words(words))
+            new = re.sub(rf"\b{data}\b", nums.unit, label)
+            if axis == "x":
+                ax.xlabel = new
+            else:
+                ax.ylabel = new
+    fig.rewrite_texts(lambda t: unit_words(t) if "gauss" in t else t)
 
 
 #: Figure ids in page order (those that have something to draw are rendered).
