@@ -425,7 +425,10 @@ def append_columns(
         ``compute(chunk: Survey) -> dict[str, ndarray]``: for each chunk of kept samples,
         the new columns, each 1-D of length ``len(chunk)``, with the same names in the same
         order for every chunk (e.g. ``x_cal, y_cal, z_cal, f_cal`` in the chunk's units).
-        Not called for a chunk with no kept samples.
+        Not called for a chunk with no kept samples. Called on the calling thread, in order;
+        a regular file is read one chunk ahead and written one behind on two helper threads
+        (:mod:`seamag.io._ahead`), so the arrays it returns are copied before they are
+        formatted (it may reuse them).
     columns, delimiter, units, allow_missing, decimal
         As for :func:`read_table`. With ``allow_missing``, rows with missing or non-finite
         used cells are still written, with empty new cells (``nan`` in whitespace-separated
