@@ -95,8 +95,8 @@ class ScalarFinish:
                 "use a robust loss (loss='huber', --loss huber with method lm) or remove them",
             )
             if arr.shape[0] > METRICS_CHUNK and terms is None:
-                # A long record's covariance makes no pass of its own (lm's last pass gave its
-                # scores): the errors are kept for the metrics instead of forming the correction again.
+                # A long record's errors are kept for the metrics (8 B per sample through the covariance,
+                # which after lm's polish makes no pass of its own) instead of forming the correction again.
                 error_after = after
             del after  # else not held through the covariance (8 bytes per sample)
             if spikes:
