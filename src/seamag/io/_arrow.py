@@ -29,11 +29,12 @@ def arrow_floats(values: np.ndarray):
 
 
 def arrow_ints(values: np.ndarray):
-    """A pyarrow ``int64`` array over ``values`` (1-D integers; no nulls)."""
+    """A pyarrow ``int64`` (``uint64`` for unsigned values) array over ``values`` (1-D integers; no nulls)."""
     import pyarrow as pa  # lazy: optional
 
-    a = np.ascontiguousarray(values, dtype=np.int64)
-    return pa.Array.from_buffers(pa.int64(), a.shape[0], [None, pa.py_buffer(a)])
+    unsigned = np.asarray(values).dtype.kind == "u"
+    a = np.ascontiguousarray(values, dtype=np.uint64 if unsigned else np.int64)
+    return pa.Array.from_buffers(pa.uint64() if unsigned else pa.int64(), a.shape[0], [None, pa.py_buffer(a)])
 
 
 def arrow_times(values: np.ndarray):

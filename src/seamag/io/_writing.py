@@ -237,7 +237,7 @@ def _arrow_lines(
     for name, a in zip(names, arrays):
         if a.dtype.kind == "f" and float_format is None:
             texts.append(_float_text(a, ".", pool))
-        elif a.dtype.kind == "i" or (a.dtype.kind == "u" and int(a.max(initial=0)) < 2**63):  # int64's range
+        elif a.dtype.kind in "iu":
             texts.append(pc.cast(arrow_ints(a), pa.string(), memory_pool=pool))
         else:
             texts.append(arrow_strings(_format_column(name, a, n, float_format, delim)))
