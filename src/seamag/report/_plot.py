@@ -660,6 +660,24 @@ class Figure:
         bar.ylabel = label
         return bar
 
+    def room_for_legends(self, axes: Sequence[Axes], *, margin: float = 12.0, least: float = 0.5) -> None:
+        """Narrow ``axes`` (legends beside them) until their legends end ``margin`` px inside the figure.
+
+        A legend of long labels (seven methods, "(clipped)") would otherwise run off the figure's
+        right edge; the axes keep at least ``least`` of their width. Each legend is placed again beside
+        its axes.
+        """
+        gap = [lg.left - (ax.left + ax.width) for ax in axes if (lg := ax.legend) is not None]
+        if not gap:
+            return
+        widest = max(ax.legend.width for ax in axes if ax.legend is not None)
+        for ax in axes:
+            room = self.width - margin - widest - gap[0] - ax.left
+            width = max(min(ax.width, room), least * ax.width)
+            if ax.legend is not None:
+                ax.legend.left += width - ax.width
+            ax.width = width
+
     def text(self, x: float, y: float, text: str, *, size: float = TEXT["note"], anchor: str = "middle") -> Note:
         """A text at figure px ``(x, y)`` (baseline)."""
         n = Note(x, y, text, size=size, anchor=anchor, coords="figure")

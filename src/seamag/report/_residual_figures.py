@@ -115,6 +115,7 @@ def fig_residual_heading(ctx: FigureContext) -> tuple[Figure, str, list[str]]:
         ax.ylabel = f"|B| − F ({u})"
     ax_b.show_xticklabels = False
     ax_a.xlabel = hlabel
+    fig.room_for_legends([ax_b, ax_a])
     return fig, source, clipped
 
 
@@ -152,6 +153,7 @@ def fig_heading_deviation(ctx: FigureContext) -> Figure | None:
     ax.xlabel = "magnetic heading (deg)"
     ax.ylabel = "deviation, magnetic − compass (deg)"
     ax.legend_right(entries)
+    fig.room_for_legends([ax])
     return fig
 
 

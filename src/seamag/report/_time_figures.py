@@ -16,6 +16,7 @@ from ._analysis import RecordView, envelope
 from ._figure_context import (
     FIG_WIDTH,
     PT,
+    SIZES,
     TIME_BUCKETS,
     FigureContext,
     _robust_limit,
@@ -25,7 +26,7 @@ from ._figure_context import (
 )
 from ._format import Numbers
 from ._palette import RAW_COLOR, REF_COLOR, method_style
-from ._plot import Axes, Figure
+from ._plot import Axes, Figure, text_width
 from ._png import scene_to_matplotlib
 
 if TYPE_CHECKING:
@@ -190,7 +191,10 @@ def fig_convergence(ctx: FigureContext) -> Figure | None:
     ax.ylabel = f"RMSE of |B| − F ({ctx.nums.unit})"
     mean_f = float(np.mean(view.reference))
     ax.twin = (100.0 / mean_f, "relative error, % of mean F (Fig. 11)")
-    ax.legend_right(entries, gap=0.09 * ax.width)
+    # beyond the right axis: its ticks, their labels and its label (the same room as _svg draws them in)
+    right = 2 * 4.9 + max((text_width(t, SIZES["tick"]) for t in ax.twin_ticks()[1]), default=0.0)
+    ax.legend_right(entries, gap=right + 6.0 + 1.2 * SIZES["label"] + 14.0)
+    fig.room_for_legends([ax])
     return fig
 
 
