@@ -34,22 +34,78 @@ and the CLI says which flag that is.
 
 from __future__ import annotations
 
-from .._calibrate import accepted_settings
-from ._anomaly import AnomalyFile, anomaly_file
-from ._apply import AppliedFile, apply_file, as_file, calibration_for, corrected_columns, departure_warning
-from ._fit import ProgressFactory, fit_file, fit_joint, fit_record, record_fit
-from ._options import (
-    CalibrateOptions,
-    method_path,
-    option_inputs,
-    parse_matrix,
-    plan_files,
-    reference_from_options,
-)
-from ._plan import Plan, prepare
-from ._read import FileFit, Record, input_info, provenance_of, read_input, read_record, select_windows
-from ._run import calibrate_readings
-from ._verdict import Verdict, judge, repeated_verdict
+import importlib
+from typing import TYPE_CHECKING
+
+#: Public name → the module that defines it, imported on first use (PEP 562, as ``seamag`` does): a
+#: command imports the steps it runs (``seamag apply`` no fitting, ``seamag --help`` nothing).
+_EXPORTS = {
+    "accepted_settings": ".._calibrate",
+    "AnomalyFile": "._anomaly",
+    "anomaly_file": "._anomaly",
+    "AppliedFile": "._apply",
+    "apply_file": "._apply",
+    "as_file": "._apply",
+    "calibration_for": "._apply",
+    "corrected_columns": "._apply",
+    "departure_warning": "._apply",
+    "ProgressFactory": "._fit",
+    "fit_file": "._fit",
+    "fit_joint": "._fit",
+    "fit_record": "._fit",
+    "record_fit": "._fit",
+    "CalibrateOptions": "._options",
+    "method_path": "._options",
+    "option_inputs": "._options",
+    "parse_matrix": "._options",
+    "plan_files": "._options",
+    "reference_from_options": "._options",
+    "Plan": "._plan",
+    "prepare": "._plan",
+    "FileFit": "._read",
+    "Record": "._read",
+    "input_info": "._read",
+    "provenance_of": "._read",
+    "read_input": "._read",
+    "read_record": "._read",
+    "select_windows": "._read",
+    "calibrate_readings": "._run",
+    "Verdict": "._verdict",
+    "judge": "._verdict",
+    "repeated_verdict": "._verdict",
+}
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
+    from .._calibrate import accepted_settings
+    from ._anomaly import AnomalyFile, anomaly_file
+    from ._apply import AppliedFile, apply_file, as_file, calibration_for, corrected_columns, departure_warning
+    from ._fit import ProgressFactory, fit_file, fit_joint, fit_record, record_fit
+    from ._options import (
+        CalibrateOptions,
+        method_path,
+        option_inputs,
+        parse_matrix,
+        plan_files,
+        reference_from_options,
+    )
+    from ._plan import Plan, prepare
+    from ._read import FileFit, Record, input_info, provenance_of, read_input, read_record, select_windows
+    from ._run import calibrate_readings
+    from ._verdict import Verdict, judge, repeated_verdict
 
 __all__ = [
     "repeated_verdict",
