@@ -131,3 +131,28 @@ def test_the_polish_s_score_sums_are_the_finish_s_own(monkeypatch, with_times):
     cov_g, cov_o = (np.asarray(c.uncertainty["covariance"]) for c in (gathered, own))
     np.testing.assert_allclose(cov_g, cov_o, rtol=1e-8, atol=1e-8 * np.abs(cov_o).max())
     assert gathered.uncertainty["correlation_factor"] == pytest.approx(own.uncertainty["correlation_factor"], rel=1e-8)
+
+
+def test_the_model_check_reuses_the_fit_s_own_errors():
+    # a long plain fit keeps |B_cal| − F (its spike test's); the model check takes them instead of
+    # correcting the record again, and finds what it finds from its own correction, to rounding
+    from support.internals import check_against_data, estimate
+
+    b = _record(6)
+    kept: list = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = estimate(b, F, errors_out=kept)
+        assert len(kept) == 1 and kept[0].shape == (N,)
+        np.testing.assert_allclose(kept[0], np.linalg.norm(cal.apply(b), axis=1) - F, rtol=0, atol=1e-9)
+        reused = check_against_data(cal, b, reference=F, residual=kept[0]).metrics["model_check"]
+        own = check_against_data(cal, b, reference=F).metrics["model_check"]
+    for key in ("rmse", "ratio", "predicted_std", "autocorrelation", "n_effective"):
+        assert reused[key] == pytest.approx(own[key], rel=1e-9), key
+    assert [f["code"] for f in reused.get("findings") or []] == [f["code"] for f in own.get("findings") or []]
+    # a record of one chunk keeps none: its check corrects the record itself, as before
+    short: list = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        estimate(b[:50_000], F, errors_out=short)
+    assert short == []

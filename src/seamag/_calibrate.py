@@ -135,13 +135,16 @@ def calibrate(
     True
     """
     weights, weighting = sample_weights(weights, b)
+    errors: list = []  # the fit's own |B_cal| − F, where it kept them, for the model check
     cal = estimate(
         b, reference, method=method, attitude=attitude, weights=weights, units=units, provenance=provenance,
         field_ned=field_ned, state=state, temperature=temperature, times=times, lag=lag, state_lag=state_lag,
-        variation_std=variation_std, **settings,
+        variation_std=variation_std, errors_out=errors, **settings,
     )  # fmt: skip
     cal = with_weighting(cal, weighting)
-    checked = _checked(cal, b, reference, attitude, field_ned, state, temperature, times, noise)
+    checked = _checked(
+        cal, b, reference, attitude, field_ned, state, temperature, times, noise, errors[0] if errors else None
+    )
     return METHODS[method].artefact_of(checked, times=times)  # a segmented fit: its pieces, as -o writes
 
 
@@ -195,8 +198,11 @@ def sample_weights(
     return w, Weighting.given(w)
 
 
-def _checked(cal, b, reference, attitude, field_ned, state, temperature, times, noise) -> Calibration:
-    """``cal`` with its model checked against the readings (:func:`seamag._checks.check_against_data`)."""
+def _checked(cal, b, reference, attitude, field_ned, state, temperature, times, noise, errors=None) -> Calibration:
+    """``cal`` with its model checked against the readings (:func:`seamag._checks.check_against_data`).
+
+    ``errors``: the fit's own ``|B_cal| − F`` per sample (a long plain record's), reused by the check.
+    """
     import numpy as np
 
     arr = np.asarray(b, dtype=float)
@@ -213,7 +219,7 @@ def _checked(cal, b, reference, attitude, field_ned, state, temperature, times, 
     vec = None if field_ned is None or np.ndim(field_ned) != 1 else np.asarray(field_ned, dtype=float)
     return check_against_data(
         cal, arr, reference=reference, t_s=times, attitude=attitude, field_ned=vec, apply_context=context,
-        noise=noise, saturation=found,
+        noise=noise, saturation=found, residual=errors,
     )  # fmt: skip
 
 
@@ -233,9 +239,15 @@ def estimate(
     lag: str | float | None = None,
     state_lag: dict[str, str | float] | None = None,
     variation_std: float | None = None,
+    errors_out: list | None = None,
     **settings: Any,
 ) -> Calibration:
-    """:func:`calibrate` without the model check (the estimators' dispatch)."""
+    """:func:`calibrate` without the model check (the estimators' dispatch).
+
+    ``errors_out``: a list that receives the fit's own ``|B_cal| − F`` per sample (data units) where the
+    fit kept them (a plain record longer than one chunk), for the model check to reuse
+    (:func:`seamag._checks.check_against_data`'s ``residual``); nothing is appended otherwise.
+    """
     if state_lag is not None:
         from collections.abc import Mapping
 
@@ -294,6 +306,8 @@ def estimate(
         variation_std=variation_std,
         **extra,
     )
+    if errors_out is not None and getattr(estimator, "errors_", None) is not None:
+        errors_out.append(estimator.errors_)
     return estimator.calibration_
 
 

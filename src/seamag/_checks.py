@@ -363,6 +363,7 @@ def check_against_data(
     noise: float | ArrayLike | None = None,
     saturation: Mapping[str, Any] | None = None,
     position: ArrayLike | None = None,
+    residual: NDArray[np.float64] | None = None,
 ):
     """``cal`` with the model checked against the readings it was fitted to.
 
@@ -391,6 +392,9 @@ def check_against_data(
     position : array_like (n, 3), optional
         Latitude, longitude (degrees), depth (m) of each sample: a drift's remedy names a record that
         moves (in depth) under one site's reference.
+    residual : ndarray (n,), optional
+        ``|B_cal| − F`` per sample (data units) where the caller already has it, for a static correction
+        against the given ``reference`` (a long record's fit, :func:`seamag.calibrate`): not computed again.
 
     Returns
     -------
@@ -424,6 +428,9 @@ def check_against_data(
     if getattr(cal, "state", None) or getattr(cal, "temperature", None):  # apply needs their columns, whole
         corrected = cal.apply(arr, **dict(apply_context))
         residual = np.sqrt(np.einsum("ij,ij->i", corrected, corrected)) - total  # not linalg.norm: slow on (n, 3)
+    elif residual is not None and reference is not None and np.shape(residual) == (arr.shape[0],):
+        corrected = _Corrected(cal, arr)  # the fit's own errors: the structure rows are corrected on their own
+        residual = np.asarray(residual, dtype=float)
     else:  # the static correction, block by block: never an (n, 3) corrected copy of a long record
         corrected = _Corrected(cal, arr)
         residual = np.empty(arr.shape[0])

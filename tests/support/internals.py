@@ -110,6 +110,7 @@ SEAM: dict[str, tuple[str, ...]] = {
     # seamag, the fit's measurements (DirectionCoverage is seamag.acquisition's)
     "seamag._coverage": ("MAX_WEIGHT", "N_CELLS", "balanced_rows", "cell_of", "coverage_weights", "effective_samples"),
     "seamag._uncertainty": ("with_reference_uncertainty",),
+    "seamag._checks": ("check_against_data",),
     # seamag's calibrate layer: the fit's wrappers (lag, state lags, held-out blocks)
     "seamag._calibrate": ("estimate", "sample_weights"),
     "seamag._lag": ("estimate_lag", "shift_attitude", "lag_module=*"),

@@ -83,6 +83,7 @@ class ScalarFinish:
             after_vec = problem.effective_data(theta) @ matrix.T
         field_total = float(np.mean(ref_used))
         error_after = None
+        self.errors_ = None  # a long plain fit's |B_cal| − F per sample, for the model check (calibrate)
         if getattr(self, "loss", "linear") == "linear":
             if arr.shape[0] > METRICS_CHUNK and terms is None and fixed_w is None and ref is not None:
                 after = _error_after(problem, theta)  # W = R, h = s·h̃: the problem's own magnitude residual
@@ -98,6 +99,8 @@ class ScalarFinish:
                 # A long record's errors are kept for the metrics (8 B per sample through the covariance,
                 # which after lm's polish makes no pass of its own) instead of forming the correction again.
                 error_after = after
+                if after is not None and ref is not None:
+                    self.errors_ = after
             del after  # else not held through the covariance (8 bytes per sample)
             if spikes:
                 warn_list.append(spikes)
