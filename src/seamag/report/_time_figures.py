@@ -85,6 +85,9 @@ def fig_total_field(ctx: FigureContext) -> Figure:
         gap=2.0,
     )
     axes[0].title_pad = 2.0 + axes[0].legend.row_height + 6.0
+    for ax in axes:  # a long title (a stitched, clipped method) in smaller text rather than off the figure
+        fits = ax.title_size * (FIG_WIDTH - 10.0 - ax.left) / text_width(ax.title, ax.title_size)
+        ax.title_size = max(SIZES["small"], min(ax.title_size, fits))
     return fig
 
 
