@@ -396,6 +396,39 @@ def test_figures_are_inline_svg_deterministic_and_well_formed(spin, spin_cals):
     assert "after lm: RMSE" in html.unescape(total) and "reference F = " in total
 
 
+def test_png_is_the_same_scene_drawn_by_matplotlib(spin, spin_cals):
+    """``--png`` draws the page's scene: the same boxes, limits, ticks, labels, lines and colours."""
+    from matplotlib import colormaps
+    from matplotlib.colors import to_rgb
+
+    from support.internals import fig_history
+
+    rep = render_report(calibrations=spin_cals, **_record(spin))
+    scene = rep.figures["convergence"].scene
+    drawn = fig_history(rep.view)  # the convergence scene through matplotlib, as --png draws it
+    ax, a = scene.axes[0], drawn.axes[0]
+    assert tuple(drawn.get_size_inches() * 100) == pytest.approx((scene.width, scene.height))
+    box = a.get_position()
+    assert (box.x0 * scene.width, (1 - box.y1) * scene.height) == pytest.approx((ax.left, ax.top), abs=0.01)
+    assert a.get_xlim() == pytest.approx(ax.limits("x")) and a.get_ylim() == pytest.approx(ax.limits("y"))
+    assert a.get_yscale() == ax.yscale and (a.get_xlabel(), a.get_ylabel()) == (ax.xlabel, ax.ylabel)
+    assert [t.get_text() for t in a.get_xticklabels()] == ax.ticks("x")[1]
+    lines = [it for it in ax.items if type(it).__name__ == "Line"]
+    assert len(a.get_lines()) == len(lines) + sum(type(it).__name__ == "Rule" for it in ax.items)
+    for mine, theirs in zip(lines, a.get_lines()):
+        np.testing.assert_allclose(theirs.get_ydata(), mine.y)
+        assert to_rgb(theirs.get_color()) == pytest.approx(to_rgb(mine.color))
+    assert [t.get_text() for t in a.get_legend().get_texts()] == [e.label for e in ax.legend.entries]
+    # the colour maps: the coverage cells' colours are matplotlib's viridis at each cell's count
+    cov = rep.figures["coverage"].scene.axes[0]
+    (cells,) = [it for it in cov.items if type(it).__name__ == "Rects"]
+    counts = np.array(coverage_counts(rep.view.methods[rep.selection.index].corrected)[0], dtype=float).ravel()
+    counts = counts[counts >= 1]
+    want = colormaps["viridis"](np.log(counts) / np.log(max(counts.max(), 2.0)))[:, :3]
+    got = np.array([to_rgb(c) for c in cells.colors])
+    assert np.abs(got - want).max() <= 6 / 255
+
+
 def test_calibrate_report_imports_no_matplotlib(tmp_path):
     """``seamag calibrate --report`` draws its figures without importing matplotlib (issue 22: 0.35–0.5 s)."""
     import subprocess
