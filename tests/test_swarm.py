@@ -456,8 +456,15 @@ def short_spin():
 FAST = dict(population=60, iterations=100)  # a fast budget; the paper's 100 × 200 is in the benchmark
 
 
+_OVER_SEEDS: dict[tuple, tuple] = {}  # (method, record, settings) -> (the record, its 8 runs' RMSE): fitted once
+
+
 def _rmse_over_seeds(cls, sim, **kw):
-    return np.array([_fit(cls, sim, seed=s, **FAST, **kw).calibration_.rmse_after for s in range(8)])
+    key = (cls.method, id(sim), tuple(sorted(kw.items())))
+    if key not in _OVER_SEEDS:  # the record is kept with its runs, so its id cannot be reused meanwhile
+        runs = [_fit(cls, sim, seed=s, **FAST, **kw).calibration_.rmse_after for s in range(8)]
+        _OVER_SEEDS[key] = sim, np.array(runs)
+    return _OVER_SEEDS[key][1].copy()
 
 
 def test_default_hybrid_beats_pso_on_a_paper_spin(short_spin):
