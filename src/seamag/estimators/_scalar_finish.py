@@ -286,6 +286,7 @@ class ScalarFinish:
             # sums (and the variation's loadings) are this pass's, already made.
             blocks = found.blocks
             variation = found.variation if variation.active else variation
+            found.reference_derivative = None  # its closure holds the problem's (3, n) copy: not kept in result_
         else:
             blocks = residual_score_blocks(
                 lambda rows: problem.residual_jacobian(theta, rows),
