@@ -122,6 +122,9 @@ class ScalarEstimator(ScalarFinish, Estimator):
         The result.
     result_ : EstimateOutcome
         The search's raw outcome (normalised units).
+    errors_ : ndarray, shape (n,), or None
+        ``|B_cal| − F`` per sample (data units) of a plain record longer than one chunk with a
+        reference (what :func:`seamag.calibrate`'s model check reuses); None otherwise.
     """
 
     method: str = "base"
