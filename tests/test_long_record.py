@@ -156,3 +156,23 @@ def test_the_model_check_reuses_the_fit_s_own_errors():
         warnings.simplefilter("ignore")
         estimate(b[:50_000], F, errors_out=short)
     assert short == []
+
+
+def test_a_real_recording_repeated_past_one_chunk_has_the_recording_s_own_minimum():
+    # the sunsided HMC5883L full-sphere recording (tests/data, its README and licence) repeated 33
+    # times: the repeated record's cost is 33 times the recording's, so its minimum is the recording's
+    # own, which the long-record path (subset, polish) must find to well under its σ
+    from pathlib import Path
+
+    one = np.loadtxt(Path(__file__).parent / "data" / "sunsided_hmc5883l_full_sphere" / "mag.csv", delimiter=",",
+                     skiprows=1)[:, 1:4]  # fmt: skip
+    many = np.tile(one, (33, 1))
+    assert many.shape[0] > 262_144
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        alone = seamag.calibrate(one)  # no reference: shape and offset (as the CLI without --site)
+        repeated = seamag.calibrate(many)
+    assert repeated.fit["subset_samples"] > 0 and repeated.fit["history"]["phase"].count("full") <= 2
+    std = np.asarray(repeated.uncertainty["offset_std"])
+    assert np.all(np.abs(np.asarray(repeated.offset) - np.asarray(alone.offset)) < 0.01 * std)
+    assert repeated.rmse_after == pytest.approx(alone.rmse_after, rel=1e-6)
