@@ -10,12 +10,12 @@ from pathlib import Path
 
 import click
 
+from .. import report
 from .._piecewise import PiecewiseCalibration
 from .._tables import format_comparison, format_joint, format_summary, format_table1, summary_of, table1
 from .._trust import refusal
 from ..errors import NotTrustworthyError, UsageError
 from ..io import output_set
-from ..report import write_report
 from ..report._format import decimals
 from ..workflow import CalibrateOptions, as_file, fit_file, fit_joint, judge, method_path, plan_files, prepare
 from ._calibrate import OWN_OPTIONS
@@ -108,7 +108,7 @@ def _write_calibrations(fit, outputs, verdict, overwrite) -> list[str]:
 def _write_report(path, fit, calibrations, overwrite, written, outputs) -> None:
     """``--report PATH``: the report with its defaults (``seamag report`` sets its title, metadata, axis)."""
     saved = dict(zip(map(id, fit.results), outputs))  # the file each result was written to, if it was
-    write_report(
+    report.write_report(  # the page's modules imported only now (seamag.report's names load on first use)
         path,
         b_raw=fit.b,
         calibrations=list(calibrations),
