@@ -133,6 +133,7 @@ def total_field_metrics(
     reference: NDArray[np.float64],
     *,
     error_after: NDArray[np.float64] | None = None,
+    magnitude_after: NDArray[np.float64] | None = None,
 ) -> dict:
     """The total-field metrics every calibration reports (data units).
 
@@ -151,13 +152,19 @@ def total_field_metrics(
     error_after : ndarray, shape (n,), optional
         ``|B_cal| − F`` per sample where the fit already has it (a long record's spike test): the
         corrected readings are then not formed again.
+    magnitude_after : ndarray, shape (n,), optional
+        ``|B_cal|`` per sample of a record of one block where the fit already has it (its spike test's,
+        ``np.linalg.norm`` of the same corrected rows): not computed again.
     """
     n = int(raw.shape[0])
     reference = np.broadcast_to(reference, (n,))
 
     if n <= METRICS_CHUNK:  # np.linalg.norm's numbers, as the report recomputes them (seamag.report)
-        cal = corrected(slice(None)) if callable(corrected) else corrected
-        f_raw, f_cal = np.linalg.norm(raw, axis=1), np.linalg.norm(cal, axis=1)
+        f_raw = np.linalg.norm(raw, axis=1)
+        if magnitude_after is not None and np.shape(magnitude_after) == (n,):
+            f_cal = np.asarray(magnitude_after, dtype=float)
+        else:
+            f_cal = np.linalg.norm(corrected(slice(None)) if callable(corrected) else corrected, axis=1)
         before = f_raw - reference
         after = f_cal - reference
         return {
@@ -441,6 +448,8 @@ class FitOutcome:
     error_after : ndarray, shape (n,), optional
         ``|B_cal| − F`` per sample where the fit computed it (a long record's spike test), so that
         the metrics do not form the correction again.
+    magnitude_after : ndarray, shape (n,), optional
+        ``|B_cal|`` per sample where the fit computed it (a record of one block's spike test).
     """
 
     method: str
@@ -464,6 +473,7 @@ class FitOutcome:
     metrics: dict = field(default_factory=dict)
     fields: dict = field(default_factory=dict)
     error_after: NDArray[np.float64] | None = None
+    magnitude_after: NDArray[np.float64] | None = None
 
 
 def finish(
@@ -510,7 +520,12 @@ def finish(
         units=o.units,
         method=o.method,
         reference=o.reference,
-        metrics={**total_field_metrics(o.raw, corrected, o.reference_total, error_after=o.error_after), **o.metrics},
+        metrics={
+            **total_field_metrics(
+                o.raw, corrected, o.reference_total, error_after=o.error_after, magnitude_after=o.magnitude_after
+            ),
+            **o.metrics,
+        },
         uncertainty=o.uncertainty,
         identifiability=o.identifiability,
         warnings=tuple(warn_list),

@@ -82,14 +82,17 @@ class ScalarFinish:
         else:
             after_vec = problem.effective_data(theta) @ matrix.T
         field_total = float(np.mean(ref_used))
-        error_after = None
+        error_after = magnitude_after = None
         self.errors_ = None  # a long plain fit's |B_cal| − F per sample, for the model check (calibrate)
         if getattr(self, "loss", "linear") == "linear":
             if arr.shape[0] > METRICS_CHUNK and terms is None and fixed_w is None and ref is not None:
                 after = _error_after(problem, theta)  # W = R, h = s·h̃: the problem's own magnitude residual
-            else:
+            elif arr.shape[0] > METRICS_CHUNK:
                 after = _magnitude(after_vec, arr.shape[0])
                 after -= ref_used
+            else:  # one block: |B_cal| kept for the metrics too (their own np.linalg.norm, the same numbers)
+                magnitude_after = _magnitude(after_vec, arr.shape[0])
+                after = magnitude_after - ref_used
             spikes = spike_warning(
                 after,
                 field_total,
@@ -209,6 +212,7 @@ class ScalarFinish:
             budget_only=self.budget_only,
             fields=term_fields,
             error_after=error_after,
+            magnitude_after=magnitude_after,
         )
         return finish(supplied, then=lambda cal: _with_coverage(cal, arr, info))
 
