@@ -26,13 +26,19 @@ from pathlib import Path
 
 
 def cases(csv: Path, out: Path) -> dict[str, list[str]]:
-    """``{name: python arguments}``; the 600-sample calibration writes ``out``."""
+    """``{name: python arguments}``; the 600-sample calibration writes ``out``.
+
+    ``seamag --help`` runs the console script pip installed beside the interpreter (what a user
+    types; ``python -m seamag`` adds runpy's start-up).
+    """
     calibrate = ["-m", "seamag", "calibrate", str(csv), "--reference", "38000", "-o", str(out), "--overwrite"]
     return {
         "python -c pass": ["-c", "pass"],
         "python -c 'import numpy'": ["-c", "import numpy"],
         "python -c 'import seamag'": ["-c", "import seamag"],
-        "seamag --help": ["-m", "seamag", "--help"],
+        "a bare click group's --help": ["-c", "import click; click.group()(lambda: None)(['--help'])"],
+        "seamag --help": [str(Path(sys.executable).with_name("seamag")), "--help"],  # the console script
+        "python -m seamag --help": ["-m", "seamag", "--help"],
         "seamag calibrate --help": ["-m", "seamag", "calibrate", "--help"],
         "seamag apply --help": ["-m", "seamag", "apply", "--help"],
         "seamag calibrate (600 samples)": calibrate,
