@@ -176,3 +176,23 @@ def test_a_real_recording_repeated_past_one_chunk_has_the_recording_s_own_minimu
     std = np.asarray(repeated.uncertainty["offset_std"])
     assert np.all(np.abs(np.asarray(repeated.offset) - np.asarray(alone.offset)) < 0.01 * std)
     assert repeated.rmse_after == pytest.approx(alone.rmse_after, rel=1e-6)
+
+
+@pytest.mark.parametrize("scenario", ["paper-spin", "level-spin"])
+def test_a_long_single_axis_record_has_its_short_record_s_minimum(scenario):
+    # a spin (no subset: its valley is walked on all samples) repeated 27 times past one chunk: the
+    # repeated cost is 27 times the short record's, so the minimum and the chosen offset root are its own
+    sim = seamag.simulate(scenario, seed=2, duration_s=1000)
+    ref = float(np.mean(sim.reference)) if np.ndim(sim.reference) else sim.reference
+    many = np.tile(sim.b_raw, (27, 1))
+    assert many.shape[0] > 262_144
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        short = seamag.calibrate(sim.b_raw, ref)
+        long = seamag.calibrate(many, ref)
+    assert long.fit["status"] > 0
+    std = np.asarray(long.uncertainty["offset_std"])
+    assert np.all(np.abs(np.asarray(long.offset) - np.asarray(short.offset)) < 0.01 * std)
+    resolved = [c.identifiability.get("ambiguity", {}).get("resolved_by") for c in (short, long)]
+    assert resolved[0] == resolved[1] and resolved[0] is not None
+    assert long.fit.get("anchored") == short.fit.get("anchored")

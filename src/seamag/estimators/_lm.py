@@ -193,9 +193,12 @@ class LMCalibrator(ScalarEstimator):
             nfev, nit = sub.nfev, sub.nit
             if sub.status >= 0:
                 theta0 = sub.x
-        if self._polished(problem):  # after the subset's run, which needs neither
+        if type(problem) is ScalarProblem and problem.n > CHUNK:  # after the subset's run, which needs neither
+            # Every long plain record, polished or not (a single-axis one walks its valley on all samples):
+            # each trial one pass with its Jacobian (a trial out of the region costs none), the stop at
+            # 0.01σ, and the finish's score sums from the last pass (IRLS reweights: not with a robust loss).
             settings["stop_sigma"] = POLISH_SIGMA
-            if self.loss == "linear":  # the finish's score sums from the last pass (IRLS reweights)
+            if self.loss == "linear":
                 settings["collect"] = self._score_collector(problem, free)
         if nfev and sub.status > 0 and (problem.n_params != N_PARAMS or "stop_sigma" in settings):
             # State/temperature terms (issue 13): the subset's minimum is a Gauss–Newton start for the full

@@ -43,7 +43,7 @@ STATUS_MESSAGES = {
     2: "converged: a full Gauss–Newton step would lower the cost by less than ftol (relative)",
     3: "converged: relative step size below xtol at a Gauss–Newton step",
     4: "converged: a full Gauss–Newton step would move the parameters by a negligible fraction of their "
-    "standard deviations (below 0.01σ in a long record's polish on all samples)",
+    "standard deviations (below 0.01σ, on a record longer than one chunk)",
 }
 
 
@@ -153,13 +153,13 @@ def levenberg_marquardt(
         minimum of a subset takes a smaller one: with weakly determined terms a
         damping of 1e-3 crawls along them, a factor 3 per step.
     stop_sigma : float, optional
-        A record longer than :data:`CHUNK` samples started at (or near) its minimum, e.g. a
-        subset's: converged (status 4) once the full Gauss–Newton step's predicted decrease is below
+        A record longer than :data:`CHUNK` samples (e.g. polished from a subset's minimum):
+        converged (status 4) once the full Gauss–Newton step's predicted decrease is below
         ``stop_sigma²·σ̂²`` (``σ̂² = cost/(Σw − k)``), i.e. the step is shorter than ``stop_sigma``
         standard deviations of the white covariance in every direction (its Mahalanobis length).
         Each trial is then evaluated with its Jacobian in one pass (an accepted step's normal
-        equations are ready, no separate cost pass), and the residual at the solution is written
-        during that pass.
+        equations are ready, no separate cost pass; a trial out of the physical region is rejected
+        without one), and the residual at the solution is written during that pass.
     collect : callable, optional
         With ``stop_sigma`` on a long record: ``collect(θ)`` returns an object whose
         ``add(rows, r, jac)`` receives every chunk of the pass at ``θ`` (the finish's score sums);
