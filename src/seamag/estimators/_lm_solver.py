@@ -323,7 +323,13 @@ def levenberg_marquardt(
             kept = data[0], collected[0]
             if full_r[1] is None:
                 full_r[1] = np.empty(problem.n)
-            evaluated = evaluate(trial, current, full_r[1])
+            # The trial gathers for the finish only where it may be the answer: a Gauss–Newton step that
+            # leaves, by the linear model, a decrease below the stop's (a step shortened by 1/(1 + μ)
+            # leaves (μ/(1 + μ))² of it). Elsewhere gathering costs an eighth of a pass for nothing; a
+            # trial that ends the search without its sums leaves the finish to make its own pass.
+            stop = stop_sigma**2 * cost / max(wsum - k_free, 1.0)
+            gather = along and decrement * (mu / (1.0 + mu)) ** 2 <= stop
+            evaluated = evaluate(trial, current, full_r[1], gather=gather)
             cost_t = evaluated[2]
         else:
             cost_t = cost_only(trial)
