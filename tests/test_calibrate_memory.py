@@ -11,6 +11,9 @@ from support.internals import (
     PLANE_CHUNK,
     SPIKE_SIGMAS,
     checked_readings,
+    corrected_moments,
+    mirror_roots,
+    off_axis_radius,
     plane_of,
     plane_of_moments,
     plane_of_rows,
@@ -129,3 +132,29 @@ def test_the_checks_moments_give_the_plane_and_the_corrected_plane():
     assert mapped.ratio == pytest.approx(image.ratio, rel=1e-9)
     # and the median magnitude the reference check uses, computed once
     assert found.magnitude_median == pytest.approx(float(np.median(np.linalg.norm(pts, axis=1))), rel=1e-15)
+
+
+def test_the_mirror_roots_from_moments_are_those_of_the_corrected_readings():
+    # a long record's mirror-root test works from the readings' moments, not (n, 3) corrected copies
+    rng = np.random.default_rng(13)
+    n = 20_000
+    heading = rng.uniform(0, 2 * np.pi, n)
+    tilt = np.radians(2.0) * rng.normal(size=n)
+    field = np.column_stack([0.5 * np.cos(heading), 0.5 * np.sin(heading), 0.866 + tilt]) * 1.0
+    r = np.array([[1.04, 0.01, 0.0], [0.0, 0.97, 0.02], [0.0, 0.0, 1.01]])
+    b = field @ np.linalg.inv(r).T + [0.01, -0.02, 0.03]
+    h = np.array([0.012, -0.018, 0.02])
+    f = np.broadcast_to(1.0, (n,))
+    found = checked_readings(b)
+    direct = mirror_roots(r, h, b, f)
+    mine = mirror_roots(r, h, b, f, moments=(found.mean, found.cov))
+    for a, c in zip(direct, mine):
+        np.testing.assert_allclose(c, a, rtol=1e-9, atol=1e-12)
+    p = (b - h) @ r.T
+    normal = direct[3]
+    want = float(np.sqrt(np.mean(np.sum(p * p, axis=1) - (p @ normal) ** 2)))
+    got = off_axis_radius(corrected_moments(r, h, (found.mean, found.cov)), normal)
+    assert got == pytest.approx(want, rel=1e-10)
+    assert float(normal @ corrected_moments(r, h, (found.mean, found.cov))[0]) == pytest.approx(
+        float(np.mean(p @ normal)), rel=1e-10
+    )

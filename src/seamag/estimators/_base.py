@@ -30,11 +30,14 @@ from ._objective import COSTS, N_PARAMS, ScalarProblem, pack, unpack
 from ._pipeline import Estimator
 from ._quadric import closed_form_start, fit_sphere
 from ._roots import (
+    PLANE_CHUNK,
     Plane,
     choose_root,
     circle_offset,
+    corrected_moments,
     mirror_roots,
     null_spread,
+    off_axis_radius,
     planar_start,
     plane_of,
     plane_of_moments,
@@ -315,7 +318,12 @@ class ScalarEstimator(ScalarFinish, Estimator):
             outcome.theta[:6] = theta0[:6]
         ambiguity = None
         if geometry.planar or self._corrected_plane(problem, outcome.theta, readings).planar:
-            outcome, ambiguity = self._resolve_mirror(problem, outcome, free, units, field_ned, attitude, n)
+            # a long plain record's means along the axis from its moments, not from (n, 3) corrected copies
+            long = n > PLANE_CHUNK and type(problem) is ScalarProblem
+            moments = (readings.mean / problem.scale, readings.cov / problem.scale**2) if long else None
+            outcome, ambiguity = self._resolve_mirror(
+                problem, outcome, free, units, field_ned, attitude, n, moments=moments
+            )
         self.result_ = outcome
         self.calibration_ = self._finish(
             problem,
@@ -435,7 +443,9 @@ class ScalarEstimator(ScalarFinish, Estimator):
         if fixed_w is not None:
             _, r0 = scalar_reduction(fixed_w)
         else:
-            w0, h0 = planar_start(problem.b, problem.reference)
+            # a long record's in-plane ellipse from evenly spaced rows (at most one chunk of them)
+            step = 1 if problem.n <= PLANE_CHUNK else -(-problem.n // PLANE_CHUNK)
+            w0, h0 = planar_start(problem.b[::step], problem.reference[::step])
             self.start_ = "in-plane ellipse, anchor defaults along the axis (single-axis rotation)"
             return pack(scalar_reduction(w0)[1], h0)
         corrected = problem.b @ r0.T
@@ -449,16 +459,27 @@ class ScalarEstimator(ScalarFinish, Estimator):
 
     # Over 80 lines (about 90 of code): both offset roots fitted and compared in one place, so the choice
     # and the ambiguity block it records cannot drift apart.
-    def _resolve_mirror(self, problem, outcome, free, units, field_ned, attitude, n):
-        """Examine both offset roots of a (nearly) single-axis rotation and keep one (``_roots``)."""
+    def _resolve_mirror(self, problem, outcome, free, units, field_ned, attitude, n, moments=None):
+        """Examine both offset roots of a (nearly) single-axis rotation and keep one (``_roots``).
+
+        ``moments``: the readings' mean and scatter (normalised units) of a long plain record, from
+        which the corrected readings' means along the axis follow (``_roots.corrected_moments``).
+        """
         s = problem.scale
+
+        def axis_mean(theta) -> float:  # mean component of the corrected readings along the axis
+            if moments is None:
+                return float(np.mean(problem.corrected(theta) @ normal))
+            r_c, h_c = unpack(theta[:N_PARAMS])
+            return float(normal @ corrected_moments(r_c, h_c, moments)[0])
+
         r, h = unpack(outcome.theta)
-        h_plus, h_minus, t, normal = mirror_roots(r, h, problem.b, problem.reference)
+        h_plus, h_minus, t, normal = mirror_roots(r, h, problem.b, problem.reference, moments=moments)
         if t * s <= 1e-9 * s:
             return outcome, None
         # The estimate already sits on one root when its axis component is ±t: it is reused, and
         # only the other root is fitted (a second full fit only when it sits in between).
-        c_now = float(np.mean(problem.corrected(outcome.theta) @ normal))
+        c_now = axis_mean(outcome.theta)
         at_root = 0 if abs(c_now - t) < 0.1 * t else 1 if abs(c_now + t) < 0.1 * t else None
         candidates = []
         for i, h_root in enumerate((h_plus, h_minus)):
@@ -512,15 +533,21 @@ class ScalarEstimator(ScalarFinish, Estimator):
             wts = cand.weights if cand.weights is not None else problem.weights
             res = magnitude.residual(cand.theta)
             costs.append(float(res @ res if wts is None else res @ (wts * res)))
-            comps.append(float(np.mean(problem.corrected(cand.theta) @ normal)) * s)
+            comps.append(axis_mean(cand.theta) * s)
         k = int(free.sum())
         sigma2 = min(costs) / max(n - k, 1)
         expected = _expected_component(normal, field_ned, attitude, n)
         offsets = tuple(unpack(c.theta)[1] * s for c in candidates)
-        p = problem.corrected(candidates[0].theta)
-        rho = float(np.sqrt(max(np.mean(np.sum(p * p, axis=1) - (p @ normal) ** 2), 0.0)))
+        if moments is None:
+            p = problem.corrected(candidates[0].theta)
+            rho = float(np.sqrt(max(np.mean(np.sum(p * p, axis=1) - (p @ normal) ** 2), 0.0)))
+        else:
+            r_0, h_0 = unpack(candidates[0].theta[:N_PARAMS])
+            rho = off_axis_radius(corrected_moments(r_0, h_0, moments), normal)
         n_eff = float(n if problem.weights is None else problem.weights.sum() ** 2 / np.sum(problem.weights**2))
-        null_std = null_spread(rho, t, float(np.sqrt(np.mean(problem.reference**2))), n_eff)
+        ref = problem.reference
+        f_rms = float(abs(ref[0])) if ref.strides == (0,) else float(np.sqrt(np.mean(ref**2)))
+        null_std = null_spread(rho, t, f_rms, n_eff)
         choice = choose_root(
             (costs[0], costs[1]), sigma2, (comps[0], comps[1]), offsets, expected, units, null_std=null_std
         )

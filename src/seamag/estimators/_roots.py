@@ -32,6 +32,8 @@ from numpy.typing import NDArray
 
 __all__ = [
     "PLANAR_RATIO",
+    "corrected_moments",
+    "off_axis_radius",
     "Plane",
     "plane_of",
     "plane_of_moments",
@@ -163,8 +165,32 @@ def circle_offset(points: NDArray[np.float64], radius: NDArray[np.float64] | flo
     return in_plane_centre + t * n
 
 
+def corrected_moments(
+    r: NDArray[np.float64], h: NDArray[np.float64], moments: tuple[NDArray[np.float64], NDArray[np.float64]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean (3,) and scatter over ``n`` (3, 3) of ``p = r·(b − h)`` from those of the readings ``b``: an affine map."""
+    mean, cov = moments
+    return r @ (np.asarray(mean, dtype=float) - h), r @ np.asarray(cov, dtype=float) @ r.T
+
+
+def off_axis_radius(moments: tuple[NDArray[np.float64], NDArray[np.float64]], normal: NDArray[np.float64]) -> float:
+    """RMS distance of points from the axis ``normal`` through the origin, ``√mean(|p|² − (n·p)²)``.
+
+    From the points' mean and scatter over ``n`` (``moments``), as :func:`corrected_moments` gives them.
+    """
+    mean, cov = moments
+    c = float(normal @ mean)
+    rho2 = float(np.trace(cov) + mean @ mean - normal @ cov @ normal - c * c)
+    return float(np.sqrt(max(rho2, 0.0)))
+
+
 def mirror_roots(
-    r: NDArray[np.float64], h: NDArray[np.float64], b: NDArray[np.float64], field: NDArray[np.float64]
+    r: NDArray[np.float64],
+    h: NDArray[np.float64],
+    b: NDArray[np.float64],
+    field: NDArray[np.float64],
+    *,
+    moments: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]]:
     """Both offset roots for the matrix ``r`` on (nearly) single-axis data.
 
@@ -178,6 +204,9 @@ def mirror_roots(
         Raw readings (normalised units).
     field : ndarray (n,)
         Reference magnitudes (normalised units).
+    moments : (ndarray (3,), ndarray (3, 3)), optional
+        The mean and scatter over ``n`` of ``b`` (a long record's, from its input check): every mean
+        below is then a function of them, and the record is not corrected whole (an (n, 3) copy).
 
     Returns
     -------
@@ -189,13 +218,21 @@ def mirror_roots(
     normal : ndarray (3,)
         ``n`` in the corrected (body) frame, z component ≥ 0.
     """
-    p = (b - h) @ r.T
-    plane = plane_of(p)
-    n = plane.normal
-    c = p @ n
-    rho2 = np.mean(np.sum(p * p, axis=1) - c * c)
-    t = float(np.sqrt(max(float(np.mean(field**2)) - rho2, 0.0)))
-    c_bar = float(np.mean(c))
+    if moments is not None:
+        p_moments = corrected_moments(r, h, moments)
+        n = plane_of_moments(*p_moments).normal
+        rho2 = off_axis_radius(p_moments, n) ** 2
+        c_bar = float(n @ p_moments[0])
+        f2 = float(field[0] ** 2) if field.strides == (0,) else float(np.mean(field**2))
+        t = float(np.sqrt(max(f2 - rho2, 0.0)))
+    else:
+        p = (b - h) @ r.T
+        plane = plane_of(p)
+        n = plane.normal
+        c = p @ n
+        rho2 = np.mean(np.sum(p * p, axis=1) - c * c)
+        t = float(np.sqrt(max(float(np.mean(field**2)) - rho2, 0.0)))
+        c_bar = float(np.mean(c))
     shift = np.linalg.solve(r, n)
     # p' = p − δ·n has normal component c − δ: δ = c̄ − (±t).
     return h + (c_bar - t) * shift, h + (c_bar + t) * shift, t, n
