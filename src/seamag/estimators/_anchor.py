@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .._attitude import ned_to_body
 from ._objective import N_PARAMS, ScalarProblem, pack, unpack
-from ._roots import Plane, plane_of
+from ._roots import Plane, plane_of, plane_of_rows
 from ._validation import median_in_place
 
 
@@ -27,6 +27,8 @@ def _gram(problem: ScalarProblem, theta, free, weights, chunk: int = 262_144, *,
     of samples with ``d > 0``, in one pass: the sums of :func:`_design_floor`. Returns ``(gram, rss)``,
     or ``(gram, rss, gram_design, rss_design, n_design)`` with ``design``.
     """
+    if problem.n > chunk:  # a long record 16 384 rows at a time: the evaluation's workspace stays in cache
+        chunk = 16_384
     k = int(np.sum(free))
     gram = np.zeros((k, k))
     gram_d = np.zeros((k, k))
@@ -181,8 +183,8 @@ def _axis_observation(problem, theta, free, axis_field):
     """
     r, h = unpack(theta[:N_PARAMS])
     eff = problem.effective(theta) if hasattr(problem, "effective") else None  # (3, n), normalised
-    if eff is None:
-        normal = plane_of((problem.b - h) @ r.T).normal
+    if eff is None:  # block by block on a long record (one block: plane_of itself)
+        normal = plane_of_rows(lambda rows: (problem.b[rows] - h) @ r.T, problem.n).normal
         d = problem.b.mean(axis=0) - h
     else:
         normal = plane_of(eff.T @ r.T).normal
@@ -199,9 +201,20 @@ def _axis_observation(problem, theta, free, axis_field):
             grad[row : row + 3] = -sign * along * float(problem.u[j].mean())
             row += 3
     grad[~np.asarray(free, bool)] = 0.0
-    res = problem.residual(theta)
+    res = _robust_rows_residual(problem, theta)
     sigma2 = max((1.4826 * float(np.median(np.abs(res - np.median(res))))) ** 2, 1e-30)
     return grad, axis_field - abs(c), sigma2
+
+
+def _robust_rows_residual(problem, theta) -> NDArray[np.float64]:
+    """The residual at ``theta`` of every sample, or of a long record's :data:`ROBUST_ROWS` evenly spaced ones.
+
+    What a robust σ̂ is taken from: a long record's is never evaluated whole (its workspace would be
+    64 bytes per sample).
+    """
+    if problem.n <= ROBUST_ROWS:
+        return problem.residual(theta)
+    return problem.residual(theta, slice(None, None, -(-problem.n // ROBUST_ROWS)))
 
 
 #: Residuals a long record's robust σ̂ of :func:`_weak_basis` is taken from (evenly spaced).
@@ -225,15 +238,15 @@ def _weak_basis(problem, theta, free, single_axis=False, obs=None, normal=None):
     """
     if not np.all(np.isfinite(theta)):
         return None, None
-    if normal is not None:  # the search's own (JᵀJ, rᵀr, r) at theta
-        gram, _, res = normal
-    else:
-        gram, _ = _gram(problem, theta, free, problem.weights)
-        res = problem.residual(theta)
     # A long record's robust σ̂ from ROBUST_ROWS evenly spaced residuals (its 1σ error 0.2 %, against a
     # decision by whole factors of the prior's information); a shorter one's from all (a copy: the
     # search's residual is worked on in place below).
-    res = np.array(res[:: -(-res.size // ROBUST_ROWS)] if res.size > ROBUST_ROWS else res, dtype=float)
+    if normal is not None:  # the search's own (JᵀJ, rᵀr, r) at theta
+        gram, _, res = normal
+        res = np.array(res[:: -(-res.size // ROBUST_ROWS)] if res.size > ROBUST_ROWS else res, dtype=float)
+    else:
+        gram, _ = _gram(problem, theta, free, problem.weights)
+        res = _robust_rows_residual(problem, theta)
     # A robust residual variance: spikes must not make the data look uninformative. The medians
     # reorder ``res`` in place and |res − median| overwrites it: one (n,) vector, not four.
     res -= median_in_place(res)  # np.median's numbers, partitioned on one order statistic (5x cheaper)
