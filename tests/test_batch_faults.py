@@ -157,11 +157,16 @@ def test_a_batch_holding_the_folder_refuses_a_second_in_process(dives, tmp_path)
 
 
 @POSIX
-def test_ctrl_c_still_stops_the_pool_at_once(dives, tmp_path, monkeypatch):
-    """SIGINT to the parent while a worker hangs: exit 130 quickly, the summary lists what finished."""
+def test_ctrl_c_still_stops_the_pool_at_once(dives, tmp_path, monkeypatch, warm_seamag):
+    """SIGINT to the parent while a worker hangs: exit 130 quickly, the summary lists what finished.
+
+    The parent is a warm ``seamag`` (tests/support/warm.py: forked from a process that has imported
+    seamag; the signal passed on to it, its exit code passed back): the pool's handling is tested,
+    not the interpreter's start.
+    """
     out = tmp_path / "out"
     env = {**os.environ, FAULT_ENV: "hang:dive1", "OMP_NUM_THREADS": "1"}
-    args = [sys.executable, "-m", "seamag", "batch", str(dives[0]), str(dives[1]), "--out", str(out)]
+    args = [str(warm_seamag / "seamag"), "batch", str(dives[0]), str(dives[1]), "--out", str(out)]
     proc = subprocess.Popen(
         [*args, "--reference", str(REFERENCE), "--workers", "2"],
         env=env,

@@ -122,7 +122,7 @@ def test_seamag_live_over_a_pty(tmp_path, capsys):
         # pyserial flushes the input queue when it opens the port; the record file is created
         # after the port is open, so wait for it before sending.
         t0 = time.monotonic()
-        while not rec.exists() and time.monotonic() - t0 < 10:
+        while not rec.exists() and time.monotonic() - t0 < 28:  # a hang guard: the run's own --duration
             time.sleep(0.01)
         rng = np.random.default_rng(0)
         i = 0
