@@ -531,8 +531,11 @@ class ScalarEstimator(ScalarFinish, Estimator):
         comps = []
         for cand in candidates:
             wts = cand.weights if cand.weights is not None else problem.weights
-            res = magnitude.residual(cand.theta)
-            costs.append(float(res @ res if wts is None else res @ (wts * res)))
+            if moments is None:
+                res = magnitude.residual(cand.theta)
+                costs.append(float(res @ res if wts is None else res @ (wts * res)))
+            else:  # a long record's cost chunk by chunk: evaluated whole, its workspace is 64 B per sample
+                costs.append(_chunked_cost(magnitude, cand.theta, wts))
             comps.append(axis_mean(cand.theta) * s)
         k = int(free.sum())
         sigma2 = min(costs) / max(n - k, 1)
@@ -568,6 +571,16 @@ class ScalarEstimator(ScalarFinish, Estimator):
             "note": choice.note,
         }
         return chosen, ambiguity
+
+
+def _chunked_cost(problem, theta: NDArray[np.float64], weights: NDArray[np.float64] | None) -> float:
+    """``Σ w r²`` of ``problem``'s residual at ``theta``, 16 384 rows at a time (normalised units)."""
+    total = 0.0
+    for start in range(0, problem.n, 16_384):
+        rows = slice(start, min(start + 16_384, problem.n))
+        res = problem.residual(theta, rows)
+        total += float(res @ res if weights is None else res @ (weights[rows] * res))
+    return total
 
 
 def _unit_reference(arr: NDArray[np.float64]) -> NDArray[np.float64]:
