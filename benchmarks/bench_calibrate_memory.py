@@ -8,6 +8,7 @@ calibration itself needed beyond its (n, 3) input, and its wall time over n the 
 its buffers to it) at a smaller size. docs/benchmarks.md quotes the numbers.
 
     .venv/bin/python benchmarks/bench_calibrate_memory.py [--sizes 1000000,10000000] [--old SRC] [--repeats 3]
+        [--scenario level-spin] [--stages 0]
 
 ``--old SRC`` runs each size with another tree's ``src/`` too (``git archive HEAD~3 src | tar -x -C
 /tmp/old`` gives one), so that before and after are printed side by side in one run; with
@@ -34,19 +35,27 @@ with warnings.catch_warnings():  # warm: the first call's lazy imports and cache
     _u /= np.linalg.norm(_u, axis=1, keepdims=True)
     seamag.calibrate(_u * 36000.0 + [420.0, -260.0, 610.0], reference=36000.0)
     del _u
-rng = np.random.default_rng(0)
-b = np.empty((n, 3))
-step = 100_000  # small blocks: their temporaries (10 MB) must not set the baseline's peak
-for i in range(0, n, step):  # in place, so the baseline holds the input and little else
-    u = rng.normal(size=(min(step, n - i), 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    b[i : i + step] = u * 36000.0 @ np.diag([1.05, 0.98, 1.01]).T + [420.0, -260.0, 610.0]
-    b[i : i + step] += rng.normal(scale=3.0, size=(min(step, n - i), 3))
+scenario = sys.argv[2] if len(sys.argv) > 2 else ""
+reference = 36000.0
+if scenario:  # a simulated manoeuvre (its simulation's own peak may hide part of the calibration's)
+    sim = seamag.simulate(scenario, seed=0, duration_s=n / 10)
+    b = np.ascontiguousarray(sim.b_raw)
+    reference = float(np.mean(sim.reference))
+    del sim
+else:
+    rng = np.random.default_rng(0)
+    b = np.empty((n, 3))
+    step = 100_000  # small blocks: their temporaries (10 MB) must not set the baseline's peak
+    for i in range(0, n, step):  # in place, so the baseline holds the input and little else
+        u = rng.normal(size=(min(step, n - i), 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        b[i : i + step] = u * 36000.0 @ np.diag([1.05, 0.98, 1.01]).T + [420.0, -260.0, 610.0]
+        b[i : i + step] += rng.normal(scale=3.0, size=(min(step, n - i), 3))
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 t0 = time.perf_counter()
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    cal = seamag.calibrate(b, reference=36000.0)
+    cal = seamag.calibrate(b, reference=reference)
 dt = time.perf_counter() - t0
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({"n": n, "input": b.nbytes, "base": base, "extra": peak - base, "s": dt, "nit": cal.fit["nit"],
@@ -105,11 +114,12 @@ print(json.dumps(peaks))
 """
 
 
-def run(code: str, n: int, src: str | None = None) -> dict:
+def run(code: str, n: int, src: str | None = None, scenario: str = "") -> dict:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     if src is not None:  # another tree's seamag (``--old``): its src/ first on the path
         env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH", "")) if p)
-    proc = subprocess.run([sys.executable, "-c", code, str(n)], capture_output=True, text=True, env=env)
+    args = [sys.executable, "-c", code, str(n)] + ([scenario] if scenario else [])
+    proc = subprocess.run(args, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise SystemExit(proc.stderr[-3000:])
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -126,6 +136,12 @@ def main() -> None:
         "side by side in the same run.",
     )
     parser.add_argument("--repeats", type=int, default=1, help="Runs per size and tree, alternating; best time kept.")
+    parser.add_argument(
+        "--scenario",
+        default="",
+        help="A seamag.simulate scenario (level-spin, paper-spin, ...) instead of the noisy sphere: its time; "
+        "its memory is floored by the simulation's own peak.",
+    )
     args = parser.parse_args()
     mb = 2**20
     trees = [("this tree", None)] + ([("old", os.path.abspath(args.old))] if args.old else [])
@@ -138,7 +154,7 @@ def main() -> None:
         best: dict[str, dict] = {}
         for rep in range(max(args.repeats, 1)):
             for name, src in trees[:: -1 if rep % 2 == 0 else 1]:  # alternate which tree runs first
-                r = run(CHILD, n, src)
+                r = run(CHILD, n, src, args.scenario)
                 kept = best.get(name)
                 if kept is None:
                     best[name] = r
