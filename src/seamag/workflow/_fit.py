@@ -171,7 +171,7 @@ def fit_record(
     progress = progress or _no_progress
     weights, weighting = sample_weights(opts.weights, b)  # "coverage": 1/count per direction cell; else None
     for name in plan.methods:
-        cal, kwargs = _fit_method(plan, fit, name, timed, progress, quiet_warnings, weights)
+        cal, kwargs, errors = _fit_method(plan, fit, name, timed, progress, quiet_warnings, weights)
         cal = with_exponent_uncertainty(cal)  # --state per-motor=auto: the exponent's σ in the coefficients'
         cal = with_weighting(cal, weighting)  # recorded in the settings, with its effective sample count
         if ref_info["kind"] != "estimated":
@@ -192,6 +192,7 @@ def fit_record(
             noise=plan.noise,
             saturation=fit.saturation,
             position=None if getattr(survey, "position", None) is None else survey.position[keep],
+            residual=errors,  # a long plain fit's own |B_cal| - F: no pass of its own over the record
         )
         cal = with_survey_check(cal, field_one, plan.attitudes)
         if opts.holdout is not None:
@@ -209,7 +210,9 @@ def _fit_method(
 ):
     """One method's fit of the record ``fit`` (the vector path, or ``seamag.calibrate`` with progress and seeds).
 
-    Returns the calibration and the keyword settings it was run with (``callback`` and ``weights`` included).
+    Returns the calibration, the keyword settings it was run with (``callback`` and ``weights`` included)
+    and the fit's own ``|B_cal| − F`` per sample where the estimator kept it (a long plain record: the
+    model check reuses it), else None.
     """
     opts, units = plan.options, fit.survey.units
     variation_std = fit_variation_std(opts, fit.reference_info, units)  # a variation record's σ (issue 25)
@@ -222,7 +225,7 @@ def _fit_method(
             fit.path, fit.survey, fit.keep, fit.field_ned, fit.reference, units, fit.provenance, kwargs, opts.lag,
             timed, variation_std,
         )  # fmt: skip
-        return cal, kwargs
+        return cal, kwargs, None
     total = kwargs.get("iterations", 200) if "iterations" in accepted else None
     with _silenced(quiet_warnings), progress(name, units, total) as callback:
         if callback is not None and "callback" in accepted:
@@ -230,13 +233,15 @@ def _fit_method(
         run = _guarded(fit.path, run_calibration)
         common = dict(reference=fit.reference, method=name, units=units, provenance=fit.provenance)
         common.update(field_ned=fit.field_ned, variation_std=variation_std)
-        cal = run(fit.b, attitude=fit.attitude, **common, **kwargs, **timed)
+        kept: list = []  # the fit's own |B_cal| - F, where the estimator kept it
+        cal = run(fit.b, attitude=fit.attitude, **common, **kwargs, **timed, errors_out=kept)
         if opts.n_seeds > 1 and "seed" in accepted:
             again = functools.partial(run, fit.b, attitude=fit.attitude, **common)
             cal = _over_seeds(cal, opts.n_seeds, kwargs, again)
+            kept = []  # the best seed's, not the first's
         if callback is not None:  # the line ends on the RMSE the summary prints, not on the last step's cost
             callback(int(cal.fit.get("nit") or 0), final_progress(cal))
-    return cal, kwargs
+    return cal, kwargs, (kept[0] if kept else None)
 
 
 def final_progress(cal) -> dict:
