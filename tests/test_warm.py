@@ -70,3 +70,26 @@ def test_seamag_runs_in_the_callers_folder(warm_seamag, tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "s.csv").read_text().startswith("t,")
+
+
+def test_commands_at_the_same_time_each_get_their_own_exit_code(warm_seamag, tmp_path):
+    """The first waits for a file the second writes, so both run at once; each client is told its own code."""
+    flag = tmp_path / "flag"
+    first = tmp_path / "first.py"
+    first.write_text(
+        "import pathlib, sys, time\n"
+        f"flag = pathlib.Path({str(flag)!r})\n"
+        "print('waiting', flush=True)\n"
+        "end = time.monotonic() + 60\n"  # a hang guard only
+        "while not flag.exists() and time.monotonic() < end:\n"
+        "    time.sleep(0.01)\n"
+        "sys.exit(3 if flag.exists() else 1)\n"
+    )
+    second = tmp_path / "second.py"
+    second.write_text(f"import pathlib, sys\npathlib.Path({str(flag)!r}).write_text('x')\nsys.exit(4)\n")
+    waiting = subprocess.Popen([str(warm_seamag / "python"), str(first)], stdout=subprocess.PIPE, text=True)
+    assert waiting.stdout.readline() == "waiting\n"  # the first command runs now
+    done = subprocess.run([str(warm_seamag / "python"), str(second)], timeout=60)
+    assert done.returncode == 4
+    assert waiting.wait(timeout=60) == 3
+    waiting.stdout.close()

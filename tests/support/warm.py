@@ -232,9 +232,8 @@ def serve(path: str, parent: int) -> None:
             pid = os.fork()
             if pid == 0:
                 signal.set_wakeup_fd(-1)
-                srv.close()
-                wake_r.close()
-                wake_w.close()
+                for other in (srv, wake_r, wake_w, *clients.values()):  # the other commands' connections too
+                    other.close()
                 _child(conn)
             clients[pid] = conn
     finally:
