@@ -85,7 +85,11 @@ print(json.dumps({"s": t3 - t0, "load_s": t1 - t0, "matmul_s": t2 - t1, "save_s"
 
 PYARROW = """
 import json, sys, time
-sys.modules["pandas"] = None  # pyarrow's numpy conversions would import pandas (0.3-0.8 s), not part of the job
+class _NoPandas:  # pyarrow's numpy conversions would import pandas (0.3-0.8 s), which the job does not need
+    def find_spec(self, name, path=None, target=None):
+        if name == "pandas" or name.startswith("pandas."):
+            raise ImportError("pandas left out of the baseline")
+sys.meta_path.insert(0, _NoPandas())
 def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
     return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t00 = time.perf_counter()
