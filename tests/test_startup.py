@@ -166,7 +166,14 @@ def test_every_command_help_and_option_error_import_no_library():
     assert {m for m in modules if m.endswith("_body")} == set()
     assert {f"seamag.cli.{module}" for module, _ in COMMANDS.values()} <= modules
     library = {m for m in modules if m.startswith("seamag") and not m.startswith("seamag.cli")}
-    assert library <= {"seamag", "seamag._version", "seamag.errors", "seamag._startup", "seamag._declared"}, library
+    assert library <= {
+        "seamag",
+        "seamag._version",
+        "seamag._lazy",
+        "seamag.errors",
+        "seamag._startup",
+        "seamag._declared",
+    }, library
 
 
 def test_declared_names_are_the_libraries():

@@ -54,7 +54,7 @@ PACKAGE = "seamag"
 #: submodules; ``__init__`` is the package itself, the flat public API). A module imports
 #: only from its own layer or a lower one. docs/architecture.md draws the same map.
 LAYERS = """
-foundations: errors _version _startup _declared _distributions _units _attitude _sync _model _moving_terms _results _region _residuals _rotations _per_motor report._format
+foundations: errors _version _lazy _startup _declared _distributions _units _attitude _sync _model _moving_terms _results _region _residuals _rotations _per_motor report._format
 io:          io
 reference:   _igrf
 artefact:    _frozen _calibration _calibration_schema _piecewise _calibration_load
