@@ -13,11 +13,30 @@ pyarrow is imported where they run (an optional dependency: the ``logs`` and ``t
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["arrow_floats", "arrow_ints", "arrow_mask", "arrow_scalar", "arrow_strings", "arrow_times", "numpy_values"]
+__all__ = [
+    "arrow_floats", "arrow_ints", "arrow_mask", "arrow_scalar", "arrow_strings", "arrow_times", "numpy_values",
+    "python_handles_signals",
+]  # fmt: skip
+
+
+@functools.cache
+def python_handles_signals() -> None:
+    """Leave Ctrl-C to Python's handler: pyarrow's own interruption of long operations off, once per process.
+
+    For the length of a ``read_csv`` on the main thread, pyarrow replaces the SIGINT handler with
+    its own and turns a Ctrl-C into a cancelled read; the CSV reader took that for a block pyarrow
+    cannot read and parsed it again by the reference parser, so the interrupt was lost (one
+    ``apply`` from a FIFO in 5 to 40 ran on: ``tests/test_outputs.py``). seamag's reads are of at
+    most one block (25 000 lines, milliseconds), so Python's handler stops the command as soon.
+    """
+    import pyarrow as pa  # lazy: optional
+
+    pa.enable_signal_handlers(False)
 
 
 def arrow_floats(values: np.ndarray):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputDataError, UsageError
-from ._arrow import numpy_values
+from ._arrow import numpy_values, python_handles_signals
 from ._columns import _Layout, _quote
 
 
@@ -291,6 +291,7 @@ def _arrow_numbers(block: bytes, n: int, lay: _Layout, usecols: list[int]) -> np
         import pyarrow.csv as pacsv
     except ImportError:
         return None
+    python_handles_signals()  # Ctrl-C during the read is Python's, not a cancelled read
     names = [f"c{i}" for i in range(lay.k)]
     used = [names[i] for i in usecols]
     try:
