@@ -370,10 +370,24 @@ def test_sigterm_mid_file_in_batch_then_the_rerun_resumes(work, tmp_path, warm_s
     big.write_text(lines[0] + "".join(lines[1:]) * 100)  # 60 000 rows: the same tumble, many times
     out = tmp_path / "out"
     argv = ["batch", str(work / "dive.csv"), str(big), "--out", str(out), "--workers", "1", "--reference", REFERENCE]
-    proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    wait_for(lambda: any(out.glob(".big.corrected.csv.*.part")), proc, "big's corrected file is being written")
+    # paused in the middle of big's corrected file (seamag._startup.fault_point): the signal lands there
+    # however fast the file is written, synchronised on the line the pause prints, never on a delay
+    env = {**os.environ, "SEAMAG_TEST_PAUSE": "writing big.corrected.csv"}
+    proc = subprocess.Popen(seamag_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(ln.decode() for ln in proc.stderr), daemon=True)
+    reader.start()
+    paused = "seamag-test-pause: writing big.corrected.csv\n"
+    wait_for(lambda: paused in lines, proc, "big's corrected file is being written")
+    assert any(out.glob(".big.corrected.csv.*.part"))
     proc.send_signal(signal.SIGTERM)
-    rc, err = finish(proc)
+    try:
+        rc = proc.wait(timeout=60)  # a guard against a hang only
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("seamag batch did not stop after the signal")
+    reader.join(10)
+    err = "".join(lines)
     assert rc == 143, err
     assert not list(out.glob(".*.part"))
     summary = read_summary(out)

@@ -107,8 +107,9 @@ def fault_point(name: str, stop: Callable[[], bool] | None = None) -> None:
     a signal at exactly this moment, synchronised on that line rather than on a delay that
     depends on the machine's load. Without it (always, outside the tests) this does nothing.
     The points: ``startup`` (handlers installed, before the heavy imports), ``staged`` (an
-    output set's files written, none placed) and ``placing`` (between an output set's first
-    and second rename).
+    output set's files written, none placed), ``placing`` (between an output set's first
+    and second rename) and ``writing NAME`` (each block of a corrected file ``NAME`` handed to
+    its writer: in the middle of ``apply``'s or a batch file's output).
 
     Parameters
     ----------

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._startup import fault_point
 from ..errors import InputDataError, UsageError
 from ._ahead import WriteBehind, WriteNow
 from ._arrow import arrow_floats, arrow_ints, arrow_mask, arrow_scalar, arrow_strings
@@ -530,6 +531,7 @@ def append_columns(
                 else:
                     writer.submit(write_lines, lines, p, keep, line_base, cells)
                 line_base += len(lines)
+                fault_point(f"writing {Path(dst).name}")  # the tests' moment in the middle of this output
             if names is None:
                 raise InputDataError(
                     f"{lay.name}: all {n_rows} rows have empty or non-finite values in a used column; "
