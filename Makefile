@@ -24,10 +24,12 @@ demo: $(STAMP)
 # On every core (pytest-xdist), a test file per worker at a time: the docs examples of one page build on
 # each other, and files share session fixtures (issue 22: 1.1x on the loaded 2-core machine, ~1.6x CPU-bound).
 # Bytecode caching on even where the environment turns it off: else every seamag process a test starts
-# compiles seamag's ~200 modules again (0.3 s each).
+# compiles seamag's ~200 modules again (0.3 s each). BLAS on one thread per worker: with a worker on
+# each core, OpenBLAS's spinning threads made a 3.5 s test take 46 s (the command line pins it too).
 test: $(STAMP)
 	bash tools/ensure-chromium.sh || true
-	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n auto --dist loadfile
+	PYTHONDONTWRITEBYTECODE= OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 \
+		$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
