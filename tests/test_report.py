@@ -447,7 +447,7 @@ def test_calibrate_report_imports_no_matplotlib(tmp_path):
     assert done.returncode == 0, done.stderr[-800:]
     assert done.stdout.strip().splitlines()[-1] == "0 []", done.stdout[-400:]
     text = page.read_text(encoding="utf-8")
-    assert text.count('<svg viewBox=') == 0 and text.count('class="fig"') >= 6  # the figures, inline
+    assert text.count("<svg viewBox=") == 0 and text.count('class="fig"') >= 6  # the figures, inline
 
 
 def test_parse_meta():

@@ -43,7 +43,6 @@ TIME_BUCKETS = 900
 SCATTER_POINTS = 4000
 
 
-
 @dataclass(frozen=True)
 class RenderedFigure:
     """One figure of the page.

@@ -338,9 +338,7 @@ def fig_sphere(ctx: FigureContext) -> Figure:
         ax.ylabel = f"{names[j]} ({unit})"
         ax.title = f"{names[i]}{names[j]} plane"
     entries = [dot_entry(name, col, size=4 * PT) for name, _, col in sets]
-    entries.append(
-        line_entry(f"sphere of radius F = {ctx.nums.value(radius)} {ctx.nums.unit}", REF_COLOR, dash="--")
-    )
+    entries.append(line_entry(f"sphere of radius F = {ctx.nums.value(radius)} {ctx.nums.unit}", REF_COLOR, dash="--"))
     legend = Legend(entries, 0.0, 8.0, ncols=3)
     legend.left = (FIG_WIDTH - legend.width) / 2
     fig.legends.append(legend)

@@ -54,7 +54,9 @@ def fig_total_field(ctx: FigureContext) -> Figure:
     xs, ys = envelope(x, view.total_raw, TIME_BUCKETS)
     axes[0].plot(xs, ys, RAW_COLOR, width=1.0 * PT)
     _reference(axes[0], view, x)
-    axes[0].title = (
+    axes[
+        0
+    ].title = (
         f"before calibration: RMSE {nums.error(view.rmse_raw)} {u}, max |error| {nums.error(view.max_abs_raw)} {u}"
     )
     lim = _robust_limit([ctx.selected.error] if ctx.selected is not None else [m.error for m in _shared_methods(ctx)])
