@@ -14,7 +14,9 @@ patterns in multiples of the line's width (as matplotlib's, so the palette's das
 
 No layout engine: each figure places its axes with fixed margins (:meth:`Figure.grid`), the room its
 labels and outside legends need at the sizes of :data:`TEXT`; the width of a text is estimated
-(:func:`text_width`) only to space a legend's columns.
+(:func:`text_width`) only to space a legend's columns. The marks and styles are in
+:mod:`seamag.report._plot_marks`, the ticks and colour maps in :mod:`seamag.report._plot_scales`;
+the names are re-exported here, the kit's one entry.
 """
 
 from __future__ import annotations
@@ -25,6 +27,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from ._plot_marks import (
+    DASHED,
+    DOTTED,
+    FONT_FAMILY,
+    TEXT,
+    Band,
+    Entry,
+    ErrorBars,
+    Legend,
+    Line,
+    Note,
+    Points,
+    Rects,
+    Rule,
+    Span,
+    line_dash,
+    text_width,
+)  # fmt: skip
+from ._plot_scales import colormap, equal_box, log_label, log_ticks, nice_ticks, tick_decimals, tick_label
 
 __all__ = [
     "TEXT",
@@ -51,321 +73,6 @@ __all__ = [
     "DOTTED",
     "line_dash",
 ]
-
-#: Text sizes, px (matplotlib's 12 pt labels, 12.5 pt titles and 11 pt ticks and legends at 100 dpi).
-TEXT = {"label": 16.7, "title": 17.4, "tick": 15.3, "legend": 15.3, "small": 13.9, "note": 13.9}
-#: The page's font stack (page.css's body), for the SVG's text.
-FONT_FAMILY = 'system-ui, -apple-system, "Segoe UI", Roboto, "Noto Sans", "DejaVu Sans", Arial, sans-serif'
-#: matplotlib's ``"--"`` and ``":"`` in multiples of the line width.
-DASHED = (3.7, 1.6)
-DOTTED = (1.0, 1.65)
-#: Average advance of a character, in ems (DejaVu Sans and the system sans fonts are near 0.55–0.6).
-_EM_ADVANCE = 0.58
-
-
-def text_width(text: str, size: float) -> float:
-    """An estimate of the drawn width of ``text`` at ``size`` px (for spacing legend columns).
-
-    >>> round(text_width("abcd", 10.0), 1)
-    23.2
-    """
-    return len(text) * size * _EM_ADVANCE
-
-
-def line_dash(style: object) -> tuple[float, ...] | None:
-    """A line style as on/off multiples of the line width (None: solid).
-
-    It takes a matplotlib style (``"-"``, ``"--"``, ``":"``, ``(0, (on, off, …))``, the palette's)
-    or the multiples themselves.
-
-    >>> line_dash("-"), line_dash((0, (6, 2))), line_dash((3.7, 1.6))
-    (None, (6.0, 2.0), (3.7, 1.6))
-    """
-    if style in (None, "-", "solid", "none", ""):
-        return None
-    if isinstance(style, tuple) and style and all(isinstance(v, (int, float)) for v in style):
-        return tuple(float(v) for v in style)
-    if style in ("--", "dashed"):
-        return DASHED
-    if style in (":", "dotted"):
-        return DOTTED
-    if isinstance(style, tuple) and len(style) == 2 and isinstance(style[1], tuple):
-        return tuple(float(v) for v in style[1])
-    raise ValueError(f"line style {style!r} is not one the report draws")
-
-
-@dataclass
-class Line:
-    """A polyline through ``(x, y)`` (NaN breaks it), with optional markers every ``markevery`` points."""
-
-    x: np.ndarray
-    y: np.ndarray
-    color: str
-    width: float = 1.8
-    dash: tuple[float, ...] | None = None
-    alpha: float = 1.0
-    marker: str | None = None
-    marker_size: float = 7.0
-    markevery: int = 1
-    marker_edge: str | None = None
-    label: str = ""
-    cap: str = "butt"
-
-
-@dataclass
-class Points:
-    """Markers (filled discs of ``size`` px) at ``(x, y)``: a scatter plot."""
-
-    x: np.ndarray
-    y: np.ndarray
-    color: str
-    size: float = 3.4
-    alpha: float = 1.0
-
-
-@dataclass
-class Band:
-    """The area between ``lo`` and ``hi`` along ``x`` (NaN leaves a gap)."""
-
-    x: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-    color: str
-    alpha: float = 0.35
-
-
-@dataclass
-class Rects:
-    """Rectangles ``[x0, x1] × [y0, y1]`` with one fill colour each (a histogram, a cell map, a colour bar)."""
-
-    x0: np.ndarray
-    x1: np.ndarray
-    y0: np.ndarray
-    y1: np.ndarray
-    colors: list[str]
-    alpha: float = 1.0
-    edge: str | None = None
-    edge_width: float = 0.8
-
-
-@dataclass
-class Rule:
-    """A line across the axes: horizontal at ``y = value`` (``axis="y"``) or vertical at ``x = value``."""
-
-    value: float
-    axis: str
-    color: str
-    width: float = 1.1
-    dash: tuple[float, ...] | None = None
-    label: str = ""
-
-
-@dataclass
-class Span:
-    """A shaded strip across the axes: ``lo ≤ x ≤ hi`` (``axis="x"``) or ``lo ≤ y ≤ hi``."""
-
-    lo: float
-    hi: float
-    axis: str
-    color: str
-    alpha: float = 0.15
-
-
-@dataclass
-class ErrorBars:
-    """Markers at ``(x, y)`` with vertical bars ``y ± err`` and caps ``cap`` px wide each side."""
-
-    x: np.ndarray
-    y: np.ndarray
-    err: np.ndarray
-    color: str
-    marker: str = "o"
-    marker_size: float = 7.0
-    width: float = 1.5
-    cap: float = 4.2
-
-
-@dataclass
-class Note:
-    """A text at ``(x, y)``: data coordinates, or fractions of the axes with ``coords="axes"``."""
-
-    x: float
-    y: float
-    text: str
-    size: float = TEXT["note"]
-    color: str = "black"
-    anchor: str = "start"
-    coords: str = "data"
-
-
-@dataclass
-class Entry:
-    """One legend entry: a line sample (``kind="line"``), a marker (``"marker"``) or a filled patch."""
-
-    label: str
-    color: str
-    kind: str = "line"
-    width: float = 1.8
-    dash: tuple[float, ...] | None = None
-    marker: str | None = None
-    marker_size: float = 7.0
-    alpha: float = 1.0
-
-
-@dataclass
-class Legend:
-    """Entries laid out in ``ncols`` columns from the top-left corner ``(left, top)`` (figure px)."""
-
-    entries: list[Entry]
-    left: float
-    top: float
-    ncols: int = 1
-    size: float = TEXT["legend"]
-
-    @property
-    def row_height(self) -> float:
-        """Height of one row, px."""
-        return 1.45 * self.size
-
-    def _columns(self) -> list[list[Entry]]:
-        rows = -(-len(self.entries) // max(1, self.ncols))
-        # matplotlib fills a multi-column legend column by column
-        return [self.entries[c * rows : (c + 1) * rows] for c in range(-(-len(self.entries) // max(1, rows)))]
-
-    def column_widths(self) -> list[float]:
-        """Width of each column: the swatch, a gap and its longest label (estimated), px."""
-        return [
-            2.0 * self.size + 8.0 + max(text_width(e.label, self.size) for e in col) + 1.2 * self.size
-            for col in self._columns()
-        ]
-
-    @property
-    def width(self) -> float:
-        """The legend's width (estimated), px."""
-        return float(sum(self.column_widths()))
-
-    def places(self) -> list[tuple[Entry, float, float]]:
-        """Each entry with the left edge of its swatch and the middle of its row, figure px."""
-        out = []
-        x = self.left
-        for col, w in zip(self._columns(), self.column_widths()):
-            for row, e in enumerate(col):
-                out.append((e, x, self.top + (row + 0.5) * self.row_height))
-            x += w
-        return out
-
-
-def nice_ticks(lo: float, hi: float, target: int = 6) -> np.ndarray:
-    """Round tick values between ``lo`` and ``hi``: steps of 1, 2, 2.5 or 5 × 10ᵏ, the most up to ``target + 1``.
-
-    >>> nice_ticks(0.0, 360.0, 8).tolist()
-    [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0, 350.0]
-    >>> nice_ticks(-0.013, 0.013, 6).tolist()
-    [-0.01, -0.005, 0.0, 0.005, 0.01]
-    >>> nice_ticks(-3100.0, 1600.0, 4).tolist()
-    [-3000.0, -2000.0, -1000.0, 0.0, 1000.0]
-    """
-    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
-        return np.array([lo]) if math.isfinite(lo) else np.array([])
-    k = math.floor(math.log10((hi - lo) / max(1, target)))
-    best = None
-    for e in (k - 1, k, k + 1, k + 2):
-        for m in (1.0, 2.0, 2.5, 5.0):
-            step = m * 10.0**e
-            first, last = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
-            count = last - first + 1
-            if 2 <= count <= target + 1 and (best is None or count > best[0]):
-                best = (count, step, first, last)
-    if best is None:  # a range too short for two round ticks: its middle
-        return np.array([0.5 * (lo + hi)])
-    _, step, first, last = best
-    ticks = np.arange(first, last + 1) * step
-    ticks[np.abs(ticks) < step * 1e-9] = 0.0
-    return ticks
-
-
-def _step_decimals(ticks: np.ndarray) -> int:
-    """Decimals that tell the ticks apart (their step's)."""
-    if ticks.size < 2:
-        v = abs(float(ticks[0])) if ticks.size else 1.0
-        return max(0, 2 - int(math.floor(math.log10(v)))) if v > 0 else 0
-    step = float(np.min(np.diff(ticks)))
-    for d in range(0, 12):
-        if abs(round(step, d) - step) <= 1e-9 * max(1.0, abs(step)):
-            return d
-    return 12
-
-
-def tick_label(value: float, decimals: int) -> str:
-    """A tick's text with a typographic minus (``−1.5``), never ``−0``."""
-    text = f"{value:.{decimals}f}"
-    if float(text) == 0.0:
-        text = text.lstrip("-")
-    return text.replace("-", "\u2212")
-
-
-def _log_label(value: float) -> str:
-    k = math.log10(value)
-    if abs(k - round(k)) < 1e-9 and not -4 <= round(k) <= 5:
-        return f"1e{int(round(k))}".replace("-", "\u2212")
-    return f"{value:.10g}"
-
-
-def log_ticks(lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """Major (decades; with 2 and 5 when the range is under two decades) and minor ticks of a log axis."""
-    if not (lo > 0 and hi > lo):
-        return np.array([]), np.array([])
-    a, b = math.floor(math.log10(lo) + 1e-9), math.ceil(math.log10(hi) - 1e-9)
-    decades = 10.0 ** np.arange(a, b + 1)
-    mults = (1.0, 2.0, 5.0) if b - a <= 2 else (1.0,)
-    major = np.array([d * m for d in decades for m in mults])
-    minor = np.array([d * m for d in decades for m in range(2, 10) if m not in mults]) if b - a <= 6 else np.array([])
-    keep = lambda v: v[(v >= lo * (1 - 1e-9)) & (v <= hi * (1 + 1e-9))]  # noqa: E731
-    return keep(major), keep(minor)
-
-
-#: Colour maps as evenly spaced anchors (matplotlib's viridis and RdBu_r at 0, 1/32, …, 1; linear between
-#: them, within 5/255 of matplotlib's 256-colour tables).
-_COLORMAPS = {
-    "viridis": (
-        "440154 470d60 48186a 482374 472d7b 453781 424086 3e4989 3b528b 375b8d 33638d 2f6b8e 2c728e "
-        "297a8e 26828e 23898e 21918c 1f988b 1fa088 22a785 28ae80 32b67a 3fbc73 4ec36b 5ec962 70cf57 "
-        "84d44b 98d83e addc30 c2df23 d8e219 ece51b fde725"
-    ),
-    "RdBu_r": (
-        "053061 0e4179 175290 1f63a8 2a71b2 3480b9 3f8ec0 529dc8 6bacd1 84bcd9 9bc9e0 aed3e6 c2ddec "
-        "d4e6f1 e0ecf3 ecf2f5 f7f6f6 f9eee7 fbe5d8 fddcc9 fbccb4 f8bb9e f5aa89 ee9677 e48066 db6b55 "
-        "d05548 c53e3d ba2832 ab162a 930e26 7c0722 67001f"
-    ),
-}
-
-
-def colormap(name: str, values: ArrayLike) -> list[str]:
-    """Hex colours of ``values`` in [0, 1] (clipped) on the map ``name`` (``viridis``, ``RdBu_r``).
-
-    >>> colormap("viridis", [0.0, 1.0])
-    ['#440154', '#fde725']
-    """
-    anchors = np.array([[int(h[i : i + 2], 16) for i in (0, 2, 4)] for h in _COLORMAPS[name].split()], dtype=float)
-    v = np.clip(np.asarray(values, dtype=float), 0.0, 1.0) * (len(anchors) - 1)
-    i = np.minimum(np.floor(v).astype(int), len(anchors) - 2)
-    f = (v - i)[:, None]
-    rgb = np.rint(anchors[i] * (1 - f) + anchors[i + 1] * f).astype(int)
-    return [f"#{r:02x}{g:02x}{b:02x}" for r, g, b in rgb]
-
-
-def equal_box(box: tuple[float, float, float, float], dx: float, dy: float) -> tuple[float, float, float, float]:
-    """The largest box inside ``box`` (px) with sides as ``dx`` to ``dy``, centred (equal units across and up).
-
-    >>> equal_box((0.0, 0.0, 200.0, 100.0), 1.0, 1.0)
-    (50.0, 0.0, 100.0, 100.0)
-    """
-    left, top, w, h = box
-    if not (dx > 0 and dy > 0):
-        return box
-    scale = min(w / dx, h / dy)
-    bw, bh = dx * scale, dy * scale
-    return (left + (w - bw) / 2, top + (h - bh) / 2, bw, bh)
 
 
 @dataclass
@@ -528,7 +235,7 @@ class Axes:
         k = self.tick_scale.get(axis, 1.0)
         if (self.xscale if axis == "x" else self.yscale) == "log":
             major, minor = log_ticks(lo, hi) if given is None else (np.asarray(given, float), np.array([]))
-            labels = list(names) if names is not None else [_log_label(v * k) for v in major]
+            labels = list(names) if names is not None else [log_label(v * k) for v in major]
             return major, labels, minor
         if given is None:
             length = self.width if axis == "x" else self.height
@@ -543,7 +250,7 @@ class Axes:
         if names is not None:
             labels = list(names)
         else:
-            d = _step_decimals(shown)
+            d = tick_decimals(shown)
             labels = [tick_label(v, d) for v in shown]
         return pos, labels, np.array([])
 
@@ -553,9 +260,9 @@ class Axes:
         lo, hi = self.limits("y")
         if self.yscale == "log":
             major, _ = log_ticks(lo * factor, hi * factor)
-            return major / factor, [_log_label(v) for v in major]
+            return major / factor, [log_label(v) for v in major]
         shown = nice_ticks(lo * factor, hi * factor, max(2, min(9, int(self.height // 55))))
-        d = _step_decimals(shown)
+        d = tick_decimals(shown)
         return shown / factor, [tick_label(v, d) for v in shown]
 
     def fit_ylabel(self) -> None:
