@@ -38,10 +38,16 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from bench_readers import make_file  # noqa: E402 - the same survey log, generated once for both
 
-SEAMAG = """
-import json, sys, time
+#: Every child script starts with this: its peak resident set, MiB.
+HWM = """
 def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
     return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
+"""
+
+SEAMAG = (
+    HWM
+    + """
+import json, sys, time
 t0 = time.perf_counter()
 from seamag.cli import main
 import seamag.cli._apply, seamag.workflow  # the command's modules, as the baselines import theirs first
@@ -56,11 +62,12 @@ dt = time.perf_counter() - t1
 assert code == 0
 print(json.dumps({"s": dt, "import_s": t1 - t0, "rss_mb": hwm(), "import_rss_mb": rss0}))
 """
+)
 
-NUMPY = """
+NUMPY = (
+    HWM
+    + """
 import json, sys, time
-def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
-    return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t00 = time.perf_counter()
 import numpy as np
 import_s = time.perf_counter() - t00
@@ -81,17 +88,18 @@ print(json.dumps({"s": t3 - t0, "load_s": t1 - t0, "matmul_s": t2 - t1, "save_s"
                   "import_s": import_s, "import_rss_mb": import_rss_mb,
                   "rss_mb": hwm()}))
 """
+)
 
 
-PYARROW = """
+PYARROW = (
+    HWM
+    + """
 import json, sys, time
 class _NoPandas:  # pyarrow's numpy conversions would import pandas (0.3-0.8 s), which the job does not need
     def find_spec(self, name, path=None, target=None):
         if name == "pandas" or name.startswith("pandas."):
             raise ImportError("pandas left out of the baseline")
 sys.meta_path.insert(0, _NoPandas())
-def hwm():  # peak resident set of this process, MiB (VmHWM: unlike ru_maxrss, not inherited across exec)
-    return [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024
 t00 = time.perf_counter()
 import numpy as np
 import pyarrow as pa
@@ -116,6 +124,7 @@ print(json.dumps({"s": t3 - t0, "load_s": t1 - t0, "matmul_s": t2 - t1, "save_s"
                   "import_s": import_s, "import_rss_mb": import_rss_mb,
                   "rss_mb": hwm()}))
 """
+)
 
 
 def make_calibration(data: Path, folder: Path) -> Path:
