@@ -424,3 +424,22 @@ def test_a_label_column_is_not_suggested_as_a_state_regressor():
     f = check(d, residual, columns={"movement": moving}).finding("unused-column")
     assert f is not None and f.subject == "movement"
     assert "--state movement" not in f.remedy and "takes only 2 values" in f.remedy
+
+
+def test_a_step_in_a_long_record_is_named_by_the_record_s_sample():
+    """The structure tests of a long record see every k-th sample: the step is still named by the record's own.
+
+    9 000 samples at 10 Hz with the time column: the check (``seamag.calibrate(times=...)``) runs its
+    structure tests on every 3rd sample (``STRUCTURE_ROWS`` is 4 000); the step, 60 % of the way in, is
+    reported at sample ≈ 5 400 of the record, not ≈ 1 800 of the rows the tests saw.
+    """
+    n, dt = 9000, 0.1
+    step = np.array([60.0, -40.0, 30.0])
+    d = tumble(n, 8, step_at=0.6 * (n - 1) * dt, step=step)
+    t = np.arange(n) * dt
+    cal = seamag.calibrate(d["raw"], reference=F_TRUE, method="lm", times=t)
+    findings = {f["code"]: f for f in cal.metrics["model_check"]["findings"]}
+    assert cal.metrics["model_check"]["structure_rows"]["every"] == 3
+    found = findings["hard-iron-step"]
+    assert abs(found["numbers"]["sample"] - 0.6 * n) < 0.02 * n, found["numbers"]
+    assert f"(sample {int(found['numbers']['sample'])})" in found["message"]

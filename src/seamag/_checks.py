@@ -460,6 +460,7 @@ def check_against_data(
         mode=cal.mode,
         temperature=bool(cal.temperature),
         position=None if position is None else np.ascontiguousarray(np.asarray(position, dtype=float)[pick]),
+        samples=np.arange(arr.shape[0])[pick] if k > 1 else None,  # a step is named by the record's sample
     )
     doc = check.to_dict()
     if k > 1:  # say which samples the structure tests saw

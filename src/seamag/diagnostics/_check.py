@@ -216,6 +216,7 @@ def check_model(
     mode: str = "scalar",
     temperature: bool = False,
     position=None,
+    samples=None,
 ) -> ModelCheck:
     """Check a fit's residual against the readings' noise and for structure it should not have.
 
@@ -250,6 +251,9 @@ def check_model(
     position : array_like of shape (n, 3), optional
         Latitude, longitude (degrees) and depth (m) of each sample: where the reference is one
         site's field (``field_magnitude`` constant) and the record moves, a drift's remedy says so first.
+    samples : array_like of int, shape (n,), optional
+        Each row's sample number in the fitted record, where the rows are a subset of it (a long
+        record's evenly spaced rows): the hard iron's step is located by it. Default: 0 … n − 1.
 
     Returns
     -------
@@ -285,7 +289,8 @@ def check_model(
         ok &= np.isfinite(att[:, 2])
     if t is not None and np.any(np.diff(t[ok]) < 0):
         t = None  # not in time order: the time tests run on the sample order instead
-    r, c, b = r[ok], c[ok], b[ok]
+    index = np.arange(n_all) if samples is None else _as_rows("samples", samples, n_all, None).astype(np.int64)
+    r, c, b, index = r[ok], c[ok], b[ok], index[ok]
     u = c / norm[ok, None]
     t = None if t is None else t[ok]
     fm = None if fm is None else fm[ok]
@@ -319,7 +324,7 @@ def check_model(
         time_drift(r, t, p, units, design, slow),
         direction_structure(r, u, heading, p, units, design, mode),
         field_magnitude_test(r, fm, p, units, design),
-        hard_iron_step(r, u, w, t, p, units),
+        hard_iron_step(r, u, w, t, p, units, samples=index),
     ):
         if test is not None:
             tests.append(test)

@@ -39,6 +39,8 @@ def hard_iron_step(
     t: np.ndarray | None,
     n_parameters: int,
     units: str,
+    *,
+    samples: np.ndarray | None = None,
 ) -> Finding | None:
     """Scan for one change of the hard iron and F-test the best.
 
@@ -56,13 +58,17 @@ def hard_iron_step(
         The fit's parameter count.
     units : str
         The data's units.
+    samples : numpy.ndarray of int, shape (n,), optional
+        Each row's sample number in the fitted record (default 0 … n − 1): the step is named by it
+        where the rows are a long record's evenly spaced subset or leave out non-finite samples.
 
     Returns
     -------
     Finding or None
-        ``hard-iron-step`` with numbers ``sample``, ``t_s`` (NaN without time), ``step_x/y/z``
-        (readings' frame, data units) and ``step_norm``; the p-value is Bonferroni-corrected over
-        the 100 candidates (conservative: neighbouring candidates are strongly correlated).
+        ``hard-iron-step`` with numbers ``sample`` (the first sample after the step), ``t_s`` (NaN
+        without time), ``step_x/y/z`` (readings' frame, data units) and ``step_norm``; the p-value
+        is Bonferroni-corrected over the 100 candidates (conservative: neighbouring candidates are
+        strongly correlated).
         None under 60 samples.
     """
     n = len(r)
@@ -116,7 +122,8 @@ def hard_iron_step(
     p = min(1.0, float(f_sf(f, 3, dfd)) * len(grid)) if math.isfinite(f) else 0.0
     step = np.linalg.solve(np.asarray(matrix, dtype=float), beta)
     rms = math.sqrt(max(ss_best, 0.0) / n)
-    where = f"t = {format_number(x[best])} s (row {best})" if t is not None else f"sample {best}"
+    sample = int(best if samples is None else samples[best])
+    where = f"t = {format_number(x[best])} s (sample {sample})" if t is not None else f"sample {sample}"
     vec = ", ".join(format_number(v) for v in step)
     return Finding(
         code="hard-iron-step",
@@ -126,13 +133,13 @@ def hard_iron_step(
         ),
         cause="a magnet attached or removed, a payload switched on",
         remedy=(
-            f"split the record at {'t = ' + format_number(x[best]) + ' s' if t is not None else 'sample ' + str(best)}"
+            f"split the record at {f't = {format_number(x[best])} s' if t is not None else f'sample {sample}'}"
             " (--windows) and calibrate each part"
         ),
         rms=rms,
         p_value=p,
         numbers={
-            "sample": best,
+            "sample": sample,
             "t_s": float(x[best]) if t is not None else math.nan,
             "step_x": step[0],
             "step_y": step[1],
