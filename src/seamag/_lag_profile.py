@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from .diagnostics import fft_length
 from .estimators._hac import widen_covariance
 from .estimators._score_blocks import ScoreBlocks
 
@@ -151,10 +152,8 @@ def _xcorr_start(profile: _Profile, max_lag: float, dt: float) -> float:
         inner = c[:, half : size - half]
         total = sum(np.correlate(a[k], inner[k], mode="valid") for k in range(3))
     else:  # one inverse transform for the three, padded so the circular correlation does not wrap
-        from scipy.fft import irfft, next_fast_len, rfft
-
-        nfft = next_fast_len(size + half, real=True)
-        xc = irfft(np.sum(rfft(a, nfft, axis=1) * np.conj(rfft(c, nfft, axis=1)), axis=0), nfft)
+        nfft = fft_length(size + half)
+        xc = np.fft.irfft(np.sum(np.fft.rfft(a, nfft, axis=1) * np.conj(np.fft.rfft(c, nfft, axis=1)), axis=0), nfft)
         total = np.concatenate([xc[nfft - half :], xc[: half + 1]])
     lags = np.arange(-half, half + 1) * dt
     idx = int(np.argmax(total))

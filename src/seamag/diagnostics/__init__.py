@@ -15,10 +15,11 @@ from ._findings import CODES, Finding
 from ._noise import NoiseLevel, noise_level, noise_shares, predicted_residual_dof, predicted_residual_std, unit_vectors
 from ._reference import gain_change, gain_finding, reference_check
 from ._saturation import Saturation, find_saturation
-from ._structure import is_clock_like
+from ._structure import fft_length, is_clock_like
 
 __all__ = [
     "ALPHA",
+    "fft_length",
     "CODES",
     "Finding",
     "ModelCheck",

@@ -19,6 +19,7 @@ from ._findings import Finding, format_number
 from ._regression import Design, f_test, partial
 
 __all__ = [
+    "fft_length",
     "drift_basis",
     "direction_basis",
     "direction_width",
@@ -508,8 +509,8 @@ def field_magnitude(
     )
 
 
-def _smooth_length(n: int) -> int:
-    """The smallest 2·3·5-smooth length ≥ ``n``: numpy's FFT is fastest there (no scipy.fft import)."""
+def fft_length(n: int) -> int:
+    """The smallest 2·3·5-smooth length ≥ ``n`` (scipy's ``next_fast_len``): numpy's FFT is fastest there."""
     best = 1 << max(n - 1, 0).bit_length()
     p5 = 1
     while p5 < best:
@@ -544,7 +545,7 @@ def autocorrelation(r: np.ndarray) -> tuple[float, float, float]:
     if n < 4:
         return math.nan, float(n), math.nan
     c = r - r.mean()
-    size = _smooth_length(2 * n - 1)
+    size = fft_length(2 * n - 1)
     spec = np.fft.rfft(c, size)
     acov = np.fft.irfft(spec.real**2 + spec.imag**2, size)[: n // 2 + 1]
     if not acov[0] > 0:
