@@ -443,3 +443,13 @@ def test_a_step_in_a_long_record_is_named_by_the_record_s_sample():
     found = findings["hard-iron-step"]
     assert abs(found["numbers"]["sample"] - 0.6 * n) < 0.02 * n, found["numbers"]
     assert f"(sample {int(found['numbers']['sample'])})" in found["message"]
+
+
+def test_fft_length_is_scipys_next_fast_len():
+    """The 2·3·5-smooth length numpy's FFT is padded to, the same as scipy.fft's for real input."""
+    from scipy.fft import next_fast_len
+
+    from seamag.diagnostics import fft_length
+
+    sizes = list(range(1, 3000)) + [10_007, 65_537, 262_145, 1_000_003, 19_999_999]
+    assert [fft_length(n) for n in sizes] == [next_fast_len(n, real=True) for n in sizes]
